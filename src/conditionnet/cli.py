@@ -1,0 +1,72 @@
+"""The `conditionnet` command line: one subcommand per concern, each defined in `conditionnet.scripts`.
+
+Each script module exposes `register(subparsers)` and imports its heavy dependencies (torch, pybullet)
+only inside its handlers, so `conditionnet --help` stays fast and the simulator stays usable without torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+
+# (module under conditionnet.scripts) — order is the order shown by --help.
+SCRIPT_MODULES = (
+    "data",
+    "features",
+    "sim",
+    "train",
+    "evaluate",
+    "predict",
+    "info",
+    "monitor",
+    "experiments",
+    "demo",
+)
+
+
+class CLIError(Exception):
+    """A user-facing error: printed without a traceback, exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="conditionnet",
+        description="Learn action preconditions/effects from images and monitor robot execution.",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SCRIPT_MODULES:
+        try:
+            module = importlib.import_module(f"conditionnet.scripts.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"conditionnet.scripts.{name}":
+                continue  # subcommand not part of this build
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.INFO,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 0
+    try:
+        return int(args.func(args) or 0)
+    except CLIError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except FileNotFoundError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
