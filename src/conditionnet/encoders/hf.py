@@ -41,8 +41,39 @@ def config_from_hf(hf_config) -> ViTConfig:
     )
 
 
+# transformers >= 5 renamed the attention modules (and converts old checkpoints on load); checkpoints
+# on disk, the ONNX export and older transformers use the left-hand names.
+_RENAMES = (
+    ("attention.attention.query.", "attention.q_proj."),
+    ("attention.attention.key.", "attention.k_proj."),
+    ("attention.attention.value.", "attention.v_proj."),
+    ("attention.output.dense.", "attention.o_proj."),
+)
+
+
+def _to_legacy_names(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    out = {}
+    for k, v in sd.items():
+        for old, new in _RENAMES:
+            k = k.replace(new, old)
+        out[k] = v
+    return out
+
+
+def _to_module_names(sd: dict[str, torch.Tensor], module_keys) -> dict[str, torch.Tensor]:
+    """Rename legacy names to whatever the installed transformers' module uses."""
+    if any(".attention.q_proj." in k for k in module_keys):
+        out = {}
+        for k, v in sd.items():
+            for old, new in _RENAMES:
+                k = k.replace(old, new)
+            out[k] = v
+        return out
+    return sd
+
+
 def hf_to_ours(sd: dict[str, torch.Tensor], depth: int) -> dict[str, torch.Tensor]:
-    sd = {k.removeprefix("dinov2."): v for k, v in sd.items()}
+    sd = _to_legacy_names({k.removeprefix("dinov2."): v for k, v in sd.items()})
     out = {
         "cls_token": sd["embeddings.cls_token"],
         "pos_embed": sd["embeddings.position_embeddings"],
@@ -114,15 +145,20 @@ def load_transformers_dir(path: str | os.PathLike) -> tuple[VisionTransformer, "
 
 
 def export_transformers(model: VisionTransformer, out_dir: str | os.PathLike) -> Path:
-    """Write our weights as a regular `Dinov2Model` directory (config.json + model.safetensors)."""
-    from transformers import Dinov2Config, Dinov2Model
+    """Write our weights as a regular `Dinov2Model` directory (config.json + model.safetensors).
+
+    The tensors are written with the names official checkpoints use on disk, so loading the directory
+    exercises exactly what loading ``facebook/dinov2-small`` does (including transformers' renaming).
+    """
+    from safetensors.torch import save_file
+    from transformers import Dinov2Config
 
     c = model.config
     hf_config = Dinov2Config(
         hidden_size=c.dim,
         num_hidden_layers=c.depth,
         num_attention_heads=c.num_heads,
-        mlp_ratio=c.mlp_ratio,
+        mlp_ratio=int(c.mlp_ratio) if float(c.mlp_ratio).is_integer() else c.mlp_ratio,
         patch_size=c.patch_size,
         image_size=c.pos_grid * c.patch_size,
         layer_norm_eps=c.layer_norm_eps,
@@ -130,10 +166,13 @@ def export_transformers(model: VisionTransformer, out_dir: str | os.PathLike) ->
         hidden_act="gelu",
         use_swiglu_ffn=False,
     )
-    hf = Dinov2Model(hf_config)
-    hf.load_state_dict(ours_to_hf({k: v.detach().clone() for k, v in model.state_dict().items()}, c.depth), strict=True)
-    hf.save_pretrained(str(out_dir))
-    return Path(out_dir)
+    hf_config.architectures = ["Dinov2Model"]
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    hf_config.save_pretrained(str(out))
+    tensors = ours_to_hf({k: v.detach().contiguous() for k, v in model.state_dict().items()}, c.depth)
+    save_file({k: v.contiguous() for k, v in tensors.items()}, str(out / "model.safetensors"), metadata={"format": "pt"})
+    return out
 
 
 def find_cached_official(repo_id: str = OFFICIAL_REPO) -> Path | None:
@@ -142,13 +181,18 @@ def find_cached_official(repo_id: str = OFFICIAL_REPO) -> Path | None:
     try:
         from huggingface_hub import snapshot_download
 
-        p = Path(snapshot_download(repo_id, local_files_only=True))
+        # Read the cache location at call time (huggingface_hub freezes it at import).
+        p = Path(snapshot_download(repo_id, local_files_only=True, cache_dir=hf_cache_location()))
     except Exception:  # noqa: BLE001 - any failure means "not in the cache"
         return None
     return p if (p / "config.json").exists() else None
 
 
 def hf_cache_location() -> str:
+    if os.environ.get("HF_HUB_CACHE"):
+        return os.environ["HF_HUB_CACHE"]
+    if os.environ.get("HF_HOME"):
+        return str(Path(os.environ["HF_HOME"]) / "hub")
     try:
         from huggingface_hub import constants
 

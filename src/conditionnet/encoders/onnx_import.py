@@ -196,6 +196,7 @@ def convert_onnx(onnx_path: str | os.PathLike, root: Path | None = None, onnx_sh
     os.close(fd)
     try:
         save_file(sd, tmp, metadata=meta)
+        os.chmod(tmp, 0o644)
         os.replace(tmp, out)  # atomic: a concurrent or interrupted conversion never leaves a torn file
     finally:
         if os.path.exists(tmp):

@@ -71,7 +71,7 @@ def _config_from_state(sd: dict[str, torch.Tensor]) -> ViTConfig:
         patch_size=int(sd["patch_embed.proj.weight"].shape[-1]),
         dim=int(dim),
         depth=depth,
-        num_heads=int(dim) // 64,
+        num_heads=max(1, int(dim) // 64),  # DINOv2 heads are 64-d at every size
         mlp_ratio=sd["blocks.0.mlp.fc1.weight"].shape[0] / dim,
         pos_grid=grid_from_num_positions(sd["pos_embed"].shape[1]),
     )

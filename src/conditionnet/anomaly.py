@@ -1,0 +1,123 @@
+"""The anomaly rule (DESIGN §7/§8), in one torch-free place shared by evaluation and the monitor.
+
+An anomaly is a sustained disagreement between the state the behaviour tree expects and the state
+the model predicts: the `pre` phase expects `precondition`, the `post` (effect) phase expects `effect`,
+and the `core` phase is ambiguous (pouring, wiping), so checking is suspended there. A single
+mismatching frame is not enough: the paper filters false positives by requiring 8 *consecutive*
+mismatching frames. A phase shorter than the window cannot reach 8, so there every one of its frames
+must mismatch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Mapping, Sequence
+
+from conditionnet.datasets.format import EFFECT, PRECONDITION
+
+DEFAULT_WINDOW = 8
+
+#: The state each phase expects; `core` (and anything else) expects nothing.
+EXPECTED_BY_PHASE: dict[str, int] = {"pre": PRECONDITION, "post": EFFECT}
+
+
+class ConsecutiveMismatchFilter:
+    """Streaming filter: fires once `window` consecutive frames of one phase mismatch.
+
+    Call `update(phase, predicted)` once per frame, in order. The counter
+    - counts a frame whose prediction differs from the phase's expected state,
+    - drops to zero on a matching frame (mismatches must be consecutive, so flicker never accumulates),
+    - is suspended (neither counts nor fires) in `core` or any phase without an expectation,
+    - restarts when the phase changes (a new phase is judged on its own frames).
+    `phase_length`, when known, shortens the window for phases shorter than it.
+    """
+
+    def __init__(self, window: int = DEFAULT_WINDOW):
+        if int(window) < 1:
+            raise ValueError(f"window must be >= 1, got {window}")
+        self.window = int(window)
+        self.reset()
+
+    def reset(self) -> None:
+        self.phase: str | None = None
+        self.count = 0
+        self.triggered = False
+        self.trigger_phase: str | None = None
+
+    def expected(self, phase: str | None) -> int | None:
+        return EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+
+    def update(self, phase: str | None, predicted: int, phase_length: int | None = None) -> bool:
+        """Feed one frame; returns True while the current phase is judged anomalous."""
+        if phase != self.phase:
+            self.phase = phase
+            self.count = 0
+            self.triggered = False
+        expected = self.expected(phase)
+        if expected is None:
+            return False
+        if int(predicted) != expected:
+            self.count += 1
+        else:
+            self.count = 0
+        window = self.window if phase_length is None else max(1, min(self.window, int(phase_length)))
+        if self.count >= window:
+            if not self.triggered:
+                self.trigger_phase = phase
+            self.triggered = True
+        return self.triggered
+
+
+@dataclass(frozen=True)
+class SegmentAnomaly:
+    """The verdict for one segment: anomalous or not, and where the filter first fired."""
+
+    anomalous: bool
+    phase: str | None = None
+    frame: int | None = None
+
+
+def segment_anomaly(
+    predictions: Mapping[int, int] | Sequence[int],
+    pre: tuple[int, int],
+    post: tuple[int, int],
+    core: tuple[int, int] | None = None,
+    window: int = DEFAULT_WINDOW,
+) -> SegmentAnomaly:
+    """Apply the rule over a segment's frames in order (pre, then core, then post).
+
+    `predictions` maps a frame index to the predicted class (a sequence is indexed by frame);
+    frames missing from it are skipped (treated as unobserved, they neither count nor break a run).
+    """
+    get = predictions.get if isinstance(predictions, Mapping) else (
+        lambda f: predictions[f] if 0 <= f < len(predictions) else None
+    )
+    filt = ConsecutiveMismatchFilter(window)
+    phases = [("pre", pre)] + ([("core", core)] if core is not None else []) + [("post", post)]
+    for name, (start, end) in phases:
+        length = max(0, end - start)
+        filt.reset()
+        for frame in range(start, end):
+            pred = get(frame)
+            if pred is None:
+                continue
+            if filt.update(name, int(pred), phase_length=length):
+                return SegmentAnomaly(True, name, frame)
+    return SegmentAnomaly(False)
+
+
+def segment_anomalous(
+    predictions: Mapping[int, int] | Sequence[int],
+    segment=None,
+    *,
+    pre: tuple[int, int] | None = None,
+    post: tuple[int, int] | None = None,
+    core: tuple[int, int] | None = None,
+    window: int = DEFAULT_WINDOW,
+) -> bool:
+    """True if the rule flags the segment; pass a `Segment` (anything with .pre/.core/.post) or ranges."""
+    if segment is not None:
+        pre, core, post = segment.pre, segment.core, segment.post
+    if pre is None or post is None:
+        raise ValueError("segment_anomalous needs a segment or both pre= and post= frame ranges")
+    return segment_anomaly(predictions, pre, post, core, window).anomalous

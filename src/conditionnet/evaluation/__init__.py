@@ -1,0 +1,6 @@
+"""Evaluation as in the paper (DESIGN §7): condition learning and anomaly detection on the validation split."""
+
+from .metrics import classification_metrics
+from .report import evaluate_run
+
+__all__ = ["classification_metrics", "evaluate_run"]

@@ -1,0 +1,217 @@
+"""ConditionNET (Sliwowski & Lee), the whole model in one file.
+
+    frame ──frozen DINOv2──► F = [f1 … f256] (cached)            action text ──frozen encoder──► t
+    [cls, f1 … f256] + sinusoidal PE ──State Transformer──► [cls^, f1^ … f256^]
+    [s = W_t·t, f1^ … f256^] ──Condition Transformer──► E (output at s's position) ──MLP──► 3 logits
+                                                                     (precondition, effect, unsatisfied)
+
+The State Transformer depends only on the frame, so for monitoring it runs once per frame
+(`encode_state`) and the Condition Transformer runs once per action on the shared state (`condition`).
+Training (`forward`) sees triplets (I-, I+, a) and adds the consistency loss between
+e_a = cls^(I+) - cls^(I-) and the paraphrased action embedding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from conditionnet.training.losses import symmetric_info_nce
+
+from .configuration_conditionnet import ConditionNetConfig
+
+
+def sinusoidal_positions(num_positions: int, dim: int) -> torch.Tensor:
+    """The fixed sine/cosine table of Vaswani et al. (2017): (num_positions, dim)."""
+    position = torch.arange(num_positions, dtype=torch.float32)[:, None]
+    freq = torch.exp(torch.arange(0, dim, 2, dtype=torch.float32) * (-math.log(10000.0) / dim))
+    table = torch.zeros(num_positions, dim)
+    table[:, 0::2] = torch.sin(position * freq)
+    table[:, 1::2] = torch.cos(position * freq)[:, : dim // 2]
+    return table
+
+
+class SelfAttention(nn.Module):
+    def __init__(self, cfg: ConditionNetConfig):
+        super().__init__()
+        self.num_heads = cfg.num_heads
+        self.qkv = nn.Linear(cfg.width, 3 * cfg.width)
+        self.proj = nn.Linear(cfg.width, cfg.width)
+        self.attn_dropout = cfg.attn_dropout
+        self.resid_dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, n, c = x.shape
+        q, k, v = self.qkv(x).view(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
+        # SDPA uses the fused CPU kernel and keeps bf16 under autocast (3x faster than fp32 here).
+        y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
+        return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(b, n, c)))
+
+
+class MLP(nn.Module):
+    def __init__(self, cfg: ConditionNetConfig):
+        super().__init__()
+        hidden = int(cfg.width * cfg.mlp_ratio)
+        self.fc = nn.Linear(cfg.width, hidden)
+        self.proj = nn.Linear(hidden, cfg.width)
+        self.dropout = nn.Dropout(cfg.dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.dropout(self.proj(F.gelu(self.fc(x))))
+
+
+class Block(nn.Module):
+    """Pre-norm transformer encoder block."""
+
+    def __init__(self, cfg: ConditionNetConfig):
+        super().__init__()
+        self.ln_1 = nn.LayerNorm(cfg.width)
+        self.attn = SelfAttention(cfg)
+        self.ln_2 = nn.LayerNorm(cfg.width)
+        self.mlp = MLP(cfg)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x + self.attn(self.ln_1(x))
+        return x + self.mlp(self.ln_2(x))
+
+
+class Encoder(nn.Module):
+    """A stack of blocks with a final LayerNorm (one "multi-head self-attention transformer" of the paper)."""
+
+    def __init__(self, cfg: ConditionNetConfig, depth: int):
+        super().__init__()
+        self.blocks = nn.ModuleList(Block(cfg) for _ in range(depth))
+        self.ln_f = nn.LayerNorm(cfg.width)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for block in self.blocks:
+            x = block(x)
+        return self.ln_f(x)
+
+
+class ConditionNet(nn.Module):
+    """ConditionNET over cached backbone tokens; see the module docstring for the data flow.
+
+    Registry interface (docs/dev/model_api.md): `forward(batch) -> {"logits": (B, 2, 3), "aux_losses": {...}}`
+    for training triplets and `predict_frames(tokens, text) -> (N, A, 3)` logits for inference.
+    """
+
+    config_class = ConditionNetConfig
+    feature_kind = "dinov2_tokens"  # what the trainer must feed: cached backbone tokens (N, 257, 384)
+
+    def __init__(self, config: ConditionNetConfig):
+        super().__init__()
+        self.config = cfg = config
+        w = cfg.width
+        # Identity at the paper's setting (backbone width == model width): no extra parameters.
+        self.input_proj = nn.Identity() if cfg.token_dim == w else nn.Linear(cfg.token_dim, w)
+        self.register_buffer("pos_embed", sinusoidal_positions(cfg.num_patches + 1, w), persistent=False)
+        self.input_dropout = nn.Dropout(cfg.dropout)
+        if cfg.use_state_transformer:
+            self.cls_token = nn.Parameter(torch.randn(1, 1, w))  # N(0, 1), as the paper specifies
+            self.state_transformer = Encoder(cfg, cfg.state_depth)
+        self.text_proj = nn.Linear(cfg.text_dim, w)
+        if cfg.use_condition_transformer:
+            depth = cfg.condition_depth if cfg.use_state_transformer else cfg.state_depth + cfg.condition_depth
+            self.condition_transformer = Encoder(cfg, depth)
+            head_in = w
+        else:
+            head_in = 2 * w  # [cls^, s]: the only way the action reaches the classifier without stage two
+        self.head = nn.Sequential(
+            nn.Linear(head_in, cfg.head_hidden), nn.GELU(), nn.Dropout(cfg.dropout),
+            nn.Linear(cfg.head_hidden, cfg.num_classes),
+        )
+        if cfg.consistency_enabled:
+            # CLIP's parameterisation: learn log(1/tau), clamp 1/tau at max_logit_scale.
+            self.logit_scale = nn.Parameter(torch.tensor(math.log(1.0 / cfg.init_temperature)))
+        self.apply(self._init_weights)
+
+    @staticmethod
+    def _init_weights(module: nn.Module) -> None:
+        if isinstance(module, nn.Linear):
+            # Xavier (as MAE / DeiT linears): scale-aware, so narrow test models train as readily as width 384.
+            nn.init.xavier_uniform_(module.weight)
+            if module.bias is not None:
+                nn.init.zeros_(module.bias)
+        elif isinstance(module, nn.LayerNorm):
+            nn.init.ones_(module.weight)
+            nn.init.zeros_(module.bias)
+
+    def num_parameters(self, trainable_only: bool = True) -> int:
+        return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
+
+    # ---- stage one: once per frame -------------------------------------------------------------
+    def _patches(self, tokens: torch.Tensor) -> torch.Tensor:
+        cfg = self.config
+        if tokens.dim() != 3:
+            raise ValueError(f"tokens must be (N, tokens, dim), got shape {tuple(tokens.shape)}")
+        if cfg.drop_backbone_cls:
+            tokens = tokens[:, 1:]
+        if tokens.shape[1] != cfg.num_patches or tokens.shape[2] != cfg.token_dim:
+            raise ValueError(
+                f"expected {cfg.num_patches} patch tokens of width {cfg.token_dim}, got {tuple(tokens.shape[1:])}"
+                " (check model.num_patches / model.token_dim against the feature cache)"
+            )
+        return self.input_proj(tokens.float())
+
+    def encode_state(self, tokens: torch.Tensor) -> tuple[torch.Tensor | None, torch.Tensor]:
+        """Backbone tokens (N, 1+L², D) -> (cls^ (N, W) or None without a State Transformer, f^ (N, L², W))."""
+        x = self._patches(tokens)
+        pos = self.pos_embed.to(x.dtype)
+        if not self.config.use_state_transformer:
+            return None, self.input_dropout(x + pos[1:])
+        cls = self.cls_token.expand(x.shape[0], -1, -1).to(x.dtype)
+        h = self.state_transformer(self.input_dropout(torch.cat([cls, x], dim=1) + pos))
+        return h[:, 0], h[:, 1:]
+
+    # ---- stage two: once per (frame, action) -----------------------------------------------------
+    def condition(self, state: tuple[torch.Tensor | None, torch.Tensor], text: torch.Tensor) -> torch.Tensor:
+        """Logits (N, A, 3) for each frame's state and A actions.
+
+        `text` is (A, text_dim) (the same actions for every frame) or (N, A, text_dim).
+        """
+        cls, feats = state
+        n = feats.shape[0]
+        if text.dim() == 2:
+            text = text.unsqueeze(0).expand(n, -1, -1)
+        if text.dim() != 3 or text.shape[0] != n:
+            raise ValueError(f"text must be (A, dim) or ({n}, A, dim), got {tuple(text.shape)}")
+        a = text.shape[1]
+        s = self.text_proj(text.to(self.text_proj.weight.dtype))  # (N, A, W)
+        if not self.config.use_condition_transformer:
+            e = torch.cat([cls.unsqueeze(1).expand(-1, a, -1), s], dim=-1)
+        else:
+            f = feats.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, feats.shape[1], feats.shape[2])
+            h = self.condition_transformer(torch.cat([s.reshape(n * a, 1, -1), f], dim=1))
+            e = h[:, 0].view(n, a, -1)
+        return self.head(e)
+
+    def predict_frames(self, tokens: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
+        return self.condition(self.encode_state(tokens), text)
+
+    # ---- training ------------------------------------------------------------------------------
+    def forward(self, batch: dict[str, torch.Tensor]) -> dict:
+        """Triplet batch -> {"logits": (B, 2, 3) for (I-, I+), "aux_losses": {"consistency": scalar}}.
+
+        batch: tokens_pre / tokens_post (B, 1+L², D), text (B, text_dim) the (paraphrased) action,
+        optional text_consistency (B, text_dim) and consistency_mask (B,) bool (successful triplets).
+        """
+        pre, post, text = batch["tokens_pre"], batch["tokens_post"], batch["text"]
+        b = pre.shape[0]
+        cls, feats = self.encode_state(torch.cat([pre.float(), post.float()], dim=0))  # one pass over both images
+        logits = self.condition((cls, feats), torch.cat([text, text], dim=0).unsqueeze(1))[:, 0]
+        out: dict = {"logits": logits.view(2, b, -1).transpose(0, 1), "aux_losses": {}}
+        if self.config.consistency_enabled:
+            e_a = (cls[b:] - cls[:b]).float()
+            s_p = self.text_proj(batch.get("text_consistency", text).to(self.text_proj.weight.dtype)).float()
+            mask = batch.get("consistency_mask")
+            if mask is None:
+                mask = torch.ones(b, dtype=torch.bool, device=pre.device)
+            scale = self.logit_scale.clamp(max=math.log(self.config.max_logit_scale)).exp()
+            with torch.autocast(e_a.device.type, enabled=False):  # cosines and logsumexp in fp32
+                out["aux_losses"]["consistency"] = symmetric_info_nce(e_a, s_p, mask, scale.float())
+            out["logit_scale"] = scale.detach()
+        return out

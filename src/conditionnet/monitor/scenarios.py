@@ -1,0 +1,364 @@
+"""Monitoring scenarios on the simulated robot, each with its expected outcome as data, and the runner.
+
+A scenario is the nominal bartending task plus perturbations fired at a phase tick of an action
+(`Trigger`): a person pushes the arm during the pour, takes the bottle away, the cloth grasp misses, the
+cup disappears, the bottle slips out of the hand. The expected outcome names which anomaly must be
+detected (action, phase), what the decision must be, and how the task ends (finished, finished after a
+recovery, or Idle with some actions never done).
+
+`run_scenario(run_dir_or_None, scenario, out_dir, oracle=False, seed=0)` runs one and writes
+events.jsonl, timeline.png, camera_overlay.mp4, summary.json and the tree text into `out_dir`;
+`run_scenarios([...])` runs several and writes the one-line-per-scenario table (JSON + markdown).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from .monitor import Monitor, MonitorConfig, MonitorRun, Trigger, write_jsonl
+from .world import Perturbation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ExpectedOutcome:
+    anomalies: tuple[tuple[str, str], ...] = ()  # (action, phase) that must be detected, in order
+    decision: str | None = None  # substring of the first anomaly's decision
+    next_action: str | None = None  # what the tree runs after the first anomaly ("Idle" for none)
+    task_result: str = "finished"
+    not_done: tuple[str, ...] = ()  # actions that must stay undone (e.g. pour without a cup)
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    name: str
+    description: str
+    triggers: tuple[Trigger, ...] = ()
+    expected: ExpectedOutcome = ExpectedOutcome()
+
+
+POUR, PICK_BOTTLE, PICK_CLOTH = "pour juice into cup", "pick up bottle", "pick up cloth"
+
+SCENARIOS: dict[str, ScenarioSpec] = {s.name: s for s in (
+    ScenarioSpec(
+        "nominal", "the bartending task without disturbance",
+        expected=ExpectedOutcome(task_result="finished"),
+    ),
+    ScenarioSpec(
+        "push_spill", "a person pushes the arm sideways in the middle of the pour: juice lands on the table",
+        (Trigger(Perturbation("push_arm", {"force": (0.0, 45.0, 0.0), "ticks": 10}), POUR, "core", 7),),
+        ExpectedOutcome(((POUR, "post"),), decision="wipe spill", next_action="place bottle on table",
+                        task_result="finished_with_recovery"),
+    ),
+    ScenarioSpec(
+        "bottle_removed", "a person takes the bottle away while the arm approaches it",
+        (Trigger(Perturbation("remove_bottle"), PICK_BOTTLE, "pre", 4),),
+        ExpectedOutcome(((PICK_BOTTLE, "pre"),), decision="halt pick up bottle", next_action=PICK_CLOTH,
+                        task_result="idle", not_done=(PICK_BOTTLE, POUR, "place bottle on table")),
+    ),
+    ScenarioSpec(
+        "cloth_grasp_fail", "the first cloth grasp closes above the cloth (the paper's example): re-pick",
+        (Trigger(Perturbation("grasp_miss", {"offset": (0.0, 0.0, 0.05)}), PICK_CLOTH, "pre", 0),),
+        ExpectedOutcome(((PICK_CLOTH, "post"),), decision="re-grasp cloth", next_action=PICK_CLOTH,
+                        task_result="finished_with_recovery"),
+    ),
+    ScenarioSpec(
+        "cup_missing", "a person takes the cup away while the bottle is carried to it",
+        (Trigger(Perturbation("remove_cup"), POUR, "pre", 3),),
+        ExpectedOutcome(((POUR, "pre"),), decision="halt pour", next_action="place bottle on table",
+                        task_result="idle", not_done=(POUR,)),
+    ),
+    ScenarioSpec(
+        "drop_carrying", "the lifted bottle slips out of the hand as the carry to the cup begins: re-grasp, then pour",
+        (Trigger(Perturbation("drop_held"), POUR, "pre", 0),),
+        ExpectedOutcome(((POUR, "pre"),), decision="redo pick up bottle", next_action=PICK_BOTTLE,
+                        task_result="finished_with_recovery"),
+    ),
+)}
+
+
+def scenario_names() -> tuple[str, ...]:
+    return tuple(SCENARIOS)
+
+
+def get_scenario(name: str) -> ScenarioSpec:
+    if name not in SCENARIOS:
+        raise KeyError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)} or 'all'")
+    return SCENARIOS[name]
+
+
+# -- evaluation of a run against its expectation -------------------------------------------------------
+
+
+def next_action_after(run: MonitorRun, tick: int) -> str:
+    for e in run.tree_log:
+        if e["event"] == "start" and e["tick"] >= tick:
+            return e["action"]
+    return "Idle"
+
+
+def check_outcome(spec: ScenarioSpec, run: MonitorRun) -> tuple[bool, list[str], list[dict]]:
+    """(passed, reasons for failure, false alarms): anomalies beyond the expected ones are false alarms."""
+    exp, problems = spec.expected, []
+    detected = [(a.action, a.phase) for a in run.anomalies]
+    remaining = list(run.anomalies)
+    matched = []
+    for want in exp.anomalies:
+        hit = next((a for a in remaining if (a.action, a.phase) == want), None)
+        if hit is None:
+            problems.append(f"expected anomaly {want} not detected (detected: {detected})")
+        else:
+            matched.append(hit)
+            remaining.remove(hit)
+    false_alarms = [asdict(a) for a in remaining]
+    if false_alarms:
+        problems.append(f"{len(false_alarms)} unexpected anomaly(ies): {[(a['action'], a['phase']) for a in false_alarms]}")
+    if matched:
+        first = matched[0]
+        if exp.decision and exp.decision not in first.decision:
+            problems.append(f"decision {first.decision!r} does not contain {exp.decision!r}")
+        if exp.next_action:
+            nxt = next_action_after(run, first.tick)
+            if nxt != exp.next_action:
+                problems.append(f"after the anomaly the tree ran {nxt!r}, expected {exp.next_action!r}")
+    if run.task_result != exp.task_result:
+        problems.append(f"task result {run.task_result!r}, expected {exp.task_result!r}")
+    for a in exp.not_done:
+        if a in run.done:
+            problems.append(f"{a!r} was done, expected it not to be")
+    return not problems, problems, false_alarms
+
+
+# -- running -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class ScenarioResult:
+    scenario: str
+    source: str  # oracle | model
+    seed: int
+    passed: bool
+    problems: list[str]
+    task_result: str
+    expected_task_result: str
+    perturbation_frame: int | None
+    anomaly_frame: int | None  # first expected anomaly detected
+    detection_delay_frames: int | None
+    decision: str | None
+    next_action: str | None
+    false_alarms: int
+    anomalies: list[dict]
+    done: list[str]
+    not_done: list[str]
+    frames: int
+    frames_evaluated: int
+    frames_dropped: int
+    latency_ms_median: float | None
+    latency_ms_p95: float | None
+    wall_s: float
+    files: dict[str, str] = field(default_factory=dict)
+
+    def row(self) -> dict:
+        """The one-line summary (what the lead tabulates)."""
+        keys = ("scenario", "source", "seed", "passed", "anomaly_frame", "perturbation_frame",
+                "detection_delay_frames", "decision", "next_action", "task_result", "expected_task_result",
+                "false_alarms", "frames", "frames_dropped", "latency_ms_median")
+        return {k: getattr(self, k) for k in keys}
+
+
+def _percentile(values: Sequence[float], q: float) -> float | None:
+    import numpy as np
+
+    return round(float(np.percentile(values, q)), 2) if len(values) else None
+
+
+def _suite():
+    try:
+        from conditionnet.suites import load_suite
+
+        return load_suite("bartending")
+    except Exception:  # suite package absent or invalid: fall back to the simulator's task order
+        return None
+
+
+def task_actions() -> tuple[str, ...]:
+    """The bartending task order: `task` of the suite file when present, else the skill library's order."""
+    suite = _suite()
+    if suite is not None and getattr(suite, "task", None):
+        return tuple(suite.task)
+    from .world import BARTENDING_ACTIONS
+
+    return BARTENDING_ACTIONS
+
+
+def task_predecessors(actions: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """For each action, the actions whose effect is its precondition (the suite's pre/post relations);
+    a pre-phase halt checks them for a lost effect (dropped bottle -> redo pick up bottle)."""
+    suite = _suite()
+    if suite is not None and hasattr(suite, "pre_equivalents"):
+        return {a: tuple(x for x in suite.pre_equivalents(a) if x in actions) for a in actions}
+    return {a: ((actions[i - 1],) if i > 0 else ()) for i, a in enumerate(actions)}
+
+
+def run_scenario(
+    run_dir: str | os.PathLike | None,
+    scenario: str | ScenarioSpec,
+    out_dir: str | os.PathLike | None,
+    oracle: bool = False,
+    seed: int = 0,
+    *,
+    config: MonitorConfig | None = None,
+    image_size: tuple[int, int] = (224, 224),
+    camera: str = "front",
+    video: bool = True,
+    timeline: bool = True,
+    world=None,
+    source=None,
+    progress: bool = False,
+) -> ScenarioResult:
+    """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
+
+    `run_dir` is a trained run (model.safetensors + config) or None together with `oracle=True`.
+    `world`/`source` may be given to reuse objects (tests use the symbolic world); by default a fresh
+    `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`.
+    """
+    spec = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    if run_dir is None and not oracle and source is None:
+        raise ValueError("run_scenario needs a run directory, or oracle=True")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    actions = task_actions() if world is None else tuple(world.actions)
+    if source is None:
+        from .sources import ModelSource, OracleSource
+
+        source = OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions)
+    want_pixels = source.needs_image or (video and out is not None)
+    own_world = world is None
+    if world is None:
+        from .simworld import SimWorld, SimWorldConfig
+
+        world = SimWorld(seed=seed, actions=actions, config=SimWorldConfig(
+            image_size=image_size, camera=camera, renderer="auto" if want_pixels else "tiny"))
+    if config is None:
+        # the oracle answers instantly; the model's latency is its measured inference time
+        config = MonitorConfig(latency_s=0.0 if source.name == "oracle" else None)
+    config = MonitorConfig(**{**asdict(config), "render": want_pixels})
+
+    events: list[dict] = []
+    writer = None
+    if video and out is not None and want_pixels:
+        from .video import OverlayVideoWriter
+
+        writer = OverlayVideoWriter(out / "camera_overlay.mp4", fps=world.fps, actions=actions)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(desc=spec.name, unit="tick", leave=False)
+
+    def on_event(e: dict) -> None:
+        events.append(e)
+        if bar is not None:
+            bar.update(1)
+
+    def on_frame(image, info) -> None:
+        if writer is not None and image is not None:
+            writer.write(image, info)
+
+    t0 = time.perf_counter()
+    try:
+        mon = Monitor(world, source, config, triggers=spec.triggers, on_event=on_event,
+                      predecessors=task_predecessors(actions),
+                      on_frame=on_frame if writer is not None else None)
+        run = mon.run()
+    finally:
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+        if own_world:
+            world.close()
+    wall = time.perf_counter() - t0
+
+    passed, problems, false_alarms = check_outcome(spec, run)
+    pert_frame = next((e["frame"] for e in events if e.get("perturbation")), None)
+    wanted = set(spec.expected.anomalies)
+    first = next((a for a in run.anomalies if (a.action, a.phase) in wanted), None)
+    lat = [x for x in run.latency_ms if x is not None]
+    result = ScenarioResult(
+        scenario=spec.name, source=source.name, seed=seed, passed=passed, problems=problems,
+        task_result=run.task_result, expected_task_result=spec.expected.task_result,
+        perturbation_frame=pert_frame,
+        anomaly_frame=first.frame if first else None,
+        detection_delay_frames=(first.frame - pert_frame) if (first and pert_frame is not None) else None,
+        decision=first.decision if first else (run.anomalies[0].decision if run.anomalies else None),
+        next_action=next_action_after(run, first.tick) if first else None,
+        false_alarms=len(false_alarms), anomalies=[asdict(a) for a in run.anomalies],
+        done=run.done, not_done=[a for a in actions if a not in run.done],
+        frames=run.frames_captured, frames_evaluated=run.frames_evaluated, frames_dropped=run.frames_dropped,
+        latency_ms_median=_percentile(lat, 50), latency_ms_p95=_percentile(lat, 95), wall_s=round(wall, 2),
+    )
+    if out is not None:
+        write_jsonl(out / "events.jsonl", events)
+        result.files["events"] = str(out / "events.jsonl")
+        if writer is not None:
+            result.files["video"] = str(out / "camera_overlay.mp4")
+        if timeline:
+            from .timeline import plot_timeline
+
+            plot_timeline(run, out / "timeline.png", title=f"{spec.name} ({source.name})",
+                          perturbation_frames=[e["frame"] for e in events if e.get("perturbation")])
+            result.files["timeline"] = str(out / "timeline.png")
+        from .bt import render_tree
+
+        result.files.update({f"tree_{k}": v for k, v in render_tree(mon.tree, out).items() if k != "text"})
+        _write_json(out / "summary.json", asdict(result))
+    return result
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def summary_markdown(results: Sequence[ScenarioResult]) -> str:
+    head = ("| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
+            "expected | false alarms | dropped | pass |")
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    for r in results:
+        anomaly = "none" if r.anomaly_frame is None else str(r.anomaly_frame)
+        lines.append(
+            f"| {r.scenario} | {r.source} | {anomaly} | {r.perturbation_frame if r.perturbation_frame is not None else '-'} | "
+            f"{r.detection_delay_frames if r.detection_delay_frames is not None else '-'} | {r.decision or '-'} | "
+            f"{r.next_action or '-'} | {r.task_result} | {r.expected_task_result} | {r.false_alarms} | "
+            f"{r.frames_dropped}/{r.frames} | {'yes' if r.passed else 'NO'} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0,
+                  **kwargs) -> list[ScenarioResult]:
+    """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
+        from .sources import ModelSource
+
+        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())  # load the model once for all
+    results = []
+    for name in names:
+        res = run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
+        log.info("%s: %s (%s)", name, "pass" if res.passed else "FAIL", "; ".join(res.problems) or res.task_result)
+        results.append(res)
+        _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
+        (out / "summary.md").write_text(summary_markdown(results), encoding="utf-8")
+    return results

@@ -1,0 +1,133 @@
+"""`MonitorWorld` over the PyBullet bartending simulator (`conditionnet.sim`); imports pybullet lazily.
+
+Skills come from the simulator's `SkillLibrary` and are stepped one control tick per call; their
+targets are planned from the scene's current state when a motion starts, so a skill created again
+after a failure re-plans against the world as it is (re-grasp after a miss or a drop). The oracle is
+`conditionnet.sim.measure.condition`, computed from the sim state, never from the script's intent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+
+from .world import DONE, Perturbation
+
+_LABELS = {"precondition": PRECONDITION, "effect": EFFECT, "unsatisfied": UNSATISFIED}
+
+
+class SimSkill:
+    """Phase state machine over a `conditionnet.sim.skills.Skill`: pre → core → post (effect) → done."""
+
+    def __init__(self, world: "SimWorld", skill):
+        self.world, self.skill = world, skill
+        self.action = skill.action
+        self._phase = "pre"
+        self._held = 0
+
+    @property
+    def phase(self) -> str:
+        return self._phase
+
+    def step(self) -> None:
+        before = self.world.ticks
+        if self._phase in ("pre", "core"):
+            finished = self.skill.motion(self._phase).step()
+            if finished:
+                self._phase = "core" if self._phase == "pre" else "post"
+        elif self._phase == "post":
+            self.skill.hold()
+            self._held += 1
+            if self._held >= self.skill.effect_ticks:
+                self._phase = DONE
+        if self.world.ticks == before:  # an empty motion finishes without simulating: keep time moving
+            self.world.idle_step()
+
+    def cancel(self) -> None:
+        self.skill.cancel()
+        self._phase = DONE
+
+
+@dataclass
+class SimWorldConfig:
+    image_size: tuple[int, int] = (224, 224)
+    camera: str = "front"
+    randomize: bool = True
+    renderer: str = "auto"
+    scene_overrides: dict = field(default_factory=dict)  # extra SceneConfig fields
+
+
+class SimWorld:
+    """The bartending scene, its skill library and its oracle behind the monitor's world protocol."""
+
+    def __init__(self, seed: int = 0, config: SimWorldConfig = SimWorldConfig(),
+                 actions: Sequence[str] | None = None, present: Sequence[str] | None = None):
+        from conditionnet.sim.config import SCENE_OBJECTS, Scenario, SceneConfig
+        from conditionnet.sim.scene import BartendingScene
+        from conditionnet.sim.skills import SkillLibrary
+
+        scene_cfg = SceneConfig(image_size=tuple(config.image_size), cameras=(config.camera,),
+                                randomize=config.randomize, renderer=config.renderer, **config.scene_overrides)
+        scenario = Scenario(stage=0, present=tuple(present) if present is not None else SCENE_OBJECTS)
+        from conditionnet.sim.quiet import suppress_c_stdout
+
+        with suppress_c_stdout():  # the EGL plugin prints its device choice with printf
+            self.scene = BartendingScene(scene_cfg, seed=seed, scenario=scenario)
+        self.library = SkillLibrary()
+        self.actions = tuple(actions) if actions is not None else tuple(self.library.actions())
+        self.camera = config.camera
+        self.fps = float(self.scene.fps)
+        self._tick0 = self.scene.state.tick
+        self._renders = 0
+
+    @property
+    def ticks(self) -> int:
+        return self.scene.state.tick - self._tick0
+
+    def start(self, action: str) -> SimSkill:
+        return SimSkill(self, self.library.create(action, self.scene))
+
+    def idle_step(self) -> None:
+        self.scene.tick()
+
+    def render(self) -> np.ndarray:
+        if self._renders < 2:  # the EGL renderer prints its vendor (printf) on its first frames
+            from conditionnet.sim.quiet import suppress_c_stdout
+
+            self._renders += 1
+            with suppress_c_stdout():
+                return self.scene.render()[self.camera]
+        return self.scene.render()[self.camera]
+
+    def measure(self, actions: Sequence[str]) -> dict[str, int]:
+        from conditionnet.sim import measure
+
+        return {a: _LABELS[measure.condition(self.scene, a)] for a in actions}
+
+    def apply(self, perturbation: Perturbation) -> None:
+        kind, prm, s = perturbation.kind, perturbation.params, self.scene
+        if kind == "remove_bottle":
+            s.remove_object("bottle")
+        elif kind == "remove_cup":
+            s.remove_cup()
+        elif kind == "push_arm":
+            s.push_arm(prm.get("force", (0.0, 40.0, 0.0)), int(prm.get("ticks", 10)))
+        elif kind == "grasp_miss":
+            s.offset_next_grasp(prm.get("offset", (0.0, 0.0, 0.05)))
+        elif kind == "drop_held":
+            s.drop_held()
+        else:  # pragma: no cover - Perturbation validates kinds
+            raise ValueError(kind)
+
+    def events(self) -> list[tuple[int, str]]:
+        return list(self.scene.state.events)
+
+    def close(self) -> None:
+        from conditionnet.sim.quiet import suppress_c_stdout
+
+        with suppress_c_stdout():
+            self.scene.close()

@@ -1,0 +1,243 @@
+"""What the monitor needs from a robot world, and a tiny symbolic bartending world that provides it.
+
+The behaviour tree and the monitor loop talk to the world only through `MonitorWorld` / `SkillHandle`,
+so the same tree runs on the PyBullet simulator (`conditionnet.monitor.simworld`, an adapter over
+`conditionnet.sim`) and on `SymbolicBartending` below: a pure-Python world (no physics, no pixels)
+whose state is a handful of discrete facts. The symbolic world exists so the tree and the decision
+logic are testable in milliseconds and without pybullet; it is not a substitute for the simulator.
+
+Contract (one control tick = 1/fps seconds of world time):
+- `start(action)` creates a skill; each `SkillHandle.step()` advances the world by exactly one tick
+  while moving through the skill's phases `pre` → `core` → `post` → `done`.
+- `idle_step()` advances the world by one tick without motion (Idle, or waiting for the effect check).
+- `measure(actions)` returns, per action, the condition label measured from the world state
+  (PRECONDITION / EFFECT / UNSATISFIED): the oracle.
+- `render()` returns the camera image (HxWx3 uint8) or None when the world has no pixels.
+- `apply(perturbation)` applies a named perturbation now (remove object, push arm, grasp miss, drop).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence, runtime_checkable
+
+import numpy as np
+
+from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+
+PHASES = ("pre", "core", "post")
+DONE = "done"
+
+BARTENDING_ACTIONS: tuple[str, ...] = (
+    "pick up bottle",
+    "pour juice into cup",
+    "place bottle on table",
+    "pick up cloth",
+    "wipe table",
+    "place cloth on table",
+)
+
+#: Perturbation kinds a scenario may apply (both worlds understand them).
+PERTURBATIONS = ("remove_bottle", "remove_cup", "push_arm", "grasp_miss", "drop_held")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """A perturbation and its parameters (e.g. push force); `kind` is one of PERTURBATIONS."""
+
+    kind: str
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in PERTURBATIONS:
+            raise ValueError(f"unknown perturbation {self.kind!r}; use one of {PERTURBATIONS}")
+
+
+@runtime_checkable
+class SkillHandle(Protocol):
+    action: str
+
+    @property
+    def phase(self) -> str: ...  # "pre" | "core" | "post" | "done"
+
+    def step(self) -> None: ...
+
+    def cancel(self) -> None: ...
+
+
+@runtime_checkable
+class MonitorWorld(Protocol):
+    fps: float
+    actions: tuple[str, ...]
+    ticks: int  # control ticks advanced since reset
+
+    def start(self, action: str) -> SkillHandle: ...
+
+    def idle_step(self) -> None: ...
+
+    def measure(self, actions: Sequence[str]) -> dict[str, int]: ...
+
+    def render(self) -> np.ndarray | None: ...
+
+    def apply(self, perturbation: Perturbation) -> None: ...
+
+    def close(self) -> None: ...
+
+
+# ----------------------------------------------------------------------------------------------------
+# Symbolic bartending world
+
+
+@dataclass
+class SymbolicState:
+    bottle: str = "table"  # table | held | missing | fallen
+    juice: str = "bottle"  # bottle | cup | spilled
+    cup: bool = True
+    cloth: str = "table"  # table | held
+    table_clean: bool = False
+    spill: bool = False
+    grasp_miss_armed: bool = False
+    push_armed: bool = False
+
+
+@dataclass(frozen=True)
+class SkillTiming:
+    """Ticks per phase of every symbolic skill (10 fps: 1.5 s approach, 1.5 s motion, 1.2 s effect)."""
+
+    pre: int = 15
+    core: int = 15
+    post: int = 12
+
+
+class _SymbolicSkill:
+    def __init__(self, world: "SymbolicBartending", action: str, timing: SkillTiming):
+        self.world, self.action = world, action
+        self._lengths = {"pre": timing.pre, "core": timing.core, "post": timing.post}
+        self._phase, self._t = "pre", 0
+        self.cancelled = False
+
+    @property
+    def phase(self) -> str:
+        return self._phase
+
+    def step(self) -> None:
+        if self._phase == DONE or self.cancelled:
+            self.world.idle_step()
+            return
+        self._t += 1
+        self.world._advance()
+        if self._t >= self._lengths[self._phase]:
+            if self._phase == "core":
+                self.world._complete(self.action)
+            self._phase = {"pre": "core", "core": "post", "post": DONE}[self._phase]
+            self._t = 0
+
+    def cancel(self) -> None:
+        self.cancelled = True
+        self._phase = DONE
+
+
+class SymbolicBartending:
+    """Discrete-fact bartending world: an action's effect happens at the end of its core motion,
+    unless the world state no longer allows it (object missing, grasp armed to miss, arm pushed)."""
+
+    def __init__(self, fps: float = 10.0, timing: SkillTiming = SkillTiming(),
+                 actions: Sequence[str] = BARTENDING_ACTIONS):
+        self.fps = float(fps)
+        self.timing = timing
+        self.actions = tuple(actions)
+        self.state = SymbolicState()
+        self.ticks = 0
+
+    def reset(self, seed: int = 0) -> None:  # seed unused: the symbolic world is deterministic
+        self.state = SymbolicState()
+        self.ticks = 0
+
+    def _advance(self) -> None:
+        self.ticks += 1
+
+    def idle_step(self) -> None:
+        self._advance()
+
+    def start(self, action: str) -> _SymbolicSkill:
+        if action not in self.actions:
+            raise ValueError(f"unknown action {action!r}; the task has {self.actions}")
+        return _SymbolicSkill(self, action, self.timing)
+
+    def render(self) -> None:
+        return None
+
+    def close(self) -> None:
+        pass
+
+    # -- physics of the facts -------------------------------------------------------------------
+    def _complete(self, action: str) -> None:
+        s = self.state
+        held = "bottle" if s.bottle == "held" else ("cloth" if s.cloth == "held" else None)
+        if action == "pick up bottle" and s.bottle == "table" and held is None:
+            if s.grasp_miss_armed:
+                s.grasp_miss_armed = False
+            else:
+                s.bottle = "held"
+        elif action == "pour juice into cup" and s.bottle == "held" and s.juice == "bottle":
+            if not s.cup or s.push_armed:
+                s.juice, s.spill, s.table_clean = "spilled", True, False
+                s.push_armed = False
+            else:
+                s.juice = "cup"
+        elif action == "place bottle on table" and s.bottle == "held":
+            s.bottle = "table"
+        elif action == "pick up cloth" and s.cloth == "table" and held is None:
+            if s.grasp_miss_armed:
+                s.grasp_miss_armed = False
+            else:
+                s.cloth = "held"
+        elif action == "wipe table" and s.cloth == "held":
+            s.table_clean, s.spill = True, False
+        elif action == "place cloth on table" and s.cloth == "held":
+            s.cloth = "table"
+
+    def apply(self, perturbation: Perturbation) -> None:
+        s, kind = self.state, perturbation.kind
+        if kind == "remove_bottle":
+            if s.bottle != "held":
+                s.bottle = "missing"
+        elif kind == "remove_cup":
+            s.cup = False
+            if s.juice == "cup":
+                s.juice = "spilled"
+        elif kind == "push_arm":
+            s.push_armed = True
+        elif kind == "grasp_miss":
+            s.grasp_miss_armed = True
+        elif kind == "drop_held":
+            if s.bottle == "held":
+                s.bottle = "table"  # lands upright: it can be grasped again
+            elif s.cloth == "held":
+                s.cloth = "table"
+
+    def measure(self, actions: Sequence[str]) -> dict[str, int]:
+        s = self.state
+        hand_empty = s.bottle != "held" and s.cloth != "held"
+        dirty = (not s.table_clean) or s.spill
+
+        def label(pre: bool, eff: bool) -> int:
+            return EFFECT if eff else (PRECONDITION if pre else UNSATISFIED)
+
+        table = {
+            "pick up bottle": label(s.bottle == "table" and hand_empty, s.bottle == "held"),
+            "pour juice into cup": label(
+                s.bottle == "held" and s.juice == "bottle" and s.cup,
+                s.bottle == "held" and s.juice == "cup" and s.cup and not s.spill,
+            ),
+            "place bottle on table": label(s.bottle == "held", s.bottle == "table" and hand_empty),
+            "pick up cloth": label(s.cloth == "table" and hand_empty, s.cloth == "held"),
+            "wipe table": label(s.cloth == "held" and dirty, s.cloth == "held" and not dirty),
+            "place cloth on table": label(s.cloth == "held", s.cloth == "table" and hand_empty),
+        }
+        out = {}
+        for a in actions:
+            if a not in table:
+                raise KeyError(f"symbolic world cannot measure {a!r}; it knows {tuple(table)}")
+            out[a] = table[a]
+        return out

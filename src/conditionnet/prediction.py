@@ -1,0 +1,156 @@
+"""Load a trained run and predict condition probabilities for frames and actions.
+
+    from conditionnet.prediction import Predictor
+    pred = Predictor.from_run("runs/full")
+    probs = pred.predict(images, ["pick up bottle", "pour juice into cup"])   # (N, A, 3)
+    # columns: CONDITION_CLASSES = (precondition, effect, unsatisfied)
+
+Per frame the backbone and the State Transformer run once and the Condition Transformer once per
+action (all actions of a frame in one batch); action embeddings are computed once per string and kept
+by the Predictor. For a monitor that already has backbone tokens: `state = pred.encode_state(tokens)`
+then `pred.condition(state, actions)`.
+
+Weights are read from `model.safetensors` only (never a pickle); the architecture from `config.yaml`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from contextlib import nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+
+from conditionnet.datasets import CONDITION_CLASSES
+
+
+class RunError(FileNotFoundError):
+    """A run directory is missing a file or does not match the code; the message names it."""
+
+
+@dataclass
+class LoadedRun:
+    run_dir: Path
+    config: object  # TrainConfig
+    model: torch.nn.Module
+    split: dict | None
+
+
+def load_run(run_dir: str | os.PathLike, weights: str = "model.safetensors") -> LoadedRun:
+    """Config + weights of a run (safetensors only); falls back to the latest checkpoint's weights."""
+    import yaml
+    from safetensors.torch import load_file
+
+    from conditionnet.models import build_model
+    from conditionnet.training.checkpoints import latest_checkpoint
+    from conditionnet.training.config import config_from_dict
+
+    run_dir = Path(run_dir)
+    cfg_path = run_dir / "config.yaml"
+    if not cfg_path.exists():
+        raise RunError(f"{cfg_path}: not found; {run_dir} is not a training run (train one with `conditionnet train`)")
+    cfg = config_from_dict(yaml.safe_load(cfg_path.read_text(encoding="utf-8")), str(cfg_path))
+    path = run_dir / weights
+    if not path.exists():
+        latest = latest_checkpoint(run_dir)
+        if latest is None:
+            raise RunError(f"{path}: not found and no checkpoint in {run_dir / 'checkpoints'}; has training started?")
+        path = latest / "model.safetensors"
+    model = build_model(cfg.model)
+    state = load_file(str(path))
+    missing, unexpected = model.load_state_dict(state, strict=False)
+    if missing or unexpected:
+        raise RunError(
+            f"{path}: weights do not match the architecture in {cfg_path} "
+            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
+        )
+    model.eval()
+    split_path = run_dir / "split.json"
+    split = json.loads(split_path.read_text()) if split_path.exists() else None
+    return LoadedRun(run_dir, cfg, model, split)
+
+
+class Predictor:
+    """Condition probabilities for (frame, action) pairs from a trained model."""
+
+    classes = CONDITION_CLASSES
+
+    def __init__(self, model: torch.nn.Module, config, text_encoder=None, image_encoder=None, amp: str | None = None):
+        self.model = model.eval()
+        self.config = config
+        self._text_encoder = text_encoder
+        self._image_encoder = image_encoder
+        self.amp = amp if amp is not None else getattr(config, "amp", "bf16")
+        self._text: dict[str, torch.Tensor] = {}
+
+    @classmethod
+    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str | None = None) -> "Predictor":
+        run = load_run(run_dir)
+        return cls(run.model, run.config, text_encoder, image_encoder, amp)
+
+    # -- encoders (loaded on first use) ----------------------------------------------------------
+    @property
+    def text_encoder(self):
+        if self._text_encoder is None:
+            from conditionnet.training.loop import load_text_encoder_for
+
+            self._text_encoder = load_text_encoder_for(self.config)
+        return self._text_encoder
+
+    @property
+    def image_encoder(self):
+        if self._image_encoder is None:
+            from conditionnet.encoders import load_image_encoder
+
+            f = self.config.features
+            self._image_encoder = load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype)
+        return self._image_encoder
+
+    def _autocast(self):
+        return torch.autocast("cpu", dtype=torch.bfloat16) if self.amp == "bf16" else nullcontext()
+
+    def embed_actions(self, actions: Sequence[str]) -> torch.Tensor:
+        """(A, text_dim) embeddings; each distinct string is encoded once per Predictor."""
+        actions = [" ".join(a.split()) for a in actions]
+        missing = [a for a in dict.fromkeys(actions) if a not in self._text]
+        if missing:
+            for a, e in zip(missing, self.text_encoder.encode(missing)):
+                self._text[a] = e.float()
+        return torch.stack([self._text[a] for a in actions])
+
+    # -- the two stages -------------------------------------------------------------------------
+    @torch.inference_mode()
+    def encode_state(self, tokens: torch.Tensor):
+        """Backbone tokens (N, 257, D) -> the model's per-frame state (reuse it for any number of actions)."""
+        with self._autocast():
+            return self.model.encode_state(torch.as_tensor(tokens).float())
+
+    @torch.inference_mode()
+    def condition(self, state, actions: Sequence[str] | torch.Tensor) -> np.ndarray:
+        """Probabilities (N, A, 3) for a state from encode_state and A actions (strings or embeddings)."""
+        text = actions if torch.is_tensor(actions) else self.embed_actions(actions)
+        with self._autocast():
+            logits = self.model.condition(state, text)
+        return torch.softmax(logits.float(), dim=-1).numpy()
+
+    def predict_tokens(self, tokens: torch.Tensor, actions: Sequence[str], batch_size: int = 64) -> np.ndarray:
+        tokens = torch.as_tensor(tokens)
+        if tokens.dim() == 2:
+            tokens = tokens.unsqueeze(0)
+        text = self.embed_actions(actions)
+        out = [self.condition(self.encode_state(tokens[i : i + batch_size]), text)
+               for i in range(0, tokens.shape[0], batch_size)]
+        return np.concatenate(out) if out else np.zeros((0, len(actions), len(self.classes)), np.float32)
+
+    def predict(self, images, actions: Sequence[str], batch_size: int = 32) -> np.ndarray:
+        """uint8 RGB frames ((N, H, W, 3) array, one (H, W, 3) frame, or a list) x actions -> (N, A, 3)."""
+        if isinstance(actions, str):
+            actions = [actions]
+        if isinstance(images, (np.ndarray, torch.Tensor)) and images.ndim == 3:
+            images = images[None]  # one frame
+        tokens = self.image_encoder.encode(images, batch_size=batch_size)
+        return self.predict_tokens(tokens, actions, batch_size=batch_size)

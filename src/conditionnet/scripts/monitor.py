@@ -1,0 +1,107 @@
+"""`conditionnet monitor`: run the bartending task on the simulated robot under execution monitoring.
+
+    conditionnet monitor --oracle --scenario push_spill --out out/monitor
+    conditionnet monitor --run runs/sim_paper --scenario all --out out/monitor
+    conditionnet monitor --tree            # print the behaviour tree and exit
+
+Writes, per scenario, events.jsonl, timeline.png, camera_overlay.mp4, summary.json and the tree; with
+several scenarios also summary.json / summary.md (one line per scenario) in --out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("monitor", help="execution monitoring on the simulated robot (behaviour tree + ConditionNET)")
+    p.add_argument("--run", help="trained run directory (model.safetensors + config); omit with --oracle")
+    p.add_argument("--oracle", action="store_true", help="use labels measured from the sim state instead of the model")
+    p.add_argument("--scenario", default="nominal",
+                   help="scenario name, comma-separated names, or 'all' (see --list)")
+    p.add_argument("--out", default="monitor_out", help="output directory (default: monitor_out)")
+    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
+    p.add_argument("--latency-ms", type=float, default=None,
+                   help="virtual inference latency per frame in ms (default: 0 for the oracle, measured for the model)")
+    p.add_argument("--realtime", action="store_true",
+                   help="run inference in a worker thread against the wall clock, pacing ticks at the camera rate")
+    p.add_argument("--image-size", type=int, default=224, help="camera image side in pixels (default 224)")
+    p.add_argument("--camera", default="front", choices=("front", "side"), help="sim camera the monitor sees")
+    p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch intra-op threads for the model (default 0: torch's choice; 1 helps on a busy CPU)")
+    p.add_argument("--max-ticks", type=int, default=3000, help="stop after this many ticks (default 3000)")
+    p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
+    p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
+    p.set_defaults(func=_monitor)
+
+
+def _scenario_list(value: str) -> list[str]:
+    from conditionnet.cli import CLIError
+    from conditionnet.monitor.scenarios import scenario_names
+
+    names = list(scenario_names()) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    unknown = [n for n in names if n not in scenario_names()]
+    if unknown or not names:
+        raise CLIError(f"--scenario: unknown {unknown or value!r}; choose from {', '.join(scenario_names())} or 'all'")
+    return names
+
+
+def _monitor(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError
+    from conditionnet.monitor.monitor import MonitorConfig
+    from conditionnet.monitor.scenarios import SCENARIOS, run_scenario, run_scenarios, summary_markdown
+
+    if args.list:
+        for name, spec in SCENARIOS.items():
+            print(f"{name:18s} {spec.description}")
+            print(f"{'':18s} expects {list(spec.expected.anomalies) or 'no anomaly'} -> {spec.expected.task_result}")
+        return 0
+    if args.tree:
+        from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
+        from conditionnet.monitor.scenarios import task_actions
+        from conditionnet.monitor.world import SymbolicBartending
+
+        actions = task_actions()
+        ctx = TreeContext(SymbolicBartending(actions=actions), ExecutionState(actions), lambda a: None, lambda a: None)
+        out = render_tree(build_tree(ctx), args.out)
+        print(out["text"])
+        print(f"\nwritten: {', '.join(v for k, v in out.items() if k not in ('text',) and not k.endswith('error'))}")
+        return 0
+    if not args.oracle and not args.run:
+        raise CLIError("give --run RUN_DIR (a trained model) or --oracle (labels measured from the sim)")
+    if args.run and not Path(args.run).is_dir():
+        raise CLIError(f"--run {args.run}: no such directory; train one with `conditionnet train` or use --oracle")
+    if args.window < 1:
+        raise CLIError(f"--window must be >= 1, got {args.window}")
+    names = _scenario_list(args.scenario)
+    if args.threads and not args.oracle:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    latency = None if args.latency_ms is None else args.latency_ms / 1e3
+    if latency is None and args.oracle:
+        latency = 0.0
+    cfg = MonitorConfig(window=args.window, max_ticks=args.max_ticks, latency_s=latency,
+                        threaded=args.realtime, pace=args.realtime)
+    kwargs = dict(config=cfg, image_size=(args.image_size, args.image_size), camera=args.camera,
+                  video=not args.no_video, progress=True)
+    run_dir = None if args.oracle else args.run
+    if len(names) == 1:
+        res = run_scenario(run_dir, names[0], Path(args.out), oracle=args.oracle, seed=args.seed, **kwargs)
+        results = [res]
+        Path(args.out, "summary.md").write_text(summary_markdown(results), encoding="utf-8")
+    else:
+        results = run_scenarios(run_dir, names, Path(args.out), oracle=args.oracle, seed=args.seed, **kwargs)
+    for r in results:
+        print(json.dumps(r.row()))
+    print()
+    print(summary_markdown(results), end="")
+    for r in results:
+        for problem in r.problems:
+            print(f"[{r.scenario}] {problem}")
+    print(f"outputs in {args.out}")
+    return 0 if all(r.passed for r in results) else 1

@@ -1,0 +1,125 @@
+"""`conditionnet sim {generate,preview}`: simulated bartending demonstrations (PyBullet, headless)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser("sim", help="generate simulated robot demonstrations (PyBullet)")
+    sub = parser.add_subparsers(dest="sim_command", metavar="ACTION", required=True)
+
+    p = sub.add_parser(
+        "generate",
+        help="write single-action (or --full-task) episodes with successes and failures",
+        description="Deterministic for a seed and resumable: re-running skips finished episodes.",
+    )
+    p.add_argument("--suite", default="bartending", help="task suite (built-in simulator: bartending)")
+    p.add_argument("--preset", choices=("paper", "quick"), help="paper: 544 demonstrations; quick: 36")
+    p.add_argument("--episodes", type=int, help="number of episodes (overrides the preset)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--out", required=True, help="dataset directory (created, or resumed)")
+    p.add_argument("--full-task", action="store_true", help="whole 6-action task per episode")
+    p.add_argument("--success-rate", type=float, help="fraction of planned successes (default 406/544)")
+    p.add_argument("--image-size", type=int, default=224, help="square frame size in pixels")
+    p.add_argument("--fps", type=float, default=10.0, help="frames (control ticks) per second of sim time")
+    p.add_argument("--cameras", default="front,side", help="comma-separated: front,side")
+    p.add_argument("--renderer", choices=("tiny", "egl", "auto"), default="tiny",
+                   help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL")
+    p.add_argument("--no-preview", action="store_true", help="skip the contact sheet (preview.png)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_generate)
+
+    p = sub.add_parser("preview", help="contact sheet PNG of a few episodes with phase and outcome labels")
+    p.add_argument("dir", nargs="?", help="dataset directory (omit with --showcase)")
+    p.add_argument("--out", help="PNG path (default DIR/preview.png, or showcase.png)")
+    p.add_argument("--showcase", action="store_true",
+                   help="simulate one nominal pour and one episode per failure kind instead of reading DIR")
+    p.add_argument("--seed", type=int, default=0, help="--showcase: scene seed")
+    p.add_argument("--episodes", type=int, default=8)
+    p.add_argument("--camera", help="camera name (default: the dataset's first)")
+    p.set_defaults(func=_preview)
+
+
+def _generate(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError
+    from conditionnet.sim.config import SceneConfig
+    from conditionnet.sim.generate import config_from_preset, generate
+
+    if args.preset is None and args.episodes is None:
+        raise CLIError("sim generate: give --episodes N or --preset paper|quick")
+    cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
+    unknown = [c for c in cameras if c not in ("front", "side")]
+    if unknown or not cameras:
+        raise CLIError(f"sim generate --cameras: unknown camera(s) {unknown}; available: front, side")
+    if args.image_size < 32:
+        raise CLIError(f"sim generate --image-size: {args.image_size} is too small; use >= 32 (default 224)")
+    try:
+        scene = SceneConfig(
+            image_size=(args.image_size, args.image_size), cameras=cameras, fps=args.fps, renderer=args.renderer
+        )
+        _ = scene.substeps
+        cfg = config_from_preset(
+            args.preset,
+            out=Path(args.out),
+            episodes=args.episodes,
+            seed=args.seed,
+            workers=args.workers,
+            suite=args.suite,
+            full_task=args.full_task,
+            success_rate=args.success_rate,
+            scene=scene,
+            preview=not args.no_preview,
+            progress=not args.no_progress,
+        )
+    except ValueError as exc:
+        raise CLIError(f"sim generate: {exc}") from None
+    try:
+        report = generate(cfg)
+    except ValueError as exc:  # e.g. an existing dataset with other settings
+        raise CLIError(str(exc)) from None
+    except KeyboardInterrupt:
+        import sys
+
+        print(f"\ninterrupted: finished episodes are kept in {cfg.out}; re-run the same command to resume",
+              file=sys.stderr)
+        return 130
+    total = report.outcomes["success"] + report.outcomes["failure"]
+    print(
+        f"{cfg.out}: wrote {report.written} episode(s), skipped {report.skipped} already present, "
+        f"{len(report.errors)} error(s), {report.seconds:.0f} s ({report.demos_per_minute:.1f} demos/min)"
+    )
+    if total:
+        kinds = ", ".join(f"{k} {n}" for k, n in sorted(report.kinds.items(), key=lambda kv: -kv[1]))
+        print(f"segments written: {report.outcomes['success']} success / {report.outcomes['failure']} failure ({kinds})")
+    if report.split:
+        print(f"split: train {len(report.split['train'])}, val {len(report.split['val'])}")
+    if report.preview:
+        print(f"contact sheet: {report.preview}")
+    for eid, tb in report.errors[:3]:
+        print(f"error in {eid}:\n{tb}")
+    return 1 if report.errors else 0
+
+
+def _preview(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError
+    from conditionnet.sim.preview import contact_sheet
+
+    if args.showcase:
+        from conditionnet.sim.preview import showcase
+
+        out = Path(args.out) if args.out else Path("showcase.png")
+        path = showcase(out, seed=args.seed, camera=args.camera or "front")
+        print(f"wrote {path}")
+        return 0
+    if not args.dir:
+        raise CLIError("sim preview: give a dataset directory, or --showcase")
+    out = Path(args.out) if args.out else Path(args.dir) / "preview.png"
+    try:
+        path = contact_sheet(args.dir, out, episodes=args.episodes, camera=args.camera)
+    except (ValueError, KeyError) as exc:
+        raise CLIError(f"sim preview {args.dir}: {exc}") from None
+    print(f"wrote {path}")
+    return 0

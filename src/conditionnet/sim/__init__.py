@@ -1,0 +1,46 @@
+"""Simulated bartending robot (PyBullet, headless): scene, skills, failures, measured labels, generator.
+
+Importing this package needs neither torch nor pybullet; pybullet is imported when a scene is created.
+
+    from conditionnet.sim import BartendingScene, SkillLibrary, measure
+    with BartendingScene(seed=0) as scene:
+        skill = SkillLibrary().create("pick up bottle", scene)
+        while not skill.pre.step():
+            frames = scene.render()
+        ...
+        measure.effect(scene, "pick up bottle")
+
+See docs/sim_api.md for the interface and docs/simulation.md for the data generator.
+"""
+
+from __future__ import annotations
+
+from . import failures, measure
+from .config import NUM_STAGES, SCENE_OBJECTS, Randomization, Scenario, SceneConfig
+from .episode import TASK, EpisodeResult, EpisodeSpec, SegmentRecord, run_episode
+from .failures import FailurePlan, Perturbation
+from .scene import BartendingScene
+from .skills import Motion, Skill, SkillLibrary, SkillParams, parse_action
+
+__all__ = [
+    "NUM_STAGES",
+    "SCENE_OBJECTS",
+    "TASK",
+    "BartendingScene",
+    "EpisodeResult",
+    "EpisodeSpec",
+    "FailurePlan",
+    "Motion",
+    "Perturbation",
+    "Randomization",
+    "Scenario",
+    "SceneConfig",
+    "SegmentRecord",
+    "Skill",
+    "SkillLibrary",
+    "SkillParams",
+    "failures",
+    "measure",
+    "parse_action",
+    "run_episode",
+]

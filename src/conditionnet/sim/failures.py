@@ -1,0 +1,132 @@
+"""Failure injection: how each failure kind is made to happen physically in the simulated world.
+
+A `FailurePlan` changes the world (objects missing from the start), the skill's parameters (a grasp
+aimed off, a pour off target, a tilted release) and/or schedules perturbations at a phase tick (a push,
+a drop, a knock). Whether the action then really failed is measured afterwards (`measure`), and the
+label follows what happened.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+#: Failure kinds each task action can be given, with their relative frequency in generated data.
+CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
+    "pick up bottle": (("grasp_miss", 0.3), ("drop", 0.2), ("missing_object", 0.15), ("knocked_over", 0.2),
+                       ("pushed", 0.15)),
+    "pour juice into cup": (("spill", 0.4), ("pushed", 0.3), ("cup_missing", 0.2), ("drop", 0.1)),
+    "place bottle on table": (("topple", 1.0),),
+    "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
+    "wipe table": (("dirt_left", 0.75), ("drop", 0.25)),
+    "place cloth on table": (("missing_object", 1.0),),
+}
+
+PERTURBATIONS = ("remove_object", "push_arm", "drop_held", "knock_over", "offset_next_grasp", "remove_cup")
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """Call `scene.<method>(**kwargs)` just before tick `tick` of `phase` of the planned action."""
+
+    phase: str  # "pre" | "core" | "post"
+    tick: int
+    method: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def apply(self, scene) -> None:
+        if self.method not in PERTURBATIONS:
+            raise ValueError(f"unknown perturbation {self.method!r}; use one of {PERTURBATIONS}")
+        getattr(scene, self.method)(**self.kwargs)
+
+
+@dataclass(frozen=True)
+class FailurePlan:
+    kind: str = "none"
+    missing: tuple[str, ...] = ()  # objects absent from the start
+    params: dict[str, Any] = field(default_factory=dict)  # SkillParams overrides
+    perturbations: tuple[Perturbation, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "kind": self.kind,
+            "missing": list(self.missing),
+            "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.items()},
+            "perturbations": [
+                {"phase": p.phase, "tick": p.tick, "method": p.method,
+                 "kwargs": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v)
+                            for k, v in p.kwargs.items()}}
+                for p in self.perturbations
+            ],
+        }
+
+
+NOMINAL = FailurePlan()
+
+
+def _horizontal(rng, magnitude: float) -> tuple[float, float, float]:
+    a = float(rng.uniform(-math.pi, math.pi))
+    return (magnitude * math.cos(a), magnitude * math.sin(a), 0.0)
+
+
+def kinds_for(action: str) -> tuple[str, ...]:
+    return tuple(kind for kind, _ in CATALOGUE[action])
+
+
+def draw_kind(action: str, rng: np.random.Generator) -> str:
+    kinds, weights = zip(*CATALOGUE[action])
+    w = np.asarray(weights, dtype=float)
+    return str(rng.choice(kinds, p=w / w.sum()))
+
+
+def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
+    """A concrete, randomised way of making `kind` happen to `action`."""
+    if kind == "none":
+        return NOMINAL
+    if kind not in kinds_for(action):
+        raise ValueError(f"failure {kind!r} is not defined for {action!r}; use one of {kinds_for(action)}")
+    obj = "cloth" if "cloth" in action else "bottle"
+    if kind == "missing_object":
+        return FailurePlan(kind, missing=(obj,))
+    if kind == "cup_missing":
+        return FailurePlan(kind, missing=("cup",))
+    if kind == "grasp_miss":
+        if obj == "bottle":
+            # stop short of the bottle, or close above its neck
+            off = (-float(rng.uniform(0.05, 0.07)), 0.0, 0.0) if rng.random() < 0.5 else (
+                0.0, 0.0, float(rng.uniform(0.165, 0.19)))
+        else:
+            off = (0.0, 0.0, float(rng.uniform(0.04, 0.06))) if rng.random() < 0.5 else (
+                *(float(v) for v in _horizontal(rng, float(rng.uniform(0.085, 0.1)))[:2]), 0.0)
+        return FailurePlan(kind, params={"grasp_offset": off})
+    if kind == "pushed":
+        if action == "pour juice into cup":
+            force = _horizontal(rng, float(rng.uniform(35, 45)))
+            return FailurePlan(kind, perturbations=(Perturbation("core", 7, "push_arm", {"force": force, "ticks": 10}),))
+        # pulled back while reaching in: the fingers close short of the object
+        force = (-float(rng.uniform(30, 40)), float(rng.uniform(-5, 5)), float(rng.uniform(0, 15)))
+        return FailurePlan(kind, perturbations=(Perturbation("core", 1, "push_arm", {"force": force, "ticks": 16}),))
+    if kind == "drop":
+        where = {"pick up bottle": ("core", 13), "pour juice into cup": ("core", 3),
+                 "wipe table": ("core", 8)}[action]
+        return FailurePlan(kind, perturbations=(Perturbation(where[0], where[1], "drop_held"),))
+    if kind == "knocked_over":
+        return FailurePlan(kind, perturbations=(Perturbation("core", 0, "knock_over", {"name": "bottle"}),))
+    if kind == "spill":
+        a = float(rng.uniform(-math.pi, math.pi))
+        r = float(rng.uniform(0.075, 0.1))
+        return FailurePlan(kind, params={"pour_offset": (r * math.cos(a), r * math.sin(a))})
+    if kind == "topple":
+        if rng.random() < 0.6:  # let go while the bottle is still tilted
+            return FailurePlan(kind, params={"release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(35, 50)),
+                                             "release_height": float(rng.uniform(0.03, 0.05))})
+        # let go too high, slightly tilted
+        return FailurePlan(kind, params={"release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(20, 30)),
+                                         "release_height": float(rng.uniform(0.12, 0.16))})
+    if kind == "dirt_left":
+        # the strokes run beside the stains (or only over part of them)
+        return FailurePlan(kind, params={"wipe_offset": (float(rng.choice([-1, 1]) * rng.uniform(0.075, 0.095)), 0.0)})
+    raise ValueError(f"no plan for failure {kind!r}")  # pragma: no cover

@@ -1,0 +1,274 @@
+"""Generate a dataset of simulated demonstrations: deterministic per seed, resumable, multi-process.
+
+Every episode's plan (action, failure kind and its random details) depends only on (seed, index), so
+a rerun with the same seed writes the same episodes, skips the ones already on disk, and any number of
+workers produce the same data. Each worker process owns one scene and one DatasetWriter on the shared
+directory (episodes are committed atomically); the parent shows progress, then writes the split.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing as mp
+import os
+import queue as queue_module
+import signal
+import time
+import traceback
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import failures
+from .config import SceneConfig
+from .episode import TASK, EpisodeSpec
+
+log = logging.getLogger(__name__)
+
+#: (Im)PerfectPour: 406 successful of 544 demonstrations.
+PAPER_SUCCESS_RATE = 406 / 544
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "paper": {"episodes": 544},  # as many action demonstrations as (Im)PerfectPour
+    "quick": {"episodes": 36},  # 6 per action; minutes on a laptop, for the demo
+}
+
+
+@dataclass(frozen=True)
+class GenerateConfig:
+    out: Path
+    episodes: int = 36
+    seed: int = 0
+    workers: int = 2
+    suite: str = "bartending"
+    full_task: bool = False
+    success_rate: float = PAPER_SUCCESS_RATE
+    scene: SceneConfig = field(default_factory=lambda: SceneConfig(renderer="tiny"))
+    train_ratio: float = 0.7
+    preview: bool = True
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if not 0.0 <= self.success_rate <= 1.0:
+            raise ValueError(f"success_rate must be in [0, 1], got {self.success_rate}")
+        if self.suite != "bartending":
+            raise ValueError(f"suite {self.suite!r} has no simulator; the built-in suite is 'bartending'")
+
+
+def episode_id(cfg: GenerateConfig, index: int) -> str:
+    kind = "task" if cfg.full_task else "act"
+    return f"bartending-{kind}-s{cfg.seed}-{index:05d}"
+
+
+def plan_episode(cfg: GenerateConfig, index: int) -> EpisodeSpec:
+    """The spec of episode `index`; a pure function of (seed, index, full_task, success_rate)."""
+    rng = np.random.default_rng([int(cfg.seed), int(index), 1 if cfg.full_task else 0])
+    scene_seed = int(rng.integers(0, 2**31 - 1))
+    # demonstrations differ in pace: approach 1.0-1.5 s, effect shown 0.9-1.3 s (>= 8 frames each)
+    timing = {"approach_ticks": int(rng.integers(10, 16)), "effect_ticks": int(rng.integers(9, 14))}
+    eid = episode_id(cfg, index)
+    if cfg.full_task:
+        # one injected failure per failing episode; later actions then run on whatever world is left
+        fail_p = min(1.0, (1.0 - cfg.success_rate) * 2.0)
+        if rng.random() < fail_p:
+            k = int(rng.integers(0, len(TASK)))
+            kind = failures.draw_kind(TASK[k], rng)
+            return EpisodeSpec(eid, scene_seed, TASK, k, failures.plan(TASK[k], kind, rng), params=timing)
+        return EpisodeSpec(eid, scene_seed, TASK, params=timing)
+    action = TASK[index % len(TASK)]
+    if rng.random() >= cfg.success_rate:
+        kind = failures.draw_kind(action, rng)
+        return EpisodeSpec(eid, scene_seed, (action,), 0, failures.plan(action, kind, rng), params=timing)
+    return EpisodeSpec(eid, scene_seed, (action,), params=timing)
+
+
+def _writer(cfg: GenerateConfig):
+    from ..datasets import DatasetWriter
+
+    sc = cfg.scene
+    return DatasetWriter(
+        cfg.out,
+        suite=cfg.suite,
+        fps=sc.fps,
+        cameras=sc.cameras,
+        image_size=sc.image_size,
+        extra={"generator": "conditionnet.sim", "scene": _jsonable(asdict(sc)), "seed": cfg.seed,
+               "full_task": cfg.full_task},
+    )
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {k: _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    return obj
+
+
+def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
+    """Run `spec` in `scene`, streaming frames into `writer`; returns a small summary."""
+    from .episode import run_episode
+
+    with writer.episode(spec.episode_id) as ep:
+        result = run_episode(spec, scene=scene, on_frame=ep.add_frame)
+        for seg in result.segments:
+            ep.add_segment(seg.to_segment())
+        ep.extra.update(result.extra())
+    return {
+        "frames": result.num_frames,
+        "segments": [(s.action, s.success, s.precondition_met, s.failure, s.intended_failure) for s in result.segments],
+    }
+
+
+def _worker(cfg: GenerateConfig, indices: list[int], queue) -> None:
+    from .scene import BartendingScene
+
+    # This process reports only through `queue`: send its fd 1 (where PyBullet's C code prints, and
+    # whose buffered output may surface at any later flush) to /dev/null so it cannot garble the bar.
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    os.close(devnull)
+
+    try:
+        writer = _writer(cfg)
+        scene = BartendingScene(cfg.scene)
+    except Exception:
+        queue.put(("fatal", None, traceback.format_exc()))
+        return
+    try:
+        for index in indices:
+            spec = plan_episode(cfg, index)
+            if writer.has_episode(spec.episode_id):
+                queue.put(("skip", spec.episode_id, None))
+                continue
+            t0 = time.perf_counter()
+            try:
+                summary = write_episode(writer, spec, scene)
+            except Exception:
+                queue.put(("error", spec.episode_id, traceback.format_exc()))
+                continue
+            summary["seconds"] = time.perf_counter() - t0
+            queue.put(("done", spec.episode_id, summary))
+    except KeyboardInterrupt:
+        pass  # the parent asked us to stop; the unfinished episode was discarded
+    finally:
+        scene.close()
+        queue.put(("exit", None, None))
+
+
+@dataclass
+class GenerateReport:
+    written: int = 0
+    skipped: int = 0
+    errors: list[tuple[str, str]] = field(default_factory=list)
+    frames: int = 0
+    seconds: float = 0.0
+    outcomes: Counter = field(default_factory=Counter)
+    kinds: Counter = field(default_factory=Counter)
+    split: dict[str, Any] | None = None
+    preview: Path | None = None
+
+    @property
+    def demos_per_minute(self) -> float:
+        return 60.0 * self.written / self.seconds if self.seconds > 0 else 0.0
+
+
+def generate(cfg: GenerateConfig) -> GenerateReport:
+    """Write `cfg.episodes` episodes into `cfg.out` (skipping finished ones) and the split."""
+    from tqdm import tqdm
+
+    t0 = time.perf_counter()
+    _writer(cfg)  # creates (or checks) dataset.json once, before workers race for it
+    indices = list(range(cfg.episodes))
+    workers = max(1, min(cfg.workers, len(indices)))
+    chunks = [indices[w::workers] for w in range(workers)]  # interleaved: actions spread evenly
+    report = GenerateReport()
+    ctx = mp.get_context("spawn")  # a fresh interpreter: no inherited PyBullet/OpenGL state
+    queue = ctx.Queue()
+    procs = [ctx.Process(target=_worker, args=(cfg, chunk, queue), daemon=True) for chunk in chunks]
+    for proc in procs:
+        proc.start()
+    bar = tqdm(total=len(indices), desc="sim generate", unit="episode", disable=not cfg.progress, smoothing=0.1)
+    exited = 0
+    try:
+        while exited < len(procs):
+            try:
+                kind, eid, payload = queue.get(timeout=5.0)
+            except queue_module.Empty:
+                # a worker that died without saying so (killed, crashed in C) must not hang the parent
+                if all(not proc.is_alive() for proc in procs):
+                    break
+                continue
+            if kind == "exit":
+                exited += 1
+            elif kind == "fatal":
+                exited += 1
+                report.errors.append(("worker", payload))
+                log.error("worker failed to start:\n%s", payload)
+            elif kind == "skip":
+                report.skipped += 1
+                bar.update(1)
+            elif kind == "error":
+                report.errors.append((eid, payload))
+                log.error("episode %s failed:\n%s", eid, payload)
+                bar.update(1)
+            else:
+                report.written += 1
+                report.frames += payload["frames"]
+                for action, ok, met, failure, _intended in payload["segments"]:
+                    report.outcomes["success" if ok and met else "failure"] += 1
+                    report.kinds[failure] += 1
+                bar.update(1)
+                bar.set_postfix(ok=report.outcomes["success"], fail=report.outcomes["failure"])
+    except BaseException:
+        # interrupted: ask the workers to stop the same way (their unfinished episode is discarded
+        # by the writer), so a re-run resumes cleanly
+        for proc in procs:
+            if proc.is_alive():
+                os.kill(proc.pid, signal.SIGINT)
+        raise
+    finally:
+        bar.close()
+        for proc in procs:
+            proc.join(timeout=30)
+            if proc.is_alive():  # pragma: no cover - a worker stuck in C code
+                proc.terminate()
+    crashed = [proc.exitcode for proc in procs if proc.exitcode not in (0, None)]
+    if crashed:
+        report.errors.append(("worker", f"{len(crashed)} worker process(es) died, exit codes {crashed}; "
+                                        "re-run the same command to resume"))
+    report.seconds = time.perf_counter() - t0
+    writer = _writer(cfg)
+    report.split = writer.write_split(seed=cfg.seed, train_ratio=cfg.train_ratio)
+    if cfg.preview and report.split and (report.split["train"] or report.split["val"]):
+        from .preview import contact_sheet
+
+        report.preview = contact_sheet(cfg.out, cfg.out / "preview.png")
+    return report
+
+
+def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
+    """A GenerateConfig from a preset plus explicit values (None = not given).
+
+    Presets count action demonstrations: with `full_task` the episode count is divided by the task
+    length, so `--preset paper --full-task` also gives ~544 labelled action segments.
+    """
+    values: dict[str, Any] = {}
+    if preset is not None:
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
+        values.update(PRESETS[preset])
+        if overrides.get("full_task"):
+            values["episodes"] = max(1, -(-values["episodes"] // len(TASK)))
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    return GenerateConfig(**values)
+
+
+__all__ = ["GenerateConfig", "GenerateReport", "PRESETS", "config_from_preset", "generate", "plan_episode"]

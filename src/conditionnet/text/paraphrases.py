@@ -1,0 +1,243 @@
+"""Paraphrase bank: alternative wordings of each action verb frame and each object name.
+
+The paper had an LLM write 20 variants per action and object name, dropped those too far from the
+original meaning and kept the originals; training then samples a random verb and object phrasing for
+every triplet. Here the bank is a YAML file per suite (`conditionnet/suites/paraphrases/<suite>.yaml`,
+hand-written), and the meaning check is `ParaphraseBank.checked(text_encoder, ...)`, which drops every
+variant whose cosine to the canonical sentence is below a threshold.
+
+Verb variants are *templates* ("fill the {1} with {0}" for "pour {0} into {1}") so that reorderings stay
+grammatical. An action that matches no template (a dataset from another suite) keeps its verb and only
+has known object names replaced; if nothing matches it is used as is.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import re
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+import yaml
+
+log = logging.getLogger(__name__)
+
+_ARTICLES = re.compile(r"\b(the|a|an|some)\s+(?=(the|a|an|some)\b)")
+_SLOT = re.compile(r"\{(\d+)\}")
+
+
+def tidy(text: str) -> str:
+    """Collapse doubled determiners from filling "the {0}" with "the juice" and normalise spaces."""
+    return " ".join(_ARTICLES.sub("", text).split())
+
+
+def fill(template: str, objects: Sequence[str]) -> str:
+    return tidy(_SLOT.sub(lambda m: objects[int(m.group(1))], template))
+
+
+@dataclass(frozen=True)
+class VerbFrame:
+    """One action frame: canonical template (first of `variants`) and its alternative templates."""
+
+    verb: str
+    template: str
+    variants: tuple[str, ...]  # includes the template itself, first
+
+    @property
+    def arity(self) -> int:
+        return len({int(m) for m in _SLOT.findall(self.template)})
+
+    def pattern(self) -> re.Pattern:
+        parts = _SLOT.split(self.template)
+        regex = ""
+        for i, part in enumerate(parts):
+            regex += re.escape(part) if i % 2 == 0 else rf"(?:the\s+)?(?P<o{part}>.+?)"
+        return re.compile(rf"^{regex}$", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class ParaphraseBank:
+    name: str
+    frames: tuple[VerbFrame, ...]
+    objects: dict[str, tuple[str, ...]]  # each includes the original name, first
+    dropped: dict[str, list[str]] = field(default_factory=dict)  # filled by checked()
+
+    # ---- loading ------------------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict, where: str = "paraphrase bank") -> "ParaphraseBank":
+        if not isinstance(data, dict) or "verbs" not in data or "objects" not in data:
+            raise ValueError(f"{where}: expected keys 'verbs' (list) and 'objects' (mapping)")
+        frames = []
+        for i, entry in enumerate(data["verbs"]):
+            try:
+                template = " ".join(str(entry["template"]).split())
+                variants = [template] + [" ".join(str(v).split()) for v in entry.get("variants", [])]
+                frames.append(VerbFrame(str(entry.get("verb", template)), template, tuple(dict.fromkeys(variants))))
+            except (KeyError, TypeError) as exc:
+                raise ValueError(f"{where}: verbs[{i}] needs 'template' and 'variants' ({exc})") from None
+        objects = {
+            str(k): tuple(dict.fromkeys([str(k)] + [" ".join(str(v).split()) for v in (vs or [])]))
+            for k, vs in dict(data["objects"]).items()
+        }
+        # Most specific templates first, so "wipe {0} with {1}" wins over "wipe {0}".
+        frames.sort(key=lambda f: -len(_SLOT.sub("", f.template)))
+        return cls(str(data.get("name", where)), tuple(frames), objects)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "ParaphraseBank":
+        path = Path(path)
+        with open(path, encoding="utf-8") as fh:
+            return cls.from_dict(yaml.safe_load(fh), str(path))
+
+    # ---- parsing and sampling -----------------------------------------------------------------
+    def parse(self, action: str) -> tuple[VerbFrame, list[str]] | None:
+        action = " ".join(action.split())
+        for frame in self.frames:
+            m = frame.pattern().match(action)
+            if m:
+                return frame, [m.group(f"o{i}") for i in range(frame.arity)]
+        return None
+
+    def covers(self, action: str) -> bool:
+        return self.parse(action) is not None
+
+    def options(self, action: str) -> tuple[list[str], list[tuple[str, ...]]]:
+        """(verb templates, object variant lists) for an action; falls back to the original words."""
+        parsed = self.parse(action)
+        if parsed is None:
+            # Unknown frame: keep the sentence, swap known object names in place.
+            words = sorted(self.objects, key=len, reverse=True)
+            found = [w for w in words if re.search(rf"\b{re.escape(w)}\b", action)]
+            template = action
+            for i, w in enumerate(found):
+                template = re.sub(rf"\b{re.escape(w)}\b", f"{{{i}}}", template, count=1)
+            return [template.replace("{", "{{").replace("}", "}}") if not found else template], [
+                self.objects[w] for w in found
+            ]
+        frame, objs = parsed
+        return list(frame.variants), [self.objects.get(o, (o,)) for o in objs]
+
+    def sample(self, action: str, rng: np.random.Generator) -> str:
+        templates, objects = self.options(action)
+        template = templates[int(rng.integers(len(templates)))]
+        if not objects:
+            return fill(template, []) if _SLOT.search(template) else tidy(template)
+        return fill(template, [o[int(rng.integers(len(o)))] for o in objects])
+
+    def enumerate(self, action: str, max_count: int, rng: np.random.Generator) -> list[str]:
+        """Up to max_count distinct paraphrases of `action`, the canonical sentence first."""
+        templates, objects = self.options(action)
+        total = len(templates) * int(np.prod([len(o) for o in objects])) if objects else len(templates)
+        out = {action: None}
+        if total <= max_count:
+            for t in templates:
+                for combo in itertools.product(*objects):
+                    out[fill(t, combo)] = None
+        else:
+            tries = 0
+            while len(out) < max_count and tries < 20 * max_count:
+                out[self.sample(action, rng)] = None
+                tries += 1
+        return list(out)[:max_count] if max_count > 0 else [action]
+
+    # ---- meaning check ------------------------------------------------------------------------
+    def checked(
+        self,
+        text_encoder,
+        actions: Iterable[str],
+        min_cosine_verb: float = 0.6,
+        min_cosine_object: float = 0.6,
+    ) -> "ParaphraseBank":
+        """Drop variants whose sentence embedding is too far from the canonical sentence.
+
+        A verb variant is judged on the actions that use its frame (filled with their own objects); an
+        object variant on the canonical actions that mention the object, with only that name replaced.
+        Scores are mean cosines over those sentences. The originals are always kept.
+        """
+        actions = list(dict.fromkeys(" ".join(a.split()) for a in actions))
+        parsed = {a: self.parse(a) for a in actions}
+        dropped: dict[str, list[str]] = {}
+
+        def cos(pairs: list[tuple[str, str]]) -> np.ndarray:
+            emb_a = text_encoder.encode([p[0] for p in pairs])
+            emb_b = text_encoder.encode([p[1] for p in pairs])
+            num = (emb_a * emb_b).sum(-1)
+            den = emb_a.norm(dim=-1) * emb_b.norm(dim=-1)
+            return (num / den.clamp_min(1e-8)).numpy()
+
+        frames = []
+        for frame in self.frames:
+            uses = [(a, p[1]) for a, p in parsed.items() if p is not None and p[0] is frame]
+            if not uses:
+                frames.append(frame)
+                continue
+            keep = [frame.template]
+            for variant in frame.variants[1:]:
+                score = float(cos([(fill(variant, objs), fill(frame.template, objs)) for _, objs in uses]).mean())
+                if score >= min_cosine_verb:
+                    keep.append(variant)
+                else:
+                    dropped.setdefault(f"verb:{frame.template}", []).append(f"{variant} ({score:.2f})")
+            frames.append(replace(frame, variants=tuple(keep)))
+
+        objects = {}
+        for name, variants in self.objects.items():
+            uses = [(p[0], p[1], i) for p in parsed.values() if p is not None
+                    for i, o in enumerate(p[1]) if o == name]
+            keep = [name]
+            for variant in variants[1:]:
+                if uses:
+                    pairs = []
+                    for frame, objs, i in uses:
+                        alt = list(objs)
+                        alt[i] = variant
+                        pairs.append((fill(frame.template, alt), fill(frame.template, objs)))
+                else:
+                    pairs = [(variant, name)]
+                score = float(cos(pairs).mean())
+                if score >= min_cosine_object:
+                    keep.append(variant)
+                else:
+                    dropped.setdefault(f"object:{name}", []).append(f"{variant} ({score:.2f})")
+            objects[name] = tuple(keep)
+        for key, items in dropped.items():
+            log.info("paraphrase check dropped %d variant(s) of %s: %s", len(items), key, "; ".join(items))
+        return ParaphraseBank(self.name, tuple(frames), objects, dropped)
+
+    def warn_uncovered(self, actions: Iterable[str]) -> list[str]:
+        missing = sorted({a for a in actions if not self.covers(a)})
+        if missing:
+            log.warning(
+                "paraphrase bank %r has no verb frame for %d action(s) (%s); their verbs stay as written",
+                self.name, len(missing), ", ".join(missing),
+            )
+        return missing
+
+
+def bundled_bank_path(suite: str) -> Path | None:
+    try:
+        path = resources.files("conditionnet") / "suites" / "paraphrases" / f"{suite}.yaml"
+    except (ModuleNotFoundError, TypeError):
+        return None
+    return Path(str(path)) if path.is_file() else None
+
+
+def load_paraphrase_bank(name_or_path: str | None) -> ParaphraseBank | None:
+    """The bank for a suite name (shipped with the package) or a YAML path; None (with a warning) if absent."""
+    if not name_or_path:
+        return None
+    p = Path(name_or_path)
+    if p.suffix in (".yaml", ".yml") and p.exists():
+        return ParaphraseBank.load(p)
+    path = bundled_bank_path(str(name_or_path))
+    if path is None:
+        log.warning(
+            "no paraphrase bank for suite %r (looked for conditionnet/suites/paraphrases/%s.yaml); "
+            "training uses the original action text", name_or_path, name_or_path,
+        )
+        return None
+    return ParaphraseBank.load(path)

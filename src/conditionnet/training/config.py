@@ -1,0 +1,261 @@
+"""Typed training configuration: dataclasses, YAML files and `key=value` command-line overrides.
+
+    cfg = load_config("configs/train_default.yaml", ["optim.lr=1e-3", "model.width=256"])
+    save_config(cfg, run_dir / "config.yaml")
+
+Every value is type-checked against the dataclass field it lands in; unknown keys and bad values raise
+ConfigError naming the key (and the closest valid key), the expected type and the source (file / CLI).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import os
+import tempfile
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from conditionnet.models.conditionnet.configuration_conditionnet import ConditionNetConfig
+
+
+class ConfigError(ValueError):
+    """A configuration value or key is invalid; the message names it and says what is expected."""
+
+
+@dataclass
+class DataConfig:
+    batch_size: int = 32  # segments per batch (per process); each contributes one triplet
+    swap_prob: float = 0.5  # pre/post swap augmentation probability (paper: 0.5)
+    relations: str = ""  # suite name or YAML path for the swap relations; "" = the dataset's suite
+    paraphrase: bool = True
+    paraphrase_bank: str = ""  # suite name or YAML path; "" = the dataset's suite
+    max_paraphrases_per_action: int = 256  # distinct sentences embedded per action (sampled if more)
+    min_cosine_verb: float = 0.6  # meaning check thresholds (cosine to the canonical sentence)
+    min_cosine_object: float = 0.6
+    cameras: list[str] = field(default_factory=list)  # empty: every camera of the dataset
+    unit: str = "segment_camera"  # "segment_camera": each (segment, camera) is a unit; "segment": random camera
+    split_seed: int = 0  # used only when the dataset has no split.json
+    val_triplets: int = 64  # fixed validation triplets scored after every epoch (0: off)
+
+
+@dataclass
+class OptimConfig:
+    epochs: int = 40
+    lr: float = 5e-4
+    weight_decay: float = 0.2
+    betas: list[float] = field(default_factory=lambda: [0.9, 0.98])
+    eps: float = 1e-6
+    warmup_epochs: float = 2.0
+    min_lr_ratio: float = 0.0  # cosine decays to lr * min_lr_ratio
+    grad_clip: float = 1.0  # 0: off
+
+
+@dataclass
+class FeatureConfig:
+    source: str = "cache"  # "cache": the dataset's feature cache; "synthetic": label-dependent noise (tests)
+    image_weights: str = ""  # image encoder weights path; "" = default search (docs/weights.md)
+    image_dtype: str = "bf16"
+    build_if_missing: bool = True  # compute the cache once if the dataset has none
+    text_encoder: str = "minilm"  # "minilm" | "clip"
+    text_path: str = ""
+
+
+@dataclass
+class TrainConfig:
+    model_type: str = "conditionnet"
+    model: Any = field(default_factory=ConditionNetConfig)  # the registered config class of model_type
+    data: DataConfig = field(default_factory=DataConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    seed: int = 0
+    amp: str = "bf16"  # autocast dtype on CPU: "bf16" or "fp32"
+    num_threads: int = 0  # torch intra-op threads; 0 = torch's default
+    checkpoint_every_steps: int = 100  # plus one at the end of every epoch
+    keep_checkpoints: int = 2
+    log_every_steps: int = 10
+    stop_after_steps: int = 0  # stop (as if interrupted) after this global step; 0 = off
+    progress: bool = True
+
+    def validate(self) -> "TrainConfig":
+        checks = [
+            (self.data.batch_size >= 1, "data.batch_size must be >= 1"),
+            (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),
+            (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
+            (self.optim.lr > 0, "optim.lr must be > 0"),
+            (len(self.optim.betas) == 2 and all(0 <= b < 1 for b in self.optim.betas),
+             "optim.betas must be two numbers in [0, 1)"),
+            (self.optim.warmup_epochs >= 0, "optim.warmup_epochs must be >= 0"),
+            (self.amp in ("bf16", "fp32"), "amp must be 'bf16' or 'fp32'"),
+            (self.data.unit in ("segment_camera", "segment"), "data.unit must be 'segment_camera' or 'segment'"),
+            (self.features.source in ("cache", "synthetic"), "features.source must be 'cache' or 'synthetic'"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise ConfigError(message)
+        return self
+
+
+# ---- generic typed (de)serialisation ------------------------------------------------------------
+
+def _model_config_class(model_type: str):
+    from conditionnet.models import get_model_classes
+
+    try:
+        return get_model_classes(model_type)[0]
+    except ValueError as exc:
+        raise ConfigError(f"model_type: {exc}") from None
+
+
+def _coerce(value: Any, tp: Any, key: str, where: str) -> Any:
+    origin = typing.get_origin(tp)
+    if tp is Any:
+        return value
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(value, args[0], key, where)
+    if origin in (list, tuple):
+        (inner, *_) = typing.get_args(tp) or (Any,)
+        if isinstance(value, str):
+            text = value.strip()
+            value = yaml.safe_load(text) if text.startswith("[") else [v for v in text.split(",") if v.strip()]
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: {key} expects a list, got {value!r}")
+        return [_coerce(v, inner, f"{key}[{i}]", where) for i, v in enumerate(value)]
+    if tp is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.lower() in ("true", "yes", "1", "on", "false", "no", "0", "off"):
+            return value.lower() in ("true", "yes", "1", "on")
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        raise ConfigError(f"{where}: {key} expects true/false, got {value!r}")
+    if tp is int:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: {key} expects an integer, got {value!r}")
+        try:
+            if isinstance(value, float) and not value.is_integer():
+                raise ValueError
+            return int(float(value)) if isinstance(value, (str, float)) else int(value)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: {key} expects an integer, got {value!r}") from None
+    if tp is float:
+        if isinstance(value, bool):
+            raise ConfigError(f"{where}: {key} expects a number, got {value!r}")
+        try:
+            return float(value)  # also "1e-3", which YAML 1.1 reads as a string
+        except (TypeError, ValueError):
+            raise ConfigError(f"{where}: {key} expects a number, got {value!r}") from None
+    if tp is str:
+        if value is None:
+            return ""
+        if isinstance(value, (dict, list)):
+            raise ConfigError(f"{where}: {key} expects a string, got {value!r}")
+        return str(value)
+    return value
+
+
+def _from_dict(cls, data: dict, prefix: str, where: str):
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: {prefix or 'config'} must be a mapping, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for key in data:
+        if key not in names:
+            close = difflib.get_close_matches(key, names, n=1)
+            hint = f"; did you mean {prefix}{close[0]}?" if close else f"; valid keys: {', '.join(names)}"
+            raise ConfigError(f"{where}: unknown key {prefix}{key}{hint}")
+    kwargs = {}
+    for name in names:
+        if name not in data:
+            continue
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _from_dict(tp, data[name], f"{prefix}{name}.", where)
+        else:
+            kwargs[name] = _coerce(data[name], tp, f"{prefix}{name}", where)
+    try:
+        return cls(**kwargs)
+    except ValueError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def config_from_dict(data: dict, where: str = "config") -> TrainConfig:
+    data = dict(data or {})
+    model_type = str(data.get("model_type", "conditionnet"))
+    model_cls = _model_config_class(model_type)
+    model_data = dict(data.pop("model", None) or {})
+    model_data.setdefault("model_type", model_type)
+    cfg = _from_dict(TrainConfig, data, "", where)
+    cfg.model = _from_dict(model_cls, model_data, "model.", where)
+    if cfg.model.model_type != cfg.model_type:
+        raise ConfigError(f"{where}: model.model_type {cfg.model.model_type!r} != model_type {cfg.model_type!r}")
+    return cfg.validate()
+
+
+def config_to_dict(cfg: TrainConfig) -> dict:
+    return dataclasses.asdict(cfg)
+
+
+def _set_dotted(data: dict, key: str, value: Any) -> None:
+    parts = key.split(".")
+    node = data
+    for part in parts[:-1]:
+        node = node.setdefault(part, {})
+        if not isinstance(node, dict):
+            raise ConfigError(f"command line: {key}: {part} is not a section")
+    node[parts[-1]] = value
+
+
+def apply_overrides(data: dict, overrides: list[str]) -> dict:
+    """`key.sub=value` strings; values are YAML scalars/lists and are type-checked later."""
+    for item in overrides or []:
+        if "=" not in item:
+            raise ConfigError(f"command line: override {item!r} must look like key=value (e.g. optim.lr=1e-3)")
+        key, raw = item.split("=", 1)
+        key = key.strip()
+        if not key:
+            raise ConfigError(f"command line: override {item!r} has an empty key")
+        try:
+            value = yaml.safe_load(raw) if raw.strip() else ""
+        except yaml.YAMLError:
+            value = raw
+        _set_dotted(data, key, value)
+    return data
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> TrainConfig:
+    """Defaults, then the YAML file (if any), then the overrides; type-checked at every level."""
+    data: dict = {}
+    where = "defaults"
+    if path:
+        path = Path(path)
+        if not path.exists():
+            raise ConfigError(f"{path}: config file not found")
+        try:
+            data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+        except yaml.YAMLError as exc:
+            raise ConfigError(f"{path}: invalid YAML: {exc}") from None
+        where = str(path)
+    base = config_from_dict(data, where)  # report file errors against the file
+    merged = apply_overrides(config_to_dict(base), overrides or [])
+    return config_from_dict(merged, "command line" if overrides else where)
+
+
+def save_config(cfg: TrainConfig, path: str | os.PathLike) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    with os.fdopen(fd, "w", encoding="utf-8") as fh:
+        yaml.safe_dump(config_to_dict(cfg), fh, sort_keys=False)
+    os.replace(tmp, path)
+    return path

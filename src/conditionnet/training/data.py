@@ -1,0 +1,355 @@
+"""Training data: (segment, camera) units, triplet sampling, pre/post swap and paraphrase augmentation.
+
+Unit of sampling. Every (segment, camera) pair is one training "segment": the paper records each
+demonstration with two cameras "to increase variability", so each view is its own sample of the action.
+An epoch visits every unit once, in a seeded random order, `batch_size` units per batch; each unit gives
+one triplet (I-, I+, a): a pre frame and a post frame drawn uniformly, i.e. one of all pre x post
+combinations (DESIGN §3).
+
+Determinism. Everything random about batch `step` of `epoch` on `rank` comes from a generator seeded by
+(seed, epoch, step, rank), so a resumed run replays the same data order from (epoch, step) alone.
+
+Swap augmentation (probability `swap_prob`, only for successful, precondition-met triplets), from the
+suite's relations "post-state of A ≡ pre-state of B":
+- inverse pair (post A ≡ pre B and post B ≡ pre A, e.g. pick up bottle <-> place bottle on table):
+  the sample becomes (I+, I-, B): I+ is B's precondition, I- is B's effect; it stays in the consistency
+  loss (e_B = -e_A is a real transition of B).
+- one-way forward (post A ≡ pre B only): (I-, I+, B) with I+ labelled B's precondition and I- unlabelled.
+- one-way backward (post C ≡ pre A only): (I-, I+, C) with I- labelled C's effect and I+ unlabelled.
+One-way samples leave the consistency loss (their images are not a transition of the new action).
+Among the applicable options one is chosen uniformly.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Protocol, Sequence
+
+import numpy as np
+import torch
+
+from conditionnet.datasets import EFFECT, PRECONDITION, UNSATISFIED, Dataset, Segment
+
+from .losses import IGNORE_INDEX
+
+log = logging.getLogger(__name__)
+
+
+# ---- units ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Unit:
+    """One (segment, camera) training unit."""
+
+    episode_id: str
+    segment_index: int
+    camera: str  # "" = drawn from `cameras` per sample
+    segment: Segment
+    cameras: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        return f"{self.episode_id}/{self.segment_index}/{self.camera}"
+
+
+def make_units(
+    ds: Dataset, episode_ids: Sequence[str], cameras: Sequence[str] | None = None, per_camera: bool = True
+) -> list[Unit]:
+    """All usable units of the given episodes: segments with at least one pre and one post frame.
+
+    per_camera=True: one unit per (segment, camera) (default). False: one unit per segment whose camera
+    is drawn at random each time it is sampled (`Unit.camera` is then "", `Unit.cameras` the choices);
+    half the steps per epoch with two cameras, for when the CPU budget is tight.
+    """
+    cams = list(cameras) if cameras else list(ds.info.cameras)
+    unknown = [c for c in cams if c not in ds.info.cameras]
+    if unknown:
+        raise ValueError(f"camera(s) {unknown} not in dataset {ds.root} (has {list(ds.info.cameras)})")
+    units = []
+    for eid in episode_ids:
+        for i, seg in enumerate(ds.meta(eid).segments):
+            if seg.pre[1] <= seg.pre[0] or seg.post[1] <= seg.post[0]:
+                log.debug("skipping %s segment %d: empty pre or post phase", eid, i)
+                continue
+            if per_camera:
+                units.extend(Unit(eid, i, cam, seg) for cam in cams)
+            else:
+                units.append(Unit(eid, i, "", seg, tuple(cams)))
+    return units
+
+
+def pre_label(seg: Segment) -> int:
+    return PRECONDITION if seg.precondition_met else UNSATISFIED
+
+
+def post_label(seg: Segment) -> int:
+    return EFFECT if seg.success else UNSATISFIED
+
+
+# ---- relations (swap) ------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SwapOption:
+    kind: str  # "inverse" | "forward" | "backward"
+    action: str
+
+
+class Relations:
+    """The suite's "post-state of A ≡ pre-state of B" table and the swaps it allows."""
+
+    def __init__(self, pairs: Iterable[tuple[str, str]] = ()):
+        self.pairs = {(" ".join(a.split()), " ".join(b.split())) for a, b in pairs}
+
+    def __len__(self) -> int:
+        return len(self.pairs)
+
+    def options(self, action: str) -> list[SwapOption]:
+        out = []
+        for a, b in sorted(self.pairs):
+            if a == action:
+                kind = "inverse" if (b, a) in self.pairs else "forward"
+                out.append(SwapOption(kind, b))
+            elif b == action and (b, a) not in self.pairs:
+                out.append(SwapOption("backward", a))
+        return out
+
+    def actions(self) -> set[str]:
+        return {x for pair in self.pairs for x in pair}
+
+
+def load_relations(name_or_path: str | None) -> Relations:
+    """Relations of a suite (by name, via conditionnet.suites) or a suite YAML file; empty if unknown."""
+    if not name_or_path:
+        return Relations()
+    raw = None
+    path = Path(name_or_path)
+    try:
+        if path.suffix in (".yaml", ".yml") and path.exists():
+            import yaml
+
+            raw = (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("relations", [])
+        else:
+            from conditionnet.suites import load_suite  # written by the simulator package
+
+            raw = getattr(load_suite(str(name_or_path)), "relations", [])
+    except Exception as exc:  # noqa: BLE001 - an unknown suite (imported data) still trains, without swaps
+        log.warning("no swap relations for suite %r (%s); pre/post swap augmentation is off", name_or_path, exc)
+        return Relations()
+    pairs = []
+    for i, rel in enumerate(raw or []):
+        get = rel.get if isinstance(rel, dict) else (lambda k, r=rel: getattr(r, k, None))
+        a, b = get("post_of"), get("pre_of")
+        if not a or not b:
+            raise ValueError(f"suite {name_or_path}: relations[{i}] needs post_of and pre_of, got {rel!r}")
+        pairs.append((str(a), str(b)))
+    return Relations(pairs)
+
+
+# ---- text table --------------------------------------------------------------------------------
+
+class TextTable:
+    """Unique sentences -> one embedding matrix; per action its canonical row and its paraphrase rows."""
+
+    def __init__(self, actions: Iterable[str], bank=None, max_per_action: int = 256, seed: int = 0):
+        self.actions = sorted({" ".join(a.split()) for a in actions})
+        rng = np.random.default_rng(seed)
+        strings: dict[str, int] = {}
+        self.canonical: dict[str, int] = {}
+        self.paraphrases: dict[str, np.ndarray] = {}
+        for action in self.actions:
+            sentences = bank.enumerate(action, max_per_action, rng) if bank is not None else [action]
+            rows = [strings.setdefault(s, len(strings)) for s in sentences]
+            self.canonical[action] = strings.setdefault(action, len(strings))
+            self.paraphrases[action] = np.asarray(rows, dtype=np.int64)
+        self.strings = list(strings)
+        self.embeddings: torch.Tensor | None = None
+
+    def embed(self, text_encoder, batch_size: int = 256) -> "TextTable":
+        parts = [text_encoder.encode(self.strings[i : i + batch_size]) for i in range(0, len(self.strings), batch_size)]
+        self.embeddings = torch.cat(parts).float() if parts else torch.empty(0, text_encoder.dim)
+        return self
+
+    def sample(self, action: str, rng: np.random.Generator, paraphrase: bool) -> int:
+        if not paraphrase:
+            return self.canonical[action]
+        rows = self.paraphrases[action]
+        return int(rows[rng.integers(len(rows))])
+
+
+# ---- triplets ------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class TripletSpec:
+    """What to load for one sample: two frames of a unit, the text row, labels and the mask."""
+
+    unit: Unit
+    camera: str
+    first_frame: int  # the image in the "pre" slot after any swap
+    second_frame: int
+    text_row: int
+    labels: tuple[int, int]
+    consistency: bool
+    swap: str  # "" or the SwapOption kind
+
+
+def _rng(*keys: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(k) & 0xFFFFFFFF for k in keys]))
+
+
+class TripletSampler:
+    """Seeded, resumable batches of TripletSpecs for one process of `world_size`."""
+
+    def __init__(
+        self,
+        units: Sequence[Unit],
+        text: TextTable,
+        batch_size: int = 32,
+        seed: int = 0,
+        swap_prob: float = 0.5,
+        relations: Relations | None = None,
+        paraphrase: bool = True,
+        rank: int = 0,
+        world_size: int = 1,
+    ):
+        if not units:
+            raise ValueError("no training units: the training split has no segment with pre and post frames")
+        self.units = list(units)
+        self.text = text
+        self.batch_size = batch_size
+        self.seed = seed
+        self.swap_prob = swap_prob
+        self.relations = relations or Relations()
+        self.paraphrase = paraphrase
+        self.rank, self.world_size = rank, world_size
+        known = set(text.actions)
+        self._options = {
+            a: [o for o in self.relations.options(a) if o.action in known] for a in known
+        }
+
+    @property
+    def units_per_rank(self) -> int:
+        return -(-len(self.units) // self.world_size)
+
+    @property
+    def batches_per_epoch(self) -> int:
+        return -(-self.units_per_rank // self.batch_size)
+
+    def epoch_units(self, epoch: int) -> list[Unit]:
+        order = _rng(self.seed, epoch, 0xE90C).permutation(len(self.units))
+        # Pad by wrapping so every rank gets the same number of units (and batches).
+        padded = np.concatenate([order, order[: self.units_per_rank * self.world_size - len(order)]])
+        return [self.units[i] for i in padded[self.rank :: self.world_size]]
+
+    def batch(self, epoch: int, step: int) -> list[TripletSpec]:
+        units = self.epoch_units(epoch)[step * self.batch_size : (step + 1) * self.batch_size]
+        rng = _rng(self.seed, epoch, step, self.rank, 0xBA7C)
+        return [self.triplet(u, rng) for u in units]
+
+    def triplet(self, unit: Unit, rng: np.random.Generator, augment: bool = True) -> TripletSpec:
+        seg = unit.segment
+        camera = unit.camera or unit.cameras[int(rng.integers(len(unit.cameras)))]
+        f_pre = int(rng.integers(seg.pre[0], seg.pre[1]))
+        f_post = int(rng.integers(seg.post[0], seg.post[1]))
+        action = seg.action
+        swap_draw = rng.random()
+        options = self._options.get(action, []) if augment and not seg.anomalous else []
+        if options and swap_draw < self.swap_prob:
+            opt = options[int(rng.integers(len(options)))]
+            row = self.text.sample(opt.action, rng, self.paraphrase and augment)
+            if opt.kind == "inverse":
+                return TripletSpec(unit, camera, f_post, f_pre, row, (PRECONDITION, EFFECT), True, opt.kind)
+            if opt.kind == "forward":
+                return TripletSpec(unit, camera, f_pre, f_post, row, (IGNORE_INDEX, PRECONDITION), False, opt.kind)
+            return TripletSpec(unit, camera, f_pre, f_post, row, (EFFECT, IGNORE_INDEX), False, opt.kind)
+        row = self.text.sample(action, rng, self.paraphrase and augment)
+        return TripletSpec(unit, camera, f_pre, f_post, row, (pre_label(seg), post_label(seg)), not seg.anomalous, "")
+
+    def fixed_triplets(self, units: Sequence[Unit], count: int, seed: int) -> list[TripletSpec]:
+        """A reproducible set of un-augmented, canonical-text triplets (validation loss)."""
+        if count <= 0 or not units:
+            return []
+        rng = _rng(seed, 0x7A1)
+        picks = rng.choice(len(units), size=count, replace=len(units) < count)
+        return [self.triplet(units[i], rng, augment=False) for i in picks]
+
+
+# ---- token sources -----------------------------------------------------------------------------
+
+class TokenSource(Protocol):
+    def tokens(self, episode_id: str, camera: str, frame: int) -> torch.Tensor: ...
+
+
+def collate(specs: Sequence[TripletSpec], source: TokenSource, text: TextTable) -> dict[str, torch.Tensor]:
+    """Stack a batch: tokens_pre/tokens_post (B, T, D), text (B, text_dim), labels (B, 2), consistency_mask (B,)."""
+    first = [source.tokens(s.unit.episode_id, s.camera, s.first_frame) for s in specs]
+    second = [source.tokens(s.unit.episode_id, s.camera, s.second_frame) for s in specs]
+    rows = torch.tensor([s.text_row for s in specs], dtype=torch.long)
+    return {
+        "tokens_pre": torch.stack([torch.as_tensor(t) for t in first]),
+        "tokens_post": torch.stack([torch.as_tensor(t) for t in second]),
+        "text": text.embeddings[rows],
+        "labels": torch.tensor([s.labels for s in specs], dtype=torch.long),
+        "consistency_mask": torch.tensor([s.consistency for s in specs], dtype=torch.bool),
+    }
+
+
+def _hash_seed(*parts) -> int:
+    return int.from_bytes(hashlib.blake2b("/".join(map(str, parts)).encode(), digest_size=8).digest(), "little")
+
+
+class SyntheticTokens:
+    """Label-dependent random tokens for tests and throughput benchmarks, never for real training.
+
+    A frame's tokens are unit noise plus one fixed random pattern per (action, phase label) of every
+    segment the frame belongs to, so a frame's tokens depend only on the frame (overlapping post/pre
+    frames of consecutive actions share them) and conditions are learnable from them.
+    """
+
+    def __init__(self, ds: Dataset, num_tokens: int = 257, dim: int = 384, signal: float = 1.0, seed: int = 0):
+        self.ds, self.num_tokens, self.dim, self.signal, self.seed = ds, num_tokens, dim, signal, seed
+        self._patterns: dict[tuple, torch.Tensor] = {}
+
+    def _pattern(self, *key) -> torch.Tensor:
+        if key not in self._patterns:
+            g = torch.Generator().manual_seed(_hash_seed(self.seed, "pattern", *key) % (2**63))
+            self._patterns[key] = torch.randn(self.num_tokens, self.dim, generator=g)
+        return self._patterns[key]
+
+    def tokens(self, episode_id: str, camera: str, frame: int) -> torch.Tensor:
+        g = torch.Generator().manual_seed(_hash_seed(self.seed, episode_id, camera, frame) % (2**63))
+        x = torch.randn(self.num_tokens, self.dim, generator=g)
+        for seg in self.ds.meta(episode_id).segments:
+            phase = seg.phase_of(frame)
+            if phase == "pre":
+                x += self.signal * self._pattern(seg.action, "pre", seg.precondition_met)
+            elif phase == "post":
+                x += self.signal * self._pattern(seg.action, "post", seg.success)
+            elif phase == "core":
+                x += self.signal * self._pattern(seg.action, "core")
+        return x.to(torch.float16)
+
+
+class HashTextEncoder:
+    """Deterministic pseudo-embeddings per string (unit norm) for tests and benchmarks only.
+
+    Words map to fixed random vectors and a sentence is their normalised sum, so sentences sharing
+    words are similar, like a (very poor) bag-of-words encoder. Selected with features.text_encoder=hash.
+    """
+
+    name = "hash"
+    source = "hash (tests only)"
+
+    def __init__(self, dim: int = 384):
+        self.dim = dim
+        self.cache_key = f"hash-d{dim}"
+
+    def encode(self, texts: Sequence[str]) -> torch.Tensor:
+        out = torch.zeros(len(texts), self.dim)
+        for i, text in enumerate(texts):
+            for word in text.lower().split():
+                g = torch.Generator().manual_seed(_hash_seed("word", word) % (2**63))
+                out[i] += torch.randn(self.dim, generator=g)
+        return torch.nn.functional.normalize(out, dim=-1)

@@ -1,0 +1,66 @@
+"""Execution monitoring on the PyBullet simulator with the oracle: every scenario reaches its outcome.
+
+The oracle runs render nothing (no pixels needed), so each scenario costs a few seconds of physics.
+One test renders small frames to check the artefacts (events.jsonl, timeline PNG, overlay MP4).
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+pytest.importorskip("pybullet")
+
+from conditionnet.monitor.monitor import MonitorConfig  # noqa: E402
+from conditionnet.monitor.scenarios import SCENARIOS, run_scenario, run_scenarios  # noqa: E402
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_sim_scenario_with_oracle_reaches_expected_outcome(name):
+    res = run_scenario(None, name, None, oracle=True, seed=0, video=False)
+    assert res.passed, res.problems
+    assert res.false_alarms == 0 and res.frames_dropped == 0
+    if SCENARIOS[name].expected.anomalies:
+        assert res.anomaly_frame is not None and res.anomaly_frame >= res.perturbation_frame
+
+
+def test_sim_scenario_writes_events_timeline_and_video(tmp_path):
+    # 40 ticks are enough to see the removal, the anomaly and the halt (rendering is the cost here)
+    res = run_scenario(None, "bottle_removed", tmp_path, oracle=True, seed=0, image_size=(64, 64),
+                       config=MonitorConfig(latency_s=0.0, max_ticks=40))
+    assert res.task_result == "timeout" and res.anomaly_frame is not None and res.decision.startswith("halt")
+    lines = [json.loads(l) for l in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert len(lines) == res.frames
+    for key in ("tick", "frame", "action", "phase", "results", "dropped", "decisions", "node"):
+        assert key in lines[0]
+    with_result = [r for e in lines for r in e["results"] if "probs" in r]
+    assert with_result and len(with_result[0]["probs"]) == 6
+    decided = [d for e in lines for d in e["decisions"]]
+    assert decided and decided[0].startswith("halt pick up bottle")
+    png = (tmp_path / "timeline.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    import av
+
+    with av.open(str(tmp_path / "camera_overlay.mp4")) as c:
+        n = sum(1 for _ in c.decode(video=0))
+    assert n == res.frames
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["scenario"] == "bottle_removed" and summary["anomaly_frame"] == res.anomaly_frame
+    assert (tmp_path / "behavior_tree.txt").exists()
+
+
+def test_sim_slow_inference_drops_frames_but_still_detects():
+    # 250 ms per frame at 10 fps: two of three frames dropped; the spill is still found in the effect phase
+    cfg = MonitorConfig(latency_s=0.25)
+    res = run_scenario(None, "push_spill", None, oracle=True, seed=0, video=False, config=cfg)
+    assert res.frames_dropped > res.frames // 2
+    assert res.passed, res.problems
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [1, 2])
+def test_sim_all_scenarios_other_seeds(tmp_path, seed):
+    results = run_scenarios(None, list(SCENARIOS), tmp_path, oracle=True, seed=seed, video=False)
+    assert all(r.passed for r in results), {r.scenario: r.problems for r in results if not r.passed}
+    assert (tmp_path / "summary.md").read_text().count("\n") == len(SCENARIOS) + 2

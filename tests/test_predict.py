@@ -1,0 +1,81 @@
+"""Predictor: many actions per frame, cached text, images through an encoder, CLI."""
+
+import numpy as np
+import pytest
+import torch
+
+from conditionnet.prediction import Predictor, RunError, load_run
+from conditionnet.training.config import load_config
+from conditionnet.training.data import HashTextEncoder
+from conditionnet.training.loop import train
+from conditionnet.training.toy import PatchColorEncoder, write_toy_dataset
+
+torch.set_num_threads(1)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pred")
+    data = write_toy_dataset(root / "toy", episodes=6)
+    run = root / "run"
+    cfg = load_config(None, [
+        "model.width=32", "model.num_heads=4", "model.token_dim=32", "model.text_dim=32", "model.head_hidden=32",
+        "model.num_patches=16", "data.batch_size=8", "features.text_encoder=hash", "features.source=synthetic",
+        "progress=false", "num_threads=1", "optim.epochs=1",
+    ])
+    train(cfg, data, run)
+    return run
+
+
+class CountingText(HashTextEncoder):
+    def __init__(self, dim):
+        super().__init__(dim)
+        self.calls = []
+
+    def encode(self, texts):
+        self.calls.append(list(texts))
+        return super().encode(texts)
+
+
+def test_predict_many_actions_per_frame(run_dir):
+    text = CountingText(32)
+    pred = Predictor.from_run(run_dir, text_encoder=text, image_encoder=PatchColorEncoder(32, grid=4))
+    images = np.random.default_rng(0).integers(0, 255, (3, 64, 64, 3), dtype=np.uint8)
+    actions = ["pick up bottle", "place bottle on table", "pour juice into cup"]
+    probs = pred.predict(images, actions)
+    assert probs.shape == (3, 3, 3)
+    np.testing.assert_allclose(probs.sum(-1), 1.0, rtol=1e-5)
+    one = np.concatenate([pred.predict(images, [a]) for a in actions], axis=1)
+    np.testing.assert_allclose(probs, one, atol=2e-2)  # bf16 autocast; same computation per action
+    pred.predict(images[:1], actions)
+    assert sum(len(c) for c in text.calls) == 3  # each string encoded once
+
+
+def test_predict_fp32_is_exact_against_the_model(run_dir):
+    run = load_run(run_dir)
+    pred = Predictor(run.model, run.config, text_encoder=HashTextEncoder(32), amp="fp32")
+    tokens = torch.randn(2, 17, 32)
+    probs = pred.predict_tokens(tokens, ["pick up bottle", "wipe table"])
+    with torch.no_grad():
+        logits = run.model.predict_frames(tokens, HashTextEncoder(32).encode(["pick up bottle", "wipe table"]))
+    np.testing.assert_allclose(probs, torch.softmax(logits, -1).numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_missing_run_is_explained(tmp_path):
+    with pytest.raises(RunError, match="config.yaml"):
+        Predictor.from_run(tmp_path)
+
+
+def test_cli_predict(run_dir, tmp_path, capsys, monkeypatch):
+    from PIL import Image
+
+    from conditionnet.cli import main
+
+    img = tmp_path / "frame.png"
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(img)
+    monkeypatch.setattr(Predictor, "image_encoder", property(lambda self: PatchColorEncoder(32, grid=4)))
+    assert main(["predict", "--run", str(run_dir), "--image", str(img), "--action", "pick up bottle",
+                 "--action", "place bottle on table"]) == 0
+    out = capsys.readouterr().out
+    assert "precondition" in out and "pick up bottle" in out and "place bottle on table" in out
+    assert main(["predict", "--run", str(run_dir), "--image", str(tmp_path / "none.png"), "--action", "x"]) == 2

@@ -1,0 +1,141 @@
+"""Generator: deterministic plans and frames, valid datasets, resumability, full-task overlap, CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from conditionnet.datasets import Dataset
+from conditionnet.datasets.validate import validate_dataset
+from conditionnet.sim import TASK, BartendingScene, EpisodeSpec, SceneConfig, failures, run_episode
+from conditionnet.sim.generate import PAPER_SUCCESS_RATE, GenerateConfig, generate, plan_episode
+
+
+def test_plans_are_deterministic_balanced_and_paper_like(tmp_path):
+    cfg = GenerateConfig(out=tmp_path, episodes=544, seed=0)
+    plans = [plan_episode(cfg, i) for i in range(cfg.episodes)]
+    assert plans == [plan_episode(cfg, i) for i in range(cfg.episodes)]
+    assert [p.actions[0] for p in plans[:6]] == list(TASK)
+    planned_fail = sum(p.failure_index is not None for p in plans) / len(plans)
+    assert abs(planned_fail - (1 - PAPER_SUCCESS_RATE)) < 0.05
+    other = GenerateConfig(out=tmp_path, episodes=544, seed=1)
+    assert [plan_episode(other, i).seed for i in range(10)] != [p.seed for p in plans[:10]]
+    kinds = {p.plan.kind for p in plans}
+    assert {"spill", "grasp_miss", "pushed", "missing_object", "topple", "dirt_left"} <= kinds
+
+
+def test_episode_frames_and_labels_are_deterministic():
+    cfg = SceneConfig(image_size=(40, 40))
+    plan = failures.plan("pour juice into cup", "spill", np.random.default_rng(3))
+    spec = EpisodeSpec("d", 9, ("pour juice into cup",), 0, plan)
+    runs = []
+    frames = []
+    runs.append((frames, run_episode(spec, cfg, on_frame=frames.append)))
+    # a worker reuses its scene: an earlier episode must not leak into the next one
+    with BartendingScene(cfg) as scene:
+        run_episode(EpisodeSpec("e", 1, ("wipe table",)), scene=scene, render=False)
+        frames = []
+        runs.append((frames, run_episode(spec, scene=scene, on_frame=frames.append)))
+    (f1, r1), (f2, r2) = runs
+    assert len(f1) == len(f2) == r1.num_frames
+    assert all(np.array_equal(a["front"], b["front"]) and np.array_equal(a["side"], b["side"]) for a, b in zip(f1, f2))
+    assert r1.segments == r2.segments and r1.info["juice"] == r2.info["juice"]
+    other = run_episode(EpisodeSpec("d", 10, ("pour juice into cup",), 0, plan), cfg, render=False)
+    assert other.info["layout"] != r1.info["layout"]  # another seed is another world
+
+
+def test_generate_writes_a_valid_224_two_camera_dataset_and_resumes(tmp_path):
+    out = tmp_path / "ds"
+    cfg = GenerateConfig(out=out, episodes=2, seed=5, workers=1, progress=False)
+    report = generate(cfg)
+    assert report.written == 2 and not report.errors
+    assert validate_dataset(out) == []
+    ds = Dataset(out)
+    assert ds.info.cameras == ("front", "side") and tuple(ds.info.image_size) == (224, 224)
+    eid = ds.episode_ids[0]
+    meta = ds.meta(eid)
+    seg = meta.segments[0]
+    frames = ds.read_frames(eid, "side", [0, seg.post[1] - 1])
+    assert frames[0].shape == (224, 224, 3)
+    assert len(meta.extra["frame_phases"]) == meta.num_frames
+    assert meta.extra["spec"]["actions"] == [seg.action]
+    assert (out / "split.json").exists() and (out / "preview.png").exists()
+    before = (out / "episodes" / eid / "episode.json").read_text()
+    again = generate(cfg)
+    assert again.written == 0 and again.skipped == 2
+    assert (out / "episodes" / eid / "episode.json").read_text() == before
+
+
+def test_full_task_segments_overlap_and_succeed():
+    spec = EpisodeSpec("full", 4, TASK)
+    result = run_episode(spec, SceneConfig(image_size=(32, 32)), render=False)
+    segs = result.segments
+    assert [s.action for s in segs] == list(TASK)
+    assert all(s.success and s.precondition_met for s in segs), [(s.action, s.failure) for s in segs]
+    for prev, nxt in zip(segs, segs[1:]):
+        assert nxt.pre[0] == prev.post[0] and nxt.pre[1] > prev.post[1]  # k's effect overlaps k+1's pre
+    assert segs[-1].post[1] == result.num_frames
+
+
+def test_full_task_failure_propagates_to_later_preconditions():
+    plan = failures.plan("pick up bottle", "grasp_miss", np.random.default_rng(0))
+    result = run_episode(EpisodeSpec("f", 6, TASK, 0, plan), SceneConfig(image_size=(32, 32)), render=False)
+    first, pour = result.segments[0], result.segments[1]
+    assert first.failure == "grasp_miss"
+    assert not pour.precondition_met and pour.failure == "missing_object"
+
+
+def test_cli_full_task_and_errors(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    out = tmp_path / "task"
+    rc = main(["sim", "generate", "--episodes", "1", "--full-task", "--workers", "1", "--seed", "2",
+               "--image-size", "48", "--out", str(out), "--no-progress", "--no-preview"])
+    assert rc == 0
+    assert validate_dataset(out) == []
+    assert main(["data", "validate", str(out)]) == 0
+    meta = json.loads(next((out / "episodes").glob("*/episode.json")).read_text())
+    assert len(meta["segments"]) == 6
+    assert main(["sim", "generate", "--out", str(tmp_path / "x")]) == 2
+    assert "--episodes" in capsys.readouterr().err
+    assert main(["sim", "preview", str(out), "--out", str(tmp_path / "sheet.png")]) == 0
+    assert (tmp_path / "sheet.png").stat().st_size > 1000
+
+
+def test_resume_with_other_settings_is_refused(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    args = ["sim", "generate", "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "d"),
+            "--no-progress", "--no-preview"]
+    from conditionnet.datasets import DatasetWriter
+
+    DatasetWriter(tmp_path / "d", suite="bartending", image_size=(48, 48))
+    assert main(args) == 2  # the existing dataset is 48x48, this run would be 224x224
+    assert "image_size" in capsys.readouterr().err
+
+
+def test_presets(tmp_path):
+    from conditionnet.sim.generate import config_from_preset
+
+    assert config_from_preset("paper", out=tmp_path).episodes == 544
+    assert config_from_preset("paper", out=tmp_path, full_task=True).episodes == 91  # ~544 action segments
+    assert config_from_preset("quick", out=tmp_path, episodes=5).episodes == 5
+    with pytest.raises(ValueError, match="preset"):
+        config_from_preset("huge", out=tmp_path)
+
+
+@pytest.mark.slow
+def test_showcase_sheet(tmp_path):
+    from conditionnet.sim.preview import showcase
+
+    path = showcase(tmp_path / "show.png", cases=[("pour juice into cup", "none"), ("pour juice into cup", "spill")])
+    assert path.stat().st_size > 10000
+
+
+@pytest.mark.slow
+def test_quick_preset_runs(tmp_path):
+    from conditionnet.sim.generate import config_from_preset
+
+    report = generate(config_from_preset("quick", out=tmp_path / "q", progress=False))
+    assert report.written == 36 and not report.errors
+    assert validate_dataset(tmp_path / "q") == []

@@ -1,0 +1,191 @@
+"""Triplet sampling, swap relabelling, paraphrase bank and typed config."""
+
+import numpy as np
+import pytest
+
+from conditionnet.datasets import EFFECT, PRECONDITION, UNSATISFIED, Segment
+from conditionnet.training.config import ConfigError, load_config
+from conditionnet.training.data import (
+    HashTextEncoder,
+    Relations,
+    TextTable,
+    TripletSampler,
+    Unit,
+    load_relations,
+)
+from conditionnet.training.losses import IGNORE_INDEX
+from conditionnet.text import load_paraphrase_bank
+from conditionnet.text.paraphrases import ParaphraseBank
+
+PICK, PLACE, POUR = "pick up bottle", "place bottle on table", "pour juice into cup"
+RELATIONS = Relations([(PLACE, PICK), (PICK, PLACE), (PICK, POUR)])  # inverse pair + one-way
+
+
+def unit(action, success=True, pre_met=True, i=0):
+    return Unit(f"ep{i}", 0, "front", Segment(action, (0, 5), (5, 10), (10, 15), success=success, precondition_met=pre_met))
+
+
+def table(actions=(PICK, PLACE, POUR)):
+    return TextTable(actions).embed(HashTextEncoder(8))
+
+
+def sampler(units, swap_prob=1.0, relations=RELATIONS, **kw):
+    return TripletSampler(units, table(), batch_size=4, swap_prob=swap_prob, relations=relations, paraphrase=False, **kw)
+
+
+def test_relation_options():
+    assert {(o.kind, o.action) for o in RELATIONS.options(PICK)} == {("inverse", PLACE), ("forward", POUR)}
+    assert {(o.kind, o.action) for o in RELATIONS.options(POUR)} == {("backward", PICK)}
+    assert {(o.kind, o.action) for o in RELATIONS.options(PLACE)} == {("inverse", PICK)}
+
+
+def test_unswapped_labels_follow_the_segment():
+    s = sampler([unit(PICK)], swap_prob=0.0)
+    t = s.triplet(unit(PICK), np.random.default_rng(0))
+    assert t.labels == (PRECONDITION, EFFECT) and t.consistency and t.swap == ""
+    assert 0 <= t.first_frame < 5 and 10 <= t.second_frame < 15
+    failed = s.triplet(unit(PICK, success=False), np.random.default_rng(0))
+    assert failed.labels == (PRECONDITION, UNSATISFIED) and not failed.consistency
+    blocked = s.triplet(unit(PICK, success=False, pre_met=False), np.random.default_rng(0))
+    assert blocked.labels == (UNSATISFIED, UNSATISFIED)
+
+
+def test_inverse_swap_relabels_both_frames_and_keeps_consistency():
+    s = sampler([unit(PLACE)])
+    t = s.triplet(unit(PLACE), np.random.default_rng(0))
+    assert t.swap == "inverse"
+    # (I+, I-, pick up): the post of "place" is pick's pre-state and vice versa
+    assert 10 <= t.first_frame < 15 and 0 <= t.second_frame < 5
+    assert t.labels == (PRECONDITION, EFFECT)
+    assert t.text_row == s.text.canonical[PICK]
+    assert t.consistency
+
+
+def test_one_way_swaps_label_one_frame_and_leave_consistency():
+    s = sampler([unit(POUR)])
+    t = s.triplet(unit(POUR), np.random.default_rng(0))
+    assert t.swap == "backward"  # post(pick) ≡ pre(pour): I- is pick's effect
+    assert t.labels == (EFFECT, IGNORE_INDEX) and not t.consistency
+    assert t.text_row == s.text.canonical[PICK]
+    kinds = {s.triplet(unit(PICK), np.random.default_rng(k)).swap for k in range(40)}
+    assert kinds == {"inverse", "forward"}
+    fwd = next(s.triplet(unit(PICK), np.random.default_rng(k)) for k in range(40)
+               if s.triplet(unit(PICK), np.random.default_rng(k)).swap == "forward")
+    assert fwd.labels == (IGNORE_INDEX, PRECONDITION) and not fwd.consistency
+    assert fwd.text_row == s.text.canonical[POUR]
+
+
+def test_failed_segments_are_never_swapped_and_rate_is_p():
+    s = sampler([unit(PICK)], swap_prob=1.0)
+    assert all(s.triplet(unit(PICK, success=False), np.random.default_rng(k)).swap == "" for k in range(50))
+    half = sampler([unit(PICK)], swap_prob=0.5)
+    rate = np.mean([half.triplet(unit(PICK), np.random.default_rng(k)).swap != "" for k in range(2000)])
+    assert 0.45 < rate < 0.55
+
+
+def test_no_relations_means_no_swap():
+    s = sampler([unit(PICK)], relations=Relations())
+    assert s.triplet(unit(PICK), np.random.default_rng(0)).swap == ""
+    assert len(load_relations("no-such-suite-xyz")) == 0
+
+
+def test_sampler_is_deterministic_and_shards_ranks():
+    units = [unit(PICK, i=i) for i in range(10)]
+    a, b = sampler(units), sampler(units)
+    assert a.batch(3, 1) == b.batch(3, 1)
+    assert a.batch(3, 1) != a.batch(4, 1)
+    assert a.batches_per_epoch == 3
+    r0 = sampler(units, rank=0, world_size=2).epoch_units(2)
+    r1 = sampler(units, rank=1, world_size=2).epoch_units(2)
+    assert len(r0) == len(r1) == 5
+    assert {u.key for u in r0}.isdisjoint({u.key for u in r1})
+    assert sorted(u.episode_id for u in r0 + r1) == sorted(u.episode_id for u in units)
+
+
+def test_bundled_bank_has_twenty_variants_and_parses_bartending_actions():
+    bank = load_paraphrase_bank("bartending")
+    assert all(len(f.variants) - 1 >= 20 for f in bank.frames)
+    assert all(len(v) - 1 >= 20 for v in bank.objects.values())
+    assert set(bank.objects) >= {"bottle", "juice", "cup", "table", "cloth"}
+    frame, objs = bank.parse("pour juice into cup")
+    assert frame.template == "pour {0} into {1}" and objs == ["juice", "cup"]
+    assert bank.parse("wipe table with cloth")[1] == ["table", "cloth"]
+    assert bank.parse("wipe table")[1] == ["table"]
+    assert any(v.startswith("decant") for v in frame.variants) and any(v.startswith("fill") for v in frame.variants)
+    rng = np.random.default_rng(0)
+    samples = {bank.sample("pour juice into cup", rng) for _ in range(100)}
+    assert len(samples) > 50 and all("{" not in s for s in samples)
+    assert "fill the mug with juice" in bank.enumerate("pour juice into cup", 10**6, rng)
+
+
+def test_bank_falls_back_for_unknown_actions():
+    bank = load_paraphrase_bank("bartending")
+    rng = np.random.default_rng(0)
+    assert bank.parse("push cup") is None
+    assert all(s.startswith("push ") for s in (bank.sample("push cup", rng) for _ in range(20)))
+    assert bank.sample("open drawer", rng) == "open drawer"
+    assert bank.warn_uncovered(["push cup", "pick up bottle"]) == ["push cup"]
+    assert load_paraphrase_bank("no-such-suite-xyz") is None
+
+
+def test_meaning_check_drops_far_variants_and_keeps_originals():
+    class Toy:  # cosine 1 for anything with "bottle"-family words, 0 otherwise
+        def encode(self, texts):
+            import torch
+
+            return torch.tensor([[1.0, 0.0] if ("bottle" in t or "flask" in t) else [0.0, 1.0] for t in texts])
+
+    bank = ParaphraseBank.from_dict({"verbs": [{"template": "pick up {0}", "variants": ["grab {0}"]}],
+                                     "objects": {"bottle": ["glass bottle", "banana"]}})
+    checked = bank.checked(Toy(), ["pick up bottle"], 0.5, 0.5)
+    assert checked.objects["bottle"] == ("bottle", "glass bottle")
+    assert "object:bottle" in checked.dropped
+    assert checked.frames[0].variants == ("pick up {0}", "grab {0}")
+
+
+def test_text_table_unique_strings():
+    bank = load_paraphrase_bank("bartending")
+    t = TextTable([PICK, PICK, POUR], bank, max_per_action=50, seed=0)
+    assert len(t.strings) == len(set(t.strings))
+    assert t.strings[t.canonical[PICK]] == PICK
+    assert len(t.paraphrases[POUR]) == 50
+
+
+def test_config_overrides_are_typed_with_clear_errors(tmp_path):
+    cfg = load_config(None, ["optim.lr=1e-3", "model.use_consistency_loss=false", "data.cameras=front,side"])
+    assert cfg.optim.lr == 1e-3 and cfg.model.use_consistency_loss is False and cfg.data.cameras == ["front", "side"]
+    with pytest.raises(ConfigError, match="did you mean optim.lr"):
+        load_config(None, ["optim.lrr=1"])
+    with pytest.raises(ConfigError, match="expects an integer"):
+        load_config(None, ["optim.epochs=many"])
+    with pytest.raises(ConfigError, match="true/false"):
+        load_config(None, ["model.use_state_transformer=maybe"])
+    with pytest.raises(ConfigError, match="key=value"):
+        load_config(None, ["optim.lr"])
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("optim:\n  warmup: 3\n")
+    with pytest.raises(ConfigError, match=str(bad)):
+        load_config(bad)
+
+
+def test_default_config_file_is_the_paper():
+    from pathlib import Path
+
+    cfg = load_config(Path(__file__).parents[1] / "configs" / "train_default.yaml")
+    assert cfg.optim.epochs == 40 and cfg.optim.lr == 5e-4 and cfg.optim.weight_decay == 0.2
+    assert cfg.optim.betas == [0.9, 0.98] and cfg.data.batch_size == 32 and cfg.data.swap_prob == 0.5
+    assert cfg.model.width == 384 and cfg.model.state_depth == 2 and cfg.model.condition_depth == 2
+
+
+def test_segment_units_draw_a_camera_per_sample(tmp_path):
+    from conditionnet.datasets import Dataset
+    from conditionnet.training.data import make_units
+    from conditionnet.training.toy import write_toy_dataset
+
+    ds = Dataset(write_toy_dataset(tmp_path / "toy", episodes=3))
+    per_cam = make_units(ds, ds.episode_ids)
+    per_seg = make_units(ds, ds.episode_ids, per_camera=False)
+    assert len(per_cam) == 2 * len(per_seg)
+    s = TripletSampler(per_seg, TextTable({u.segment.action for u in per_seg}).embed(HashTextEncoder(8)), 4)
+    cams = {s.triplet(per_seg[0], np.random.default_rng(k)).camera for k in range(30)}
+    assert cams == {"front", "side"}
