@@ -98,6 +98,9 @@ def main(argv=None) -> int:
               f"full run ≈ {est / load_factor / 60:.1f} min")
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
+    import shutil
+
+    shutil.rmtree(tmp, ignore_errors=True)
     return 0
 
 

@@ -11,7 +11,7 @@ import threading
 import numpy as np
 import pytest
 
-from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+from conditionnet.datasets.format import EFFECT, UNSATISFIED
 from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, ThreadedEvaluator, Trigger, VirtualLatencyEvaluator
 from conditionnet.monitor.scenarios import SCENARIOS, check_outcome, run_scenario, summary_markdown

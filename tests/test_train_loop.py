@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import pytest
 import torch
@@ -62,6 +61,10 @@ def test_end_to_end_on_drawn_images_loss_falls(toy, tmp_path):
     assert split["train"] and split["val"] and not set(split["train"]) & set(split["val"])
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["triplets_per_second"] > 0 and summary["loss_weights"]["condition"] > 0
+    from conditionnet.evaluation import evaluate_run
+
+    metrics = evaluate_run(run, toy, token_source=cache, progress=False, timelines=1)
+    assert metrics["condition_learning"]["support"] > 0 and (run / "eval" / "report.md").exists()
 
 
 def test_synthetic_features_learn_to_perfection(toy, tmp_path):

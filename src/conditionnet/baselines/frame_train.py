@@ -22,6 +22,7 @@ import torch
 import torch.nn.functional as F
 
 from conditionnet.datasets import Dataset, Segment
+from conditionnet.fileio import atomic_path
 
 from .scoring import UnitPrediction
 
@@ -94,9 +95,8 @@ class FrameFeatures:
         path.parent.mkdir(parents=True, exist_ok=True)
         keys = sorted(self.index, key=self.index.get)
         meta = {"meta": json.dumps(self.meta), "keys": json.dumps([list(k) for k in keys])}
-        tmp = path.with_name(path.name + ".tmp")
-        save_file({"features": self.features.contiguous()}, str(tmp), metadata=meta)
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            save_file({"features": self.features.contiguous()}, str(tmp), metadata=meta)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "FrameFeatures":

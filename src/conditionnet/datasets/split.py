@@ -7,7 +7,9 @@ from collections import defaultdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .format import DatasetFormatError, read_json, write_json_atomic
+from conditionnet.fileio import write_json_atomic
+
+from .format import DatasetFormatError, read_json
 
 if TYPE_CHECKING:
     from .reader import Dataset

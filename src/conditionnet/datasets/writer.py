@@ -11,6 +11,8 @@ from typing import Any, Iterator, Mapping, Sequence
 
 import numpy as np
 
+from conditionnet.fileio import write_json_atomic
+
 from .format import (
     CameraInfo,
     DatasetFormatError,
@@ -19,7 +21,6 @@ from .format import (
     Segment,
     check_episode_id,
     read_json,
-    write_json_atomic,
 )
 from .video import FrameSink
 

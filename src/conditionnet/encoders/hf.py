@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from conditionnet.encoders.vit import ViTConfig, VisionTransformer, grid_from_num_positions
+from conditionnet.encoders.vit import ViTConfig, VisionTransformer
 
 OFFICIAL_REPO = "facebook/dinov2-small"
 

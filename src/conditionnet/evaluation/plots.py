@@ -52,7 +52,7 @@ def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict
     plt = _plt()
     from matplotlib.patches import Patch
 
-    fig, ax = plt.subplots(figsize=(10, 0.7 + 0.75 * len(rows)))
+    fig, ax = plt.subplots(figsize=(10, 1.3 + 0.75 * len(rows)))
     for r, row in enumerate(rows):
         y = len(rows) - 1 - r
         for phase in ("pre", "core", "post"):
@@ -77,9 +77,8 @@ def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict
     ax.set_title(f"{episode_id} / {camera}: predicted (squares) vs expected (ticks) condition; ▼ anomaly flagged")
     handles = [Patch(color=CLASS_COLORS[i], label=n) for i, n in enumerate(class_names)]
     handles += [Patch(color=c, label=f"{p} phase") for p, c in PHASE_COLORS.items()]
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.35 if len(rows) < 3 else -0.15),
-              ncol=6, fontsize=7, frameon=False)
-    fig.tight_layout()
+    fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7, frameon=False)
+    fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1))  # room for the legend below the axes
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -168,7 +168,7 @@ def evaluate_run(
         "data": str(data_dir),
         "anomaly_rule": "8 consecutive mismatching frames per phase (all frames of a shorter phase); core ignored",
     }
-    from conditionnet.training.checkpoints import write_json_atomic
+    from conditionnet.fileio import write_json_atomic, write_text_atomic
 
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
@@ -193,7 +193,7 @@ def evaluate_run(
         "![condition confusion](confusion_condition.png) ![anomaly confusion](confusion_anomaly.png)",
         "\n".join(f"![timeline](timelines/{p.name})" for p in pngs),
     ])
-    (out_dir / "report.md").write_text(report + "\n", encoding="utf-8")
+    write_text_atomic(out_dir / "report.md", report + "\n")
     log.info("evaluation written to %s", out_dir)
     return metrics
 

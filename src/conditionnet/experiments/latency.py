@@ -177,7 +177,8 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
     seen: dict[tuple, int] = {}
     for row in rows:
         # Rows that differ only in training (w/o L_consistency, no paraphrases) share an architecture.
-        arch = (row.kind, tuple(sorted(o for o in row.overrides if o.startswith("model"))))
+        arch = (row.kind, tuple(sorted(o for o in row.overrides
+                                       if o.startswith("model") and not o.startswith("model.use_consistency_loss"))))
         if arch in seen:
             plan[seen[arch]] = (plan[seen[arch]][0] + f" = {row.label}",) + plan[seen[arch]][1:]
             continue
@@ -208,7 +209,7 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
         items.append(item)
     out = {"signature": sig, "actions": s.actions, "runs": s.runs, "threads": torch.get_num_threads(),
            "cpu": platform.processor() or platform.machine(), "tiny": s.tiny, "rows": items}
-    from .runner import write_json_atomic
+    from conditionnet.fileio import write_json_atomic
 
     write_json_atomic(path, out)
     return out

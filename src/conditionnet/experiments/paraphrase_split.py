@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from conditionnet.fileio import write_text_atomic
 from conditionnet.text.paraphrases import ParaphraseBank, VerbFrame
 
 
@@ -72,6 +73,8 @@ def bank_to_dict(bank: ParaphraseBank) -> dict:
     """The YAML shape `ParaphraseBank.from_dict` reads (template first, then the other variants)."""
     return {
         "name": bank.name,
+        "note": ("written by conditionnet experiments; ParaphraseBank.load always re-adds the canonical "
+                 "wording, so the held-out half is sampled from memory, not from this file"),
         "verbs": [{"verb": f.verb, "template": f.template, "variants": [v for v in f.variants if v != f.template]}
                   for f in bank.frames],
         "objects": {k: [v for v in vs if v != k] for k, vs in bank.objects.items()},
@@ -79,12 +82,7 @@ def bank_to_dict(bank: ParaphraseBank) -> dict:
 
 
 def write_bank(bank: ParaphraseBank, path: str | os.PathLike) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(yaml.safe_dump(bank_to_dict(bank), sort_keys=False, allow_unicode=True), encoding="utf-8")
-    os.replace(tmp, path)
-    return path
+    return write_text_atomic(path, yaml.safe_dump(bank_to_dict(bank), sort_keys=False, allow_unicode=True))
 
 
 def heldout_sentence(bank: ParaphraseBank, action: str, key: str) -> str:

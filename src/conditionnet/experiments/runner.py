@@ -34,6 +34,7 @@ from conditionnet.baselines.frame_train import (
 )
 from conditionnet.baselines.scoring import UnitPrediction, score_units
 from conditionnet.datasets import Dataset
+from conditionnet.fileio import write_json_atomic
 
 from .config import ExperimentConfig, RowSpec
 from .paraphrase_split import BankSplit, heldout_sentence, split_bank, write_bank
@@ -46,12 +47,6 @@ STATUS = "status.json"
 
 class RowNotRun(Exception):
     """This row cannot run on this machine (missing weights); the message is shown in the tables."""
-
-
-def write_json_atomic(path: Path, data) -> None:
-    from conditionnet.training.checkpoints import write_json_atomic as _write
-
-    _write(Path(path), data)
 
 
 def seeds_for(row: RowSpec, seeds: int) -> list[int]:

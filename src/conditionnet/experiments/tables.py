@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from pathlib import Path
+
+from conditionnet.fileio import atomic_path, write_json_atomic, write_text_atomic
 
 from .config import ExperimentConfig
 
@@ -169,7 +170,13 @@ def ordering_lines(results: dict, table: str) -> list[str]:
             theirs.append((label, ref[t][3]))
         if len(ours) < 2:
             continue
-        fmt = lambda items: " > ".join(k for k, _ in sorted(items, key=lambda x: -x[1]))  # noqa: E731
+        def fmt(items):
+            ranked = sorted(items, key=lambda x: -x[1])
+            text = ranked[0][0]
+            for (_, prev), (k, v) in zip(ranked, ranked[1:]):
+                text += (" = " if abs(prev - v) < 5e-3 else " > ") + k  # equal at the tables' 2 decimals
+            return text
+
         tau = kendall_tau([v for _, v in ours], [v for _, v in theirs])
         out.append(f"{task.capitalize()} F1 ordering — ours: {fmt(ours)}; paper: {fmt(theirs)} "
                    f"(Kendall τ = {tau:+.2f}).")
@@ -232,26 +239,24 @@ def plot_f1(results: dict, path: Path) -> Path | None:
             xs = [i + (k - 0.5) * 0.38 for i in range(len(rows))]
             ax.bar(xs, means, 0.38, yerr=errs, capsize=3, color=colour, label=f"{task} F1")
         for i, (_, r) in enumerate(rows):
-            if r["status"] == "not_run":
-                ax.text(i, 0.02, "not run", ha="center", va="bottom", rotation=90, fontsize=8)
+            if r["status"] in ("not_run", "failed"):
+                ax.text(i, 0.02, r["status"].replace("_", " "), ha="center", va="bottom", rotation=90, fontsize=8)
         ax.set_xticks(range(len(rows)))
         ax.set_xticklabels(labels, rotation=25, ha="right", fontsize=8)
         ax.set_ylim(0, 1.05)
         ax.set_title(TABLE_TITLES[table].split(" (")[0], fontsize=9)
         ax.grid(axis="y", alpha=0.3)
     axes[0][0].set_ylabel("F1 (weighted)")
-    axes[0][0].legend(fontsize=8, loc="lower left")
+    axes[0][-1].legend(fontsize=8, loc="upper right")
     fig.tight_layout()
     path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120)
     plt.close(fig)
-    os.replace(tmp, path)
     return path
 
 
 def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: ExperimentConfig, data_dir: str = "") -> None:
-    from .runner import write_json_atomic
 
     out_dir = Path(out_dir)
     write_json_atomic(out_dir / "results.json", {"data": data_dir, "seeds": cfg.seeds, "rows": results, "latency": latency})
@@ -272,7 +277,5 @@ def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: Exper
     if lat:
         parts += [lat, ""]
     parts += ["![F1 per row](f1.png)", ""]
-    tmp = out_dir / ".tables.md.tmp"
-    tmp.write_text("\n".join(parts), encoding="utf-8")
-    os.replace(tmp, out_dir / "tables.md")
+    write_text_atomic(out_dir / "tables.md", "\n".join(parts))
     plot_f1(results, out_dir / "f1.png")

@@ -21,7 +21,8 @@ from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import numpy as np
 
-from conditionnet.datasets.format import PHASES, DatasetFormatError, Segment, check_episode_id, write_json_atomic
+from conditionnet.datasets.format import PHASES, DatasetFormatError, Segment, check_episode_id
+from conditionnet.fileio import write_json_atomic
 
 log = logging.getLogger(__name__)
 

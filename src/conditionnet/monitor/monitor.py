@@ -25,7 +25,7 @@ import json
 import logging
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -479,15 +479,9 @@ class Monitor:
 
 def write_jsonl(path, events: Sequence[dict]) -> None:
     """Atomic write of one JSON object per line."""
-    import os
-    from pathlib import Path
+    from conditionnet.fileio import write_text_atomic
 
-    path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        for e in events:
-            fh.write(json.dumps(e, default=_json_default) + "\n")
-    os.replace(tmp, path)
+    write_text_atomic(path, "".join(json.dumps(e, default=_json_default) + "\n" for e in events))
 
 
 def _json_default(o):

@@ -21,6 +21,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from conditionnet.fileio import write_text_atomic
+
 from .monitor import Monitor, MonitorConfig, MonitorRun, Trigger, write_jsonl
 from .world import Perturbation
 
@@ -325,9 +327,7 @@ def run_scenario(
 
 
 def _write_json(path: Path, obj) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text_atomic(path, json.dumps(obj, indent=2, default=str) + "\n")
 
 
 def summary_markdown(results: Sequence[ScenarioResult]) -> str:
@@ -360,5 +360,5 @@ def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, 
         log.info("%s: %s (%s)", name, "pass" if res.passed else "FAIL", "; ".join(res.problems) or res.task_result)
         results.append(res)
         _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
-        (out / "summary.md").write_text(summary_markdown(results), encoding="utf-8")
+        write_text_atomic(out / "summary.md", summary_markdown(results))
     return results

@@ -111,7 +111,7 @@ class ModelSource:
     needs_image = True
     needs_oracle = False
 
-    def __init__(self, predictor, actions: Sequence[str]):
+    def __init__(self, predictor, actions: Sequence[str], warmup: bool = False):
         self.predictor = predictor
         self.actions = tuple(actions)
         warm = getattr(predictor, "embed_actions", None)
@@ -119,10 +119,12 @@ class ModelSource:
             warm(list(self.actions))
         encoder = getattr(predictor, "image_encoder", None)  # load the backbone now, not on frame 0
         self.description = repr(encoder) if encoder is not None else type(predictor).__name__
+        if warmup:  # first calls pay one-time kernel set-up; keep that out of the first frame's latency
+            self.predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), list(self.actions))
 
     @classmethod
     def from_run(cls, run_dir: str | Path, actions: Sequence[str]) -> "ModelSource":
-        return cls(load_predictor(run_dir), actions)
+        return cls(load_predictor(run_dir), actions, warmup=True)
 
     def predict(self, obs: Observation) -> np.ndarray:
         if obs.image is None:

@@ -1,32 +1,131 @@
-"""`conditionnet demo`: the main job, end to end, with each stage timed."""
+"""`conditionnet demo`: the main job end to end, each stage timed, into one report.
+
+Stages: generate the quick simulated dataset → cache frozen features → train ConditionNET with the
+paper's defaults → evaluate on the validation split → run the nominal and the spill scenarios on the
+simulated robot under monitoring → write `OUT/report.md`. Each stage calls the same code as its own
+command, and re-running the demo resumes (finished stages are skipped).
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from pathlib import Path
 
+DEMO_SCENARIOS = ("nominal", "push_spill")
+
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="run the end-to-end demo and write a report")
+    p = subparsers.add_parser("demo", help="run the end-to-end demo (sim data, train, evaluate, monitor) and write a report")
     p.add_argument("--out", default="demo_out", help="output directory (default: demo_out)")
+    p.add_argument("--episodes", type=int, default=None, help="demonstrations to simulate (default: the quick preset)")
+    p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
+    p.add_argument("--scenarios", default=",".join(DEMO_SCENARIOS),
+                   help=f"monitoring scenarios (default {','.join(DEMO_SCENARIOS)})")
+    p.add_argument("train_overrides", nargs="*", metavar="key=value",
+                   help="training config overrides, e.g. optim.epochs=10")
     p.set_defaults(func=_demo)
 
 
+def _stage(name: str, stages: list[tuple[str, float, str]], fn) -> None:
+    print(f"[demo] ── {name} ──", flush=True)
+    t0 = time.perf_counter()
+    note = fn() or ""
+    seconds = time.perf_counter() - t0
+    stages.append((name, seconds, note))
+    print(f"[demo] {name}: {seconds:.1f} s {note}", flush=True)
+
+
 def _demo(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError, main
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    stages: list[tuple[str, float]] = []
+    data, run, monitor_dir = out / "data", out / "run", out / "monitor"
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    stages: list[tuple[str, float, str]] = []
 
-    t0 = time.perf_counter()
-    from conditionnet.datasets.synthetic import make_synthetic_dataset
-    from conditionnet.datasets.validate import validate_dataset
+    def call(argv: list[str]) -> None:
+        rc = main(argv)
+        if rc:
+            raise CLIError(f"demo stage `conditionnet {' '.join(argv)}` failed (exit {rc})")
 
-    data = make_synthetic_dataset(out / "synthetic", episodes=6, image_size=224) if not (
-        out / "synthetic" / "dataset.json").exists() else out / "synthetic"
-    errors = [p for p in validate_dataset(data) if p.severity == "error"]
-    stages.append(("dataset", time.perf_counter() - t0))
-    print(f"[demo] dataset {data}: {len(errors)} validation error(s)")
-    for name, seconds in stages:
-        print(f"[demo] stage {name}: {seconds:.1f} s")
-    return 1 if errors else 0
+    def simulate():
+        size = ["--episodes", str(args.episodes)] if args.episodes else ["--preset", "quick"]
+        call(["sim", "generate", *size, "--seed", "0", "--workers", str(args.workers), "--out", str(data)])
+        call(["data", "validate", "--no-frames", str(data)])
+
+    def features():
+        call(["features", str(data)])
+
+    def train():
+        if (run / "model.safetensors").exists() and not args.train_overrides:
+            return "(already trained: skipped)"
+        resume = ["--resume"] if (run / "checkpoints").exists() else []
+        call(["train", "--data", str(data), "--out", str(run), *resume, *args.train_overrides])
+        return ""
+
+    def evaluate():
+        call(["evaluate", "--run", str(run)])
+
+    def monitor():
+        call(["monitor", "--run", str(run), "--scenario", ",".join(scenarios), "--out", str(monitor_dir)])
+
+    t_all = time.perf_counter()
+    for name, fn in (("simulate", simulate), ("features", features), ("train", train),
+                     ("evaluate", evaluate), ("monitor", monitor)):
+        _stage(name, stages, fn)
+    total = time.perf_counter() - t_all
+    report = write_report(out, data, run, monitor_dir, scenarios, stages, total)
+    print(f"[demo] total {total / 60:.1f} min; report: {report}")
+    return 0
+
+
+def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios, stages, total: float) -> Path:
+    """Collect the stages' outputs into OUT/report.md (links are relative to OUT)."""
+    def rel(p: Path) -> str:
+        return str(Path(p).relative_to(out))
+
+    lines = ["# conditionnet demo report", ""]
+    lines += ["## Stages", "", "| stage | seconds | note |", "|---|---:|---|"]
+    lines += [f"| {n} | {s:.1f} | {note} |" for n, s, note in stages]
+    lines += [f"| **total** | **{total:.1f}** | |", ""]
+
+    preview = data / "preview.png"
+    lines += ["## Simulated data", "", f"Dataset: `{rel(data)}` (`conditionnet data info {data}`).", ""]
+    if preview.exists():
+        lines += [f"![contact sheet]({rel(preview)})", ""]
+
+    metrics_path = run / "eval" / "metrics.json"
+    lines += ["## Evaluation (validation split, canonical action text)", ""]
+    if metrics_path.exists():
+        m = json.loads(metrics_path.read_text())
+        lines += ["| task | accuracy | precision | recall | F1 |", "|---|---:|---:|---:|---:|"]
+        for key, title in (("anomaly_detection", "anomaly detection"), ("condition_learning", "condition learning")):
+            t = m[key]
+            lines.append(f"| {title} | {t['accuracy']:.3f} | {t['precision']:.3f} | {t['recall']:.3f} | {t['f1']:.3f} |")
+        lines += ["", f"Full report: [{rel(run / 'eval' / 'report.md')}]({rel(run / 'eval' / 'report.md')})", ""]
+        for png in ("confusion_condition.png", "confusion_anomaly.png"):
+            if (run / "eval" / png).exists():
+                lines.append(f"![{png}]({rel(run / 'eval' / png)})")
+        timelines = sorted((run / "eval" / "timelines").glob("*.png"))[:2]
+        lines += [""] + [f"![timeline]({rel(p)})" for p in timelines] + [""]
+
+    lines += ["## Execution monitoring on the simulated robot", ""]
+    summary = monitor_dir / "summary.md"
+    if summary.exists():
+        lines += [summary.read_text().strip(), ""]
+    for name in scenarios:
+        folder = monitor_dir / name
+        lines += [f"### {name}", ""]
+        if (folder / "timeline.png").exists():
+            lines.append(f"![{name} timeline]({rel(folder / 'timeline.png')})")
+        for video in sorted(folder.glob("*.mp4")):
+            lines.append(f"Video: [{rel(video)}]({rel(video)})")
+        if (folder / "events.jsonl").exists():
+            lines.append(f"Events: [{rel(folder / 'events.jsonl')}]({rel(folder / 'events.jsonl')})")
+        lines.append("")
+    from conditionnet.fileio import write_text_atomic
+
+    return write_text_atomic(out / "report.md", "\n".join(lines) + "\n")

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from conditionnet.fileio import atomic_path
+
 PHASE_COLOURS = {"pre": (200, 60, 60), "core": (90, 90, 90), "post": (40, 150, 60)}
 
 
@@ -83,9 +85,8 @@ def _save(rows: list[np.ndarray], out_path) -> Path:
     sheet = np.concatenate(rows, axis=0)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp.png")
-    Image.fromarray(sheet).save(tmp)
-    os.replace(tmp, out)
+    with atomic_path(out, suffix=".png") as tmp:
+        Image.fromarray(sheet).save(tmp)
     return out
 
 

@@ -26,14 +26,14 @@ from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 import torch
 import torch.distributed as dist
 
 from conditionnet.datasets import Dataset, make_split
+from conditionnet.fileio import write_json_atomic
 
 from . import checkpoints as ckpt
-from .config import ConfigError, TrainConfig, config_from_dict, config_to_dict, save_config
+from .config import TrainConfig, config_from_dict, config_to_dict, save_config
 from .data import (
     HashTextEncoder,
     SyntheticTokens,
@@ -263,7 +263,7 @@ def train(
     if is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         save_config(cfg, run_dir / "config.yaml")
-        ckpt.write_json_atomic(run_dir / "split.json", split)
+        write_json_atomic(run_dir / "split.json", split)
         (run_dir / "logs").mkdir(exist_ok=True)
         handler = logging.FileHandler(run_dir / "logs" / "train.log")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
@@ -385,7 +385,7 @@ def train(
         dist.all_gather(gathered, checksum)
         sums = [float(g.item()) for g in gathered]
         if is_main:
-            ckpt.write_json_atomic(run_dir / "ddp_sync.json", {"world_size": world, "param_checksums": sums})
+            write_json_atomic(run_dir / "ddp_sync.json", {"world_size": world, "param_checksums": sums})
         if len(set(sums)) != 1:
             raise TrainingError(f"data-parallel replicas diverged: parameter checksums {sums}")
     tps = timed_triplets / timed_seconds if timed_seconds > 0 else 0.0
@@ -403,7 +403,7 @@ def train(
             "triplets_per_second": tps, "wall_seconds_this_session": wall,
             "loss_weights": weights, "text_sentences": len(table.strings),
         }
-        ckpt.write_json_atomic(run_dir / "train_summary.json", summary)
+        write_json_atomic(run_dir / "train_summary.json", summary)
         log.info("%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall)
         logging.getLogger("conditionnet").removeHandler(handler)
         handler.close()
