@@ -51,33 +51,6 @@ def _stats(ms: list[float]) -> dict:
             "mean_ms": round(statistics.fmean(ms), 2), "std_ms": round(statistics.pstdev(ms), 2), "steps": len(ms)}
 
 
-def _condition_token0_only(model, state, text):
-    """Prototype (proposed in docs/dev/requests.md): `ConditionNet.condition` computing the last Condition
-    Transformer block for token 0 only (K/V still over all tokens) — the only output the head reads.
-    Exact; returns None when the model is not shaped as expected (then the line is skipped)."""
-    import torch
-    import torch.nn.functional as F
-
-    ct = getattr(model, "condition_transformer", None)
-    if ct is None or not hasattr(ct, "blocks"):
-        return None
-    cls, feats = state
-    n, a = feats.shape[0], text.shape[0]
-    s = model.text_proj(text.to(model.text_proj.weight.dtype)).unsqueeze(0).expand(n, -1, -1)
-    f = feats.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, feats.shape[1], feats.shape[2])
-    x = torch.cat([s.reshape(n * a, 1, -1), f], dim=1)
-    for blk in ct.blocks[:-1]:
-        x = blk(x)
-    blk = ct.blocks[-1]
-    b, t, c = x.shape
-    h = blk.attn.num_heads
-    q, k, v = blk.attn.qkv(blk.ln_1(x)).view(b, t, 3, h, c // h).permute(2, 0, 3, 1, 4)
-    y = F.scaled_dot_product_attention(q[:, :, :1], k, v)
-    x0 = x[:, :1] + blk.attn.proj(y.transpose(1, 2).reshape(b, 1, c))
-    x0 = x0 + blk.mlp(blk.ln_2(x0))
-    return model.head(ct.ln_f(x0[:, 0]).view(n, a, -1))
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", help="trained run dir (model.safetensors + config.yaml); default: random init")
@@ -127,19 +100,6 @@ def main(argv=None) -> int:
     def monitor_path():
         return pred.predict(image[None], actions)
 
-    @torch.inference_mode()
-    def monitor_token0():
-        tokens = pred.image_encoder.encode(image[None])
-        with torch.autocast("cpu", dtype=torch.bfloat16):
-            logits = _condition_token0_only(model, model.encode_state(tokens.float()), text)
-        return None if logits is None else torch.softmax(logits.float(), -1).numpy()
-
-    proto = monitor_token0() is not None
-    if proto:
-        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
-            st = model.encode_state(pred.image_encoder.encode(image[None]).float())
-            proto_diff = float((_condition_token0_only(model, st, text).float() - model.condition(st, text).float()).abs().max())
-
     # same answers up to bf16 rounding: the two paths compute the same function
     diff = float(np.abs(naive().numpy() - monitor_path()).max())
     # Interleaved (3 monitor steps per naive step) so both paths see the same background load:
@@ -149,18 +109,13 @@ def main(argv=None) -> int:
     naive()
     # CPU time of this process per step as well: under contention wall time includes waiting for a core,
     # CPU time does not (with --threads 1 it is the single-core compute cost of a step).
-    t_naive, t_mon, c_naive, c_mon, t_proto, c_proto = [], [], [], [], [], []
+    t_naive, t_mon, c_naive, c_mon = [], [], [], []
     load0 = os.getloadavg()[0]
     for i in range(args.steps):
         t0, c0 = time.perf_counter(), time.process_time()
         monitor_path()
         t_mon.append((time.perf_counter() - t0) * 1e3)
         c_mon.append((time.process_time() - c0) * 1e3)
-        if proto:
-            t0, c0 = time.perf_counter(), time.process_time()
-            monitor_token0()
-            t_proto.append((time.perf_counter() - t0) * 1e3)
-            c_proto.append((time.process_time() - c0) * 1e3)
         if i % 3 == 0:
             t0, c0 = time.perf_counter(), time.process_time()
             naive()
@@ -174,11 +129,7 @@ def main(argv=None) -> int:
         "model": model_desc, "parameters_per_step": n_params, "frame": image_desc, "actions": len(actions),
         "naive_fp32_backbone_per_action": _stats(t_naive),
         "monitor_path_bf16_batched": _stats(t_mon),
-        "cpu_time_per_step_ms": {"naive": _stats(c_naive), "monitor": _stats(c_mon),
-                                 **({"monitor_token0_prototype": _stats(c_proto)} if proto else {})},
-        **({"monitor_token0_prototype": {**_stats(t_proto), "max_abs_logit_diff_vs_condition": round(proto_diff, 5),
-                                         "note": "proposed ConditionNet.condition change (docs/dev/requests.md)"}}
-           if proto else {}),
+        "cpu_time_per_step_ms": {"naive": _stats(c_naive), "monitor": _stats(c_mon)},
         "max_abs_prob_diff_naive_vs_monitor": round(diff, 4),
         "target_median_ms": TARGET_MS, "paper": "21 +- 18 ms per step, 6 actions, RTX A4000 GPU",
     }
@@ -191,13 +142,8 @@ def main(argv=None) -> int:
     print(f"{'path':44s} {'median ms':>10s} {'p95 ms':>9s} {'min ms':>8s} {'steps':>6s}")
     print(f"{'naive (backbone per action, fp32)':44s} {nv['median_ms']:10.1f} {nv['p95_ms']:9.1f} {nv['min_ms']:8.1f} {nv['steps']:6d}")
     print(f"{'monitor (backbone once, bf16, batched)':44s} {mp['median_ms']:10.1f} {mp['p95_ms']:9.1f} {mp['min_ms']:8.1f} {mp['steps']:6d}")
-    if proto:
-        pp = res["monitor_token0_prototype"]
-        print(f"{'monitor + last block on token 0 (prototype)':44s} {pp['median_ms']:10.1f} {pp['p95_ms']:9.1f} "
-              f"{pp['min_ms']:8.1f} {pp['steps']:6d}   (exact: max |dlogit| {proto_diff:.1e})")
     cn, cm = res["cpu_time_per_step_ms"]["naive"], res["cpu_time_per_step_ms"]["monitor"]
-    extra = f", prototype {res['cpu_time_per_step_ms']['monitor_token0_prototype']['median_ms']:.1f} ms" if proto else ""
-    print(f"{'CPU time per step (all threads), median':44s} naive {cn['median_ms']:.1f} ms, monitor {cm['median_ms']:.1f} ms{extra}")
+    print(f"{'CPU time per step (all threads), median':44s} naive {cn['median_ms']:.1f} ms, monitor {cm['median_ms']:.1f} ms")
     print(f"speed-up {res['speedup_median']}x; target median <= {TARGET_MS:.0f} ms: "
           f"{'met' if res['meets_target'] else 'NOT met'}; max |p_naive - p_monitor| = {diff:.4f}")
     print(f"paper: {res['paper']}")

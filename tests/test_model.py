@@ -136,3 +136,24 @@ def test_registry():
     assert isinstance(build_model(tiny()), ConditionNet)
     with pytest.raises(ValueError, match="registered models"):
         get_model_classes("nope")
+
+
+def test_first_token_only_matches_the_full_encoder():
+    """The Condition Transformer's shortcut (last block for token 0 only) computes exactly E of the full pass."""
+    import torch
+
+    from conditionnet.models.conditionnet.configuration_conditionnet import ConditionNetConfig
+    from conditionnet.models.conditionnet.modeling_conditionnet import Encoder
+
+    torch.manual_seed(0)
+    cfg = ConditionNetConfig(width=32, num_heads=4, dropout=0.0)
+    enc = Encoder(cfg, depth=3).eval()
+    x = torch.randn(5, 17, 32)
+    full = enc(x)
+    short = enc(x, first_token_only=True)
+    assert short.shape == (5, 1, 32)
+    torch.testing.assert_close(short[:, 0], full[:, 0], rtol=1e-5, atol=1e-5)
+    # and the shortcut does not ignore the other tokens: changing one changes E
+    x2 = x.clone()
+    x2[:, 9] += torch.randn(32)  # not a constant shift: LayerNorm would remove that
+    assert not torch.allclose(enc(x2, first_token_only=True)[:, 0], short[:, 0])

@@ -43,12 +43,15 @@ class SelfAttention(nn.Module):
         self.attn_dropout = cfg.attn_dropout
         self.resid_dropout = nn.Dropout(cfg.dropout)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
+        """Self-attention over x; with `first_token_only`, only token 0 queries (keys/values: all tokens)."""
         b, n, c = x.shape
         q, k, v = self.qkv(x).view(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
+        if first_token_only:
+            q = q[:, :, :1]
         # SDPA uses the fused CPU kernel and keeps bf16 under autocast (3x faster than fp32 here).
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
-        return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(b, n, c)))
+        return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(b, q.shape[2], c)))
 
 
 class MLP(nn.Module):
@@ -73,8 +76,8 @@ class Block(nn.Module):
         self.ln_2 = nn.LayerNorm(cfg.width)
         self.mlp = MLP(cfg)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        x = x + self.attn(self.ln_1(x))
+    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
+        x = (x[:, :1] if first_token_only else x) + self.attn(self.ln_1(x), first_token_only)
         return x + self.mlp(self.ln_2(x))
 
 
@@ -86,9 +89,15 @@ class Encoder(nn.Module):
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(depth))
         self.ln_f = nn.LayerNorm(cfg.width)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        for block in self.blocks:
-            x = block(x)
+    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
+        """All output tokens, or with `first_token_only` just token 0 as (N, 1, W).
+
+        Token 0 of the last block depends on every token of the block before, but no other output of the
+        last block is needed for it, so the last block computes its query, MLP and norm for token 0 alone.
+        """
+        last = len(self.blocks) - 1
+        for i, block in enumerate(self.blocks):
+            x = block(x, first_token_only and i == last)
         return self.ln_f(x)
 
 
@@ -185,7 +194,8 @@ class ConditionNet(nn.Module):
             e = torch.cat([cls.unsqueeze(1).expand(-1, a, -1), s], dim=-1)
         else:
             f = feats.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, feats.shape[1], feats.shape[2])
-            h = self.condition_transformer(torch.cat([s.reshape(n * a, 1, -1), f], dim=1))
+            # Only E (the output at the action token) is read, so the last block runs for that token alone.
+            h = self.condition_transformer(torch.cat([s.reshape(n * a, 1, -1), f], dim=1), first_token_only=True)
             e = h[:, 0].view(n, a, -1)
         return self.head(e)
 
