@@ -70,7 +70,13 @@ def _demo(args: argparse.Namespace) -> int:
         call(["evaluate", "--run", str(run)])
 
     def monitor():
-        call(["monitor", "--run", str(run), "--scenario", ",".join(scenarios), "--out", str(monitor_dir)])
+        # Exit 1 means a scenario ended differently from its expected outcome: a result for the report
+        # (a small demo model does miss anomalies), not a failure of the demo. Errors exit 2.
+        argv = ["monitor", "--run", str(run), "--scenario", ",".join(scenarios), "--out", str(monitor_dir)]
+        rc = main(argv)
+        if rc not in (0, 1):
+            raise CLIError(f"demo stage `conditionnet {' '.join(argv)}` failed (exit {rc})")
+        return "" if rc == 0 else "(some scenarios differ from their expected outcome: see the table)"
 
     t_all = time.perf_counter()
     for name, fn in (("simulate", simulate), ("features", features), ("train", train),
