@@ -73,6 +73,20 @@ def bottle_band_colour(glass_rgb, juice_rgb, filled: bool) -> list[float]:
     return list(glass_rgb) + [1.0]
 
 
+def _rigid_body(p, client: int, mass: float, col: int, vis: int, pos, quat, **dynamics) -> int:
+    """One-link rigid body from a collision and a visual shape, with its contact dynamics."""
+    body = p.createMultiBody(
+        baseMass=mass,
+        baseCollisionShapeIndex=col,
+        baseVisualShapeIndex=vis,
+        basePosition=pos,
+        baseOrientation=quat,
+        physicsClientId=client,
+    )
+    p.changeDynamics(body, -1, physicsClientId=client, **dynamics)
+    return body
+
+
 def make_bottle(p, client: int, rgba, pos, quat, juice_rgb=(1.0, 0.5, 0.0), fill: float = 1.0) -> int:
     g = BOTTLE
     com = COM_OFFSET["bottle"][2]  # shapes are placed relative to the centre of mass (the body frame)
@@ -96,16 +110,7 @@ def make_bottle(p, client: int, rgba, pos, quat, juice_rgb=(1.0, 0.5, 0.0), fill
         rgbaColors=colours,
         physicsClientId=client,
     )
-    body = p.createMultiBody(
-        baseMass=g.mass,
-        baseCollisionShapeIndex=col,
-        baseVisualShapeIndex=vis,
-        basePosition=pos,
-        baseOrientation=quat,
-        physicsClientId=client,
-    )
-    p.changeDynamics(body, -1, lateralFriction=0.8, rollingFriction=0.001, physicsClientId=client)
-    return body
+    return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=0.8, rollingFriction=0.001)
 
 
 def fill_bands(fill: float) -> int:
@@ -148,17 +153,7 @@ def make_cup(p, client: int, rgba, pos, quat) -> int:
         rgbaColors=[list(rgba)] * (g.segments + 1),
         physicsClientId=client,
     )
-    body = p.createMultiBody(
-        baseMass=g.mass,
-        baseCollisionShapeIndex=col,
-        baseVisualShapeIndex=vis,
-        basePosition=pos,
-        baseOrientation=quat,
-        
-        physicsClientId=client,
-    )
-    p.changeDynamics(body, -1, lateralFriction=0.9, physicsClientId=client)
-    return body
+    return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=0.9)
 
 
 def make_cloth(p, client: int, rgba, pos, quat) -> int:
@@ -174,17 +169,7 @@ def make_cloth(p, client: int, rgba, pos, quat) -> int:
         rgbaColor=list(rgba),
         physicsClientId=client,
     )
-    body = p.createMultiBody(
-        baseMass=g.mass,
-        baseCollisionShapeIndex=col,
-        baseVisualShapeIndex=vis,
-        basePosition=pos,
-        baseOrientation=quat,
-        
-        physicsClientId=client,
-    )
-    p.changeDynamics(body, -1, lateralFriction=1.0, physicsClientId=client)
-    return body
+    return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=1.0)
 
 
 def make_dirt(p, client: int, rgba, xy, radius: float) -> int:
