@@ -32,9 +32,6 @@ def main(argv=None) -> int:
     ap.add_argument("--units", type=int, default=760, help="training units of the run to extrapolate to")
     ap.add_argument("--epochs", type=int, default=40)
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
-    ap.add_argument("--reference-ms", type=float, default=15.0,
-                    help="DESIGN §9's idle-machine time of a 2-layer width-384 bf16 forward over 6 x 257 tokens; "
-                    "the same probe is timed here to estimate how loaded the machine is")
     ap.add_argument("overrides", nargs="*", help="extra config overrides (key=value)")
     args = ap.parse_args(argv)
 
@@ -74,7 +71,9 @@ def main(argv=None) -> int:
     step_s = steady / max(1, n_steady)
     tps = args.batch_size / step_s
     probe_ms = probe(args.amp)
-    load_factor = max(1.0, probe_ms / args.reference_ms) if args.amp == "bf16" else 1.0
+    import os
+
+    load = os.getloadavg()[0]
     steps_per_epoch = math.ceil(args.units / args.batch_size)
     total_steps = steps_per_epoch * args.epochs
     est = total_steps * step_s
@@ -84,18 +83,17 @@ def main(argv=None) -> int:
         "run_units": args.units, "epochs": args.epochs, "steps": total_steps,
         "estimated_wall_seconds": est, "estimated_wall_minutes": est / 60,
         "benchmark_seconds": setup_and_run, "data": str(data),
-        "probe_ms": probe_ms, "reference_ms": args.reference_ms, "load_factor": load_factor,
-        "idle_estimate_seconds_per_step": step_s / load_factor,
-        "idle_estimate_wall_minutes": est / load_factor / 60,
+        # the probe (2-layer width-384 forward over 6 x 257 tokens) and the load average say whether
+        # other jobs shared the cores; a loaded machine's figures are lower bounds, not to be rescaled
+        "probe_ms": probe_ms, "load_average_1min": load,
     }
     print(f"ConditionNET default ({args.amp}, {result['threads']} thread(s), batch {args.batch_size}): "
           f"{step_s:.2f} s/step, {tps:.1f} triplets/s")
     print(f"full default run: {args.epochs} epochs x {steps_per_epoch} steps ({args.units} units) "
           f"= {total_steps} steps ≈ {est / 60:.1f} min of training (+ feature cache, validation)")
-    if load_factor > 1.5:
-        print(f"machine is loaded: the probe took {probe_ms:.0f} ms vs {args.reference_ms:.0f} ms idle (x{load_factor:.1f}); "
-              f"idle-machine estimate {step_s / load_factor:.2f} s/step, {args.batch_size * load_factor / step_s:.1f} triplets/s, "
-              f"full run ≈ {est / load_factor / 60:.1f} min")
+    print(f"probe {probe_ms:.1f} ms, 1-min load average {load:.1f}"
+          + (" - other jobs shared the cores: these are lower bounds, rerun on an idle machine"
+             if load > 1.5 * max(1, result["threads"]) else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
     import shutil

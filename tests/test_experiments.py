@@ -118,7 +118,8 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
     out = tmp_path / "out"
     calls = []
     results = run_experiments(tiny_data, out, cfg, executors=_counting(calls))
-    assert sorted(calls) == sorted((r, s) for r in ("conditionnet", "no_paraphrase", "fino_net") for s in (0, 1))
+    # seed-major: every row has seed 0 before any row starts seed 1 (a cut-short run covers every row)
+    assert calls == [(r, s) for s in (0, 1) for r in ("conditionnet", "no_paraphrase", "fino_net")]
     for name, r in results.items():
         assert r["status"] == "done" and r["summary"]["canonical.anomaly.f1"]["n"] == 2, (name, r)
     assert "canonical.condition.f1" not in results["fino_net"]["summary"]  # FINO-Net: anomaly only

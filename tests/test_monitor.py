@@ -226,15 +226,16 @@ def test_slow_inference_still_detects_and_waits_for_enough_effect_frames():
     assert run.task_result == "finished_with_recovery"
 
 
-def test_late_pre_anomaly_still_halts_the_action():
-    # inference slower than the rest of the approach: the 8th mismatch arrives after the core began
-    # 16-tick approach, every 2nd frame evaluated: the 8th mismatch (pre) is decided on the 1st core tick
+def test_open_pre_streak_holds_the_approach_until_the_rule_decides():
+    # inference slower than the rest of the approach: 16-tick approach, every 2nd frame evaluated, the
+    # cup removed at its first tick, so only ~7 mismatches fit in the approach. The robot holds at the
+    # end of the approach while the streak is open, and the 8th mismatch halts it before the core motion.
     mon, run = _run(latency_s=0.15, world=SymbolicBartending(timing=SkillTiming(pre=16)),
                     triggers=[Trigger(Perturbation("remove_cup"), "pour juice into cup", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pour juice into cup", "pre")]
     att = run.anomalies[0].attempt
-    core_start = min(l["tick"] for l in run.frame_labels if l["attempt"] == att and l["phase"] == "core")
-    assert run.anomalies[0].tick > core_start  # decided during the core motion
+    phases = [l["phase"] for l in run.frame_labels if l["attempt"] == att]
+    assert "core" not in phases and phases.count("pre") > 16  # held beyond the 16 approach ticks
     assert "pour juice into cup" not in run.done and run.task_result == "idle"
 
 
@@ -327,3 +328,23 @@ def test_monitor_core_imports_neither_torch_nor_pybullet():
             "print('torch' in sys.modules, 'pybullet' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "False"]
+
+
+def test_retry_runs_although_the_model_calls_the_failed_pre_state_unsatisfied():
+    # A trained model labels the frames after a failed grasp `unsatisfied` (the dataset's post rule),
+    # though the cloth lies ready to be grasped again: the re-grasp must still be tried.
+    from conditionnet.datasets.format import PRECONDITION
+
+    def model_like(obs, action):
+        label = obs.oracle[action]
+        in_own_pre = obs.context.get("action") == action and obs.context.get("phase") == "pre"
+        if action == "pick up cloth" and label == PRECONDITION and not in_own_pre and obs.frame > 0 \
+                and obs.context.get("action") == "pick up cloth":
+            return UNSATISFIED
+        return label
+
+    mon, run = _run(model_like, triggers=[Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)])
+    assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
+    attempts = [a for a in mon.state.attempts if a.action == "pick up cloth"]
+    assert len(attempts) == 2 and attempts[1].role.startswith("re-grasp") and attempts[1].outcome == "success"
+    assert run.task_result == "finished_with_recovery"

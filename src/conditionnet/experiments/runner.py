@@ -363,7 +363,9 @@ def run_experiments(data_dir: str | Path, out_dir: str | Path, cfg: ExperimentCo
         missing = sorted(set(only) - {r.name for r in cfg.rows})
         if missing:
             raise ValueError(f"--rows: unknown row(s) {', '.join(missing)}; rows: {', '.join(r.name for r in cfg.rows)}")
-    jobs = [(r, s) for r in rows for s in seeds_for(r, cfg.seeds)]
+    # Seed-major: every row gets its first seed before any row gets its second, so a run cut short
+    # (or a --tables-only pass in between) already covers every row.
+    jobs = sorted(((r, s) for r in rows for s in seeds_for(r, cfg.seeds)), key=lambda job: job[1])
     bar = tqdm(jobs, desc="experiments", unit="run")
     not_run: set[str] = set()
     for row, seed in bar:

@@ -33,7 +33,7 @@ from typing import Callable, Sequence
 import py_trees
 from py_trees.common import Status
 
-from conditionnet.datasets.format import PRECONDITION
+from conditionnet.datasets.format import EFFECT, PRECONDITION
 
 from .world import DONE, MonitorWorld, SkillHandle
 
@@ -111,6 +111,7 @@ class Attempt:
     closed: bool = False
     outcome: str | None = None  # success | effect_failed | halted | cancelled
     post_ticks_after_skill: int = 0  # ticks waited for the effect verdict after the skill's effect frames
+    pre_hold_ticks: int = 0  # ticks held at the end of the approach for the precondition verdict
 
 
 @dataclass
@@ -162,6 +163,8 @@ class TreeContext:
     state: ExecutionState
     predicted: Callable[[str], int | None]  # latest predicted class of an action (None: no result yet)
     effect_verdict: Callable[[Attempt], bool | None]  # True ok / False anomaly / None keep waiting
+    # after the approach: True go on to the core motion / False halted / None hold still (doubt open)
+    pre_verdict: Callable[[Attempt], bool | None] = lambda att: not att.halted
     tick: int = 0
     _ticks_at_start: int = 0
 
@@ -202,7 +205,15 @@ class CheckPrecondition(py_trees.behaviour.Behaviour):
             if st.committed not in (None, a):
                 self.feedback_message = f"{st.committed!r} is running"
                 return Status.FAILURE
-        if self.ctx.predicted(a) != PRECONDITION:
+        pred = self.ctx.predicted(a)
+        if not self.top_level and a == self.slot.top:
+            # A retry of the action whose effect check just failed (re-grasp): the labels call the
+            # frames after a failed attempt `unsatisfied`, though the world is back in the pre-state,
+            # so a trained model rarely says `precondition` there. Retry unless the effect is seen.
+            if pred == EFFECT:
+                self.feedback_message = "effect already predicted: no retry needed"
+                return Status.FAILURE
+        elif pred != PRECONDITION:
             self.feedback_message = "precondition not predicted"
             return Status.FAILURE
         if self.top_level:
@@ -271,6 +282,33 @@ class HasFlag(py_trees.behaviour.Behaviour):
     def update(self) -> Status:
         att = self.slot.attempt
         return Status.SUCCESS if att is not None and getattr(att, self.flag) else Status.FAILURE
+
+
+class PreMotionFinished(py_trees.behaviour.Behaviour):
+    """Ends the pre-motion only when the precondition is not in doubt.
+
+    With a slow model many frames of a short approach are dropped, so a precondition lost during it
+    (bottle taken away) can miss the 8-frame rule before the core motion starts, and the core phase
+    is not checked. Holding still while a mismatch streak is open lets the rule decide first.
+    """
+
+    def __init__(self, ctx: TreeContext, slot: _Slot):
+        super().__init__("Pre-Motion finished")
+        self.ctx, self.slot = ctx, slot
+
+    def update(self) -> Status:
+        att = self.slot.attempt
+        if att is None or att.closed or att.halted:
+            return Status.FAILURE
+        verdict = self.ctx.pre_verdict(att)
+        if verdict is None:
+            att.pre_hold_ticks += 1
+            self.feedback_message = "precondition in doubt: holding"
+            return Status.RUNNING  # the monitor idles the world this tick
+        if verdict is False:
+            return Status.FAILURE
+        att.pre_finished = True
+        return Status.SUCCESS
 
 
 class CheckEffect(py_trees.behaviour.Behaviour):
@@ -352,7 +390,7 @@ def _execution(ctx: TreeContext, slot: _Slot, top_level: bool) -> list[py_trees.
     pre = py_trees.composites.Sequence("Pre-Motion Execution", memory=True, children=[
         CheckPrecondition(ctx, slot, top_level),
         Approach(_approach_name(slot.action), ctx, slot),
-        SetFlag("Pre-Motion finished", slot, "pre_finished"),
+        PreMotionFinished(ctx, slot),
     ])
     core = py_trees.composites.Sequence("Transition-Motion Execution", memory=True, children=[
         HasFlag("Has Pre-Motion finished?", slot, "pre_finished"),

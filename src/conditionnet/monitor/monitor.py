@@ -48,6 +48,7 @@ class MonitorConfig:
     max_ticks: int = 3000
     idle_stop_ticks: int = 30  # stop after this many consecutive Idle ticks (nothing feasible)
     effect_wait_ticks: int = 40  # most extra ticks the effect check waits for enough evaluated frames
+    pre_hold_ticks: int = 40  # most ticks the end of an approach is held while a pre-phase mismatch streak is open
     latency_s: float | None = 0.0  # virtual evaluator: None = measured wall time of each inference
     threaded: bool = False  # real worker thread + wall clock instead of the virtual evaluator
     pace: bool = False  # threaded only: sleep so ticks run at the camera rate
@@ -242,7 +243,7 @@ class Monitor:
         self.on_event, self.on_frame = on_event, on_frame
 
         self.state = ExecutionState(self.actions)
-        self.ctx = TreeContext(world, self.state, self._predicted, self._effect_verdict)
+        self.ctx = TreeContext(world, self.state, self._predicted, self._effect_verdict, self._pre_verdict)
         self.tree = build_tree(self.ctx, self.recoveries)
         self.filters: dict[int, ConsecutiveMismatchFilter] = {}
         self.post_evaluated: dict[int, int] = {}
@@ -261,6 +262,16 @@ class Monitor:
     # -- callbacks used by the tree --
     def _predicted(self, action: str) -> int | None:
         return self.latest.get(action)
+
+    def _pre_verdict(self, att: Attempt) -> bool | None:
+        """Go on to the core motion unless a pre-phase mismatch streak is open (then hold, bounded)."""
+        if att.halted:
+            return False
+        filt = self.filters.get(att.id)
+        streak = filt.count if (filt is not None and filt.phase == "pre" and not filt.triggered) else 0
+        if streak == 0 or att.pre_hold_ticks >= self.config.pre_hold_ticks:
+            return True
+        return None
 
     def _effect_verdict(self, att: Attempt) -> bool | None:
         if att.effect_failed:

@@ -14,6 +14,8 @@ from typing import Sequence
 
 import numpy as np
 
+from conditionnet.fileio import atomic_path
+
 # paper palette: red, green, blue, magenta, teal, olive (then tab10 for longer tasks)
 ACTION_COLOURS = ("#b22222", "#2ca02c", "#2323b4", "#b42eb4", "#23a5a5", "#b4961e")
 PHASE_ALPHA = {"pre": 0.9, "core": 0.6, "post": 0.3}
@@ -79,10 +81,15 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
     for a in run.anomalies:
         sig[max(0, a.frame): min(n, a.frame + 6)] = 1
     ax2.step(np.arange(n), sig, where="post", color="black", lw=1.8)
-    for a in run.anomalies:
+    # Labels of anomalies close together go on lower lines, so they do not print over each other.
+    near = max(1, n // 6)  # frames one 7-pt label of ~38 characters spans on a ~9-inch axis
+    level, last = 0, None
+    for a in sorted(run.anomalies, key=lambda a: a.frame):
+        level = (level + 1) % 4 if last is not None and a.frame - last < near else 0
+        last = a.frame
         ax2.plot([a.frame], [1.0], marker="v", color="red", ms=8)
-        ax2.annotate(a.decision.split(";")[0][:38], (a.frame, 1.0), xytext=(3, -16), textcoords="offset points",
-                     fontsize=7, color="darkred")
+        ax2.annotate(a.decision.split(";")[0][:38], (a.frame, 1.0), xytext=(3, -16 - 9 * level),
+                     textcoords="offset points", fontsize=7, color="darkred")
     ax2.set_ylim(-0.2, 1.3)
     ax2.set_yticks([0, 1], ["No anomaly", "Anomaly"], rotation=30)
     ax2.set_xlabel("Frame number")
@@ -91,8 +98,9 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
                bbox_to_anchor=(0.5, 1.0))
     fig.subplots_adjust(top=0.86 if not title else 0.84, left=0.12, right=0.98, bottom=0.1)
     path = Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=130)
-    plt.close(fig)
-    tmp.replace(path)
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=130)
+    finally:
+        plt.close(fig)
     return path

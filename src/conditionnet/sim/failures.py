@@ -18,10 +18,13 @@ import numpy as np
 CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
     "pick up bottle": (("grasp_miss", 0.3), ("drop", 0.2), ("missing_object", 0.15), ("knocked_over", 0.2),
                        ("pushed", 0.15)),
-    "pour juice into cup": (("spill", 0.4), ("pushed", 0.3), ("cup_missing", 0.2), ("drop", 0.1)),
+    # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
+    # should hold is gone), so the model sees these actions' precondition unmet, not only their effect.
+    "pour juice into cup": (("spill", 0.25), ("pushed", 0.15), ("cup_missing", 0.2), ("drop", 0.1),
+                            ("missing_object", 0.3)),
     "place bottle on table": (("topple", 1.0),),
     "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
-    "wipe table": (("dirt_left", 0.75), ("drop", 0.25)),
+    "wipe table": (("dirt_left", 0.5), ("drop", 0.2), ("missing_object", 0.3)),
     "place cloth on table": (("missing_object", 1.0),),
 }
 
@@ -88,7 +91,7 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
         return NOMINAL
     if kind not in kinds_for(action):
         raise ValueError(f"failure {kind!r} is not defined for {action!r}; use one of {kinds_for(action)}")
-    obj = "cloth" if "cloth" in action else "bottle"
+    obj = "cloth" if ("cloth" in action or action == "wipe table") else "bottle"  # what the action handles
     if kind == "missing_object":
         return FailurePlan(kind, missing=(obj,))
     if kind == "cup_missing":
