@@ -65,6 +65,18 @@ def test_generate_writes_a_valid_224_two_camera_dataset_and_resumes(tmp_path):
     assert again.written == 0 and again.skipped == 2
     assert (out / "episodes" / eid / "episode.json").read_text() == before
 
+    # an episode another simulator version planned differently is not silently kept on resume
+    import json
+
+    path = out / "episodes" / eid / "episode.json"
+    doc = json.loads(before)
+    doc["extra"]["spec"]["params"] = {"approach_ticks": 99}
+    path.write_text(json.dumps(doc))
+    stale = generate(cfg)
+    assert stale.written == 0 and stale.skipped == 1 and len(stale.errors) == 1
+    where, message = stale.errors[0]
+    assert where == eid and str(path) in message and "params" in message and "new --out" in message
+
 
 def test_full_task_segments_overlap_and_succeed():
     spec = EpisodeSpec("full", 4, TASK)
