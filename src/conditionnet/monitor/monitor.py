@@ -48,7 +48,7 @@ class MonitorConfig:
     max_ticks: int = 3000
     idle_stop_ticks: int = 30  # stop after this many consecutive Idle ticks (nothing feasible)
     effect_wait_ticks: int = 40  # most extra ticks the effect check waits for enough evaluated frames
-    pre_hold_ticks: int = 40  # most ticks the end of an approach is held while a pre-phase mismatch streak is open
+    pre_wait_ticks: int = 40  # most ticks the end of an approach is held while a pre-phase mismatch streak is open
     latency_s: float | None = 0.0  # virtual evaluator: None = measured wall time of each inference
     threaded: bool = False  # real worker thread + wall clock instead of the virtual evaluator
     pace: bool = False  # threaded only: sleep so ticks run at the camera rate
@@ -269,7 +269,7 @@ class Monitor:
             return False
         filt = self.filters.get(att.id)
         streak = filt.count if (filt is not None and filt.phase == "pre" and not filt.triggered) else 0
-        if streak == 0 or att.pre_hold_ticks >= self.config.pre_hold_ticks:
+        if streak == 0 or att.pre_hold_ticks >= self.config.pre_wait_ticks:
             return True
         return None
 
