@@ -15,6 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import shutil
 import sys
 import tempfile
 import time
@@ -71,8 +73,6 @@ def main(argv=None) -> int:
     step_s = steady / max(1, n_steady)
     tps = args.batch_size / step_s
     probe_ms = probe(args.amp)
-    import os
-
     load = os.getloadavg()[0]
     steps_per_epoch = math.ceil(args.units / args.batch_size)
     total_steps = steps_per_epoch * args.epochs
@@ -96,8 +96,6 @@ def main(argv=None) -> int:
              if load > 1.5 * max(1, result["threads"]) else ""))
     if args.json:
         Path(args.json).write_text(json.dumps(result, indent=2))
-    import shutil
-
     shutil.rmtree(tmp, ignore_errors=True)
     return 0
 

@@ -163,8 +163,8 @@ class TreeContext:
     state: ExecutionState
     predicted: Callable[[str], int | None]  # latest predicted class of an action (None: no result yet)
     effect_verdict: Callable[[Attempt], bool | None]  # True ok / False anomaly / None keep waiting
-    # after the approach: True go on to the core motion / False halted / None hold still (doubt open)
-    pre_verdict: Callable[[Attempt], bool | None] = lambda att: not att.halted
+    # after the approach: True go on to the core motion / False hold still (the precondition is in doubt)
+    pre_verdict: Callable[[Attempt], bool] = lambda att: True
     tick: int = 0
     _ticks_at_start: int = 0
 
@@ -300,13 +300,10 @@ class PreMotionFinished(py_trees.behaviour.Behaviour):
         att = self.slot.attempt
         if att is None or att.closed or att.halted:
             return Status.FAILURE
-        verdict = self.ctx.pre_verdict(att)
-        if verdict is None:
+        if not self.ctx.pre_verdict(att):
             att.pre_hold_ticks += 1
             self.feedback_message = "precondition in doubt: holding"
             return Status.RUNNING  # the monitor idles the world this tick
-        if verdict is False:
-            return Status.FAILURE
         att.pre_finished = True
         return Status.SUCCESS
 

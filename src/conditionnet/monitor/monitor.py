@@ -263,15 +263,14 @@ class Monitor:
     def _predicted(self, action: str) -> int | None:
         return self.latest.get(action)
 
-    def _pre_verdict(self, att: Attempt) -> bool | None:
-        """Go on to the core motion unless a pre-phase mismatch streak is open (then hold, bounded)."""
-        if att.halted:
-            return False
+    def _open_streak(self, att: Attempt, phase: str) -> int:
+        """Consecutive mismatching evaluated frames of `att` in `phase`, so far (0 in another phase)."""
         filt = self.filters.get(att.id)
-        streak = filt.count if (filt is not None and filt.phase == "pre" and not filt.triggered) else 0
-        if streak == 0 or att.pre_hold_ticks >= self.config.pre_wait_ticks:
-            return True
-        return None
+        return filt.count if (filt is not None and filt.phase == phase) else 0
+
+    def _pre_verdict(self, att: Attempt) -> bool:
+        """Go on to the core motion unless a pre-phase mismatch streak is open (then hold, bounded)."""
+        return self._open_streak(att, "pre") == 0 or att.pre_hold_ticks >= self.config.pre_wait_ticks
 
     def _effect_verdict(self, att: Attempt) -> bool | None:
         if att.effect_failed:
@@ -280,8 +279,7 @@ class Monitor:
         if in_flight is not None and in_flight.context.get("attempt") == att.id:
             return None  # a frame of this effect phase is still being evaluated
         n = self.post_evaluated.get(att.id, 0)
-        filt = self.filters.get(att.id)
-        streak = filt.count if (filt is not None and filt.phase == "post") else 0
+        streak = self._open_streak(att, "post")
         if n >= self.config.window and streak == 0:
             return True
         if att.post_ticks_after_skill < self.config.effect_wait_ticks:

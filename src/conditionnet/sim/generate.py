@@ -128,12 +128,12 @@ def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
     }
 
 
-def stale_episode(cfg: GenerateConfig, spec: EpisodeSpec) -> str | None:
+def stale_episode(writer, spec: EpisodeSpec) -> str | None:
     """Why an episode already on disk is not the one `spec` plans (None: it is, or it has no spec).
 
     Resuming must not mix demonstrations of two simulator versions or settings in one dataset.
     """
-    path = Path(cfg.out) / "episodes" / spec.episode_id / "episode.json"
+    path = writer.episode_dir(spec.episode_id) / "episode.json"
     try:
         stored = json.loads(path.read_text(encoding="utf-8"))["extra"]["spec"]
     except (OSError, ValueError, KeyError, TypeError):
@@ -166,7 +166,7 @@ def _worker(cfg: GenerateConfig, indices: list[int], queue) -> None:
         for index in indices:
             spec = plan_episode(cfg, index)
             if writer.has_episode(spec.episode_id):
-                stale = stale_episode(cfg, spec)
+                stale = stale_episode(writer, spec)
                 queue.put(("error", spec.episode_id, stale) if stale else ("skip", spec.episode_id, None))
                 continue
             t0 = time.perf_counter()
