@@ -24,6 +24,7 @@ model:
 data:
   batch_size: 32
   swap_prob: 0.5
+  other_action_prob: 0.25
   relations: ''
   paraphrase: true
   paraphrase_bank: ''

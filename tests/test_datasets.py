@@ -175,3 +175,33 @@ def test_info_cli_counts(tmp_path, capsys):
     assert main(["data", "info", str(root)]) == 0
     out = capsys.readouterr().out
     assert "episodes: 6" in out and "| pick up bottle | 2 | 0 |" in out and "success: 6" in out
+
+
+def test_measured_conditions_round_trip_and_bad_ones_name_the_field(tmp_path):
+    w = DatasetWriter(tmp_path / "d", suite="t", cameras=("front",), image_size=(32, 32), video="png")
+    with w.episode("ep0") as ep:
+        for i in range(4):
+            ep.add_frame({"front": _frame(i)})
+        ep.add_segment(Segment("pick up bottle", (0, 1), (1, 3), (3, 4)))
+        ep.conditions = {"pick up bottle": [0, -1, -1, 1], "pour juice into cup": [2, 2, 2, 0]}
+    meta = Dataset(tmp_path / "d").meta("ep0")
+    assert meta.conditions == {"pick up bottle": (0, -1, -1, 1), "pour juice into cup": (2, 2, 2, 0)}
+    assert [p for p in validate_dataset(tmp_path / "d") if p.severity == "error"] == []
+    path = tmp_path / "d" / "episodes" / "ep0" / "episode.json"
+    data = json.loads(path.read_text())
+    data["conditions"]["pour juice into cup"] = [2, 2, 7, 0]
+    path.write_text(json.dumps(data))
+    with pytest.raises(DatasetFormatError, match=r"conditions\.pour juice into cup.*7"):
+        Dataset(tmp_path / "d").meta("ep0")
+    with pytest.raises(ValueError, match="one class per frame"):
+        with w.episode("ep1") as ep:
+            ep.add_frame({"front": _frame(0)})
+            ep.conditions = {"pick up bottle": [0, 0]}
+    assert not (tmp_path / "d" / "episodes" / "ep1").exists()  # nothing half-written is left
+
+
+def test_episodes_without_conditions_keep_their_bytes(tmp_path):
+    _write(tmp_path / "d")
+    data = json.loads((tmp_path / "d" / "episodes" / "ep0" / "episode.json").read_text())
+    assert "conditions" not in data  # older datasets and their feature-cache fingerprints stay valid
+    assert Dataset(tmp_path / "d").meta("ep0").conditions == {}

@@ -97,17 +97,26 @@ def test_full_task_failure_propagates_to_later_preconditions():
     assert not pour.precondition_met and pour.failure == "missing_object"
 
 
-def test_cli_full_task_and_errors(tmp_path, capsys):
+def test_cli_task_episodes_and_errors(tmp_path, capsys):
     from conditionnet.cli import main
 
     out = tmp_path / "task"
-    rc = main(["sim", "generate", "--episodes", "1", "--full-task", "--workers", "1", "--seed", "2",
+    rc = main(["sim", "generate", "--episodes", "0", "--task-episodes", "1", "--workers", "1", "--seed", "2",
                "--image-size", "48", "--out", str(out), "--no-progress", "--no-preview"])
     assert rc == 0
     assert validate_dataset(out) == []
     assert main(["data", "validate", str(out)]) == 0
-    meta = json.loads(next((out / "episodes").glob("*/episode.json")).read_text())
+    paths = list((out / "episodes").glob("*/episode.json"))
+    assert [p.parent.name for p in paths] == ["bartending-task-s2-00000"]
+    meta = json.loads(paths[0].read_text())
     assert len(meta["segments"]) == 6
+    # every task action's measured state at every frame, consistent with the segment labels
+    assert sorted(meta["conditions"]) == sorted(TASK)
+    assert all(len(v) == meta["num_frames"] for v in meta["conditions"].values())
+    for seg in meta["segments"]:
+        if seg["success"]:
+            end = seg["post"][1] - 1
+            assert meta["conditions"][seg["action"]][end] == 1  # its effect holds at the end of its post phase
     assert main(["sim", "generate", "--out", str(tmp_path / "x")]) == 2
     assert "--episodes" in capsys.readouterr().err
     assert main(["sim", "preview", str(out), "--out", str(tmp_path / "sheet.png")]) == 0
@@ -129,8 +138,13 @@ def test_resume_with_other_settings_is_refused(tmp_path, capsys):
 def test_presets(tmp_path):
     from conditionnet.sim.generate import config_from_preset
 
-    assert config_from_preset("paper", out=tmp_path).episodes == 544
-    assert config_from_preset("paper", out=tmp_path, full_task=True).episodes == 91  # ~544 action segments
+    paper = config_from_preset("paper", out=tmp_path)
+    assert (paper.episodes, paper.task_episodes) == (544, 30)
+    only_tasks = config_from_preset("paper", out=tmp_path, episodes=0)
+    assert (only_tasks.episodes, only_tasks.task_episodes) == (0, 30)
+    assert config_from_preset("quick", out=tmp_path).task_episodes == 0
+    with pytest.raises(ValueError, match="at least one episode"):
+        config_from_preset(None, out=tmp_path, episodes=0)
     assert config_from_preset("quick", out=tmp_path, episodes=5).episodes == 5
     with pytest.raises(ValueError, match="preset"):
         config_from_preset("huge", out=tmp_path)

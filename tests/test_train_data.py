@@ -83,6 +83,41 @@ def test_failed_segments_are_never_swapped_and_rate_is_p():
     assert 0.45 < rate < 0.55
 
 
+def measured_unit(action=PICK):
+    # 15 frames: pour is unsatisfied before the grasp and holds after it; place is unknown at frame 0
+    conditions = {POUR: (UNSATISFIED,) * 10 + (PRECONDITION,) * 5, PLACE: (-1,) + (EFFECT,) * 9 + (UNSATISFIED,) * 5,
+                  action: (PRECONDITION,) * 10 + (EFFECT,) * 5}
+    return Unit("m", 0, "front", Segment(action, (0, 5), (5, 10), (10, 15)), conditions=conditions)
+
+
+def test_other_action_samples_take_the_measured_state_and_leave_consistency():
+    s = sampler([measured_unit()], swap_prob=0.0, other_action_prob=1.0)
+    seen = set()
+    for k in range(200):
+        t = s.triplet(measured_unit(), np.random.default_rng(k))
+        assert t.swap == "other" and not t.consistency
+        other = next(a for a, row in s.text.canonical.items() if row == t.text_row)
+        assert other != PICK  # never the segment's own action
+        seen.add(other)
+        want = measured_unit().conditions[other]
+        expect = tuple(IGNORE_INDEX if want[f] == -1 else want[f] for f in (t.first_frame, t.second_frame))
+        assert t.labels == expect
+    assert seen == {POUR, PLACE}
+    # validation triplets and episodes without measurements are never relabelled
+    assert s.triplet(measured_unit(), np.random.default_rng(0), augment=False).swap == ""
+    assert s.triplet(unit(PICK), np.random.default_rng(0)).swap == ""
+
+
+def test_other_action_rate_is_p_and_absent_measurements_keep_the_old_stream():
+    s = sampler([measured_unit()], swap_prob=0.0, other_action_prob=0.25)
+    rate = np.mean([s.triplet(measured_unit(), np.random.default_rng(k)).swap == "other" for k in range(2000)])
+    assert 0.2 < rate < 0.3
+    plain = [sampler([unit(PICK)]).triplet(unit(PICK), np.random.default_rng(k)) for k in range(20)]
+    with_option = [sampler([unit(PICK)], other_action_prob=0.5).triplet(unit(PICK), np.random.default_rng(k))
+                   for k in range(20)]
+    assert plain == with_option
+
+
 def test_no_relations_means_no_swap():
     s = sampler([unit(PICK)], relations=Relations())
     assert s.triplet(unit(PICK), np.random.default_rng(0)).swap == ""

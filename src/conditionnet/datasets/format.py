@@ -25,6 +25,7 @@ FORMAT_VERSION = 1
 #: Condition classes predicted by ConditionNET, in logit order.
 CONDITION_CLASSES: tuple[str, ...] = ("precondition", "effect", "unsatisfied")
 PRECONDITION, EFFECT, UNSATISFIED = 0, 1, 2
+UNKNOWN_CONDITION = -1  # in EpisodeMeta.conditions: the state was not measured at that frame
 
 #: Known failure kinds; importers and suites may add their own (any lowercase identifier is accepted).
 FAILURE_KINDS: tuple[str, ...] = (
@@ -181,9 +182,13 @@ class EpisodeMeta:
     cameras: dict[str, CameraInfo]
     segments: tuple[Segment, ...]
     extra: dict[str, Any] = field(default_factory=dict)
+    #: Optional measured state of every task action at every frame: action -> one class index per frame
+    #: (CONDITION_CLASSES order, UNKNOWN_CONDITION where not measured). Only a simulator can write it; the
+    #: training sampler uses it to label frames for actions other than the segment's own.
+    conditions: dict[str, tuple[int, ...]] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
-        return {
+        data = {
             "episode_id": self.episode_id,
             "num_frames": self.num_frames,
             "fps": self.fps,
@@ -191,6 +196,9 @@ class EpisodeMeta:
             "segments": [s.to_json() for s in self.segments],
             "extra": self.extra,
         }
+        if self.conditions:  # absent, not empty, so episodes without it keep their bytes
+            data["conditions"] = {a: list(v) for a, v in self.conditions.items()}
+        return data
 
     @classmethod
     def from_json(cls, data: dict[str, Any], where: str) -> "EpisodeMeta":
@@ -214,7 +222,31 @@ class EpisodeMeta:
                 Segment.from_json(s, f"{where}.segments[{i}]") for i, s in enumerate(data["segments"])
             ),
             extra=dict(data.get("extra") or {}),
+            conditions=_conditions_from_json(data.get("conditions"), int(data["num_frames"]), f"{where}.conditions"),
         )
+
+
+def _conditions_from_json(data: Any, num_frames: int, where: str) -> dict[str, tuple[int, ...]]:
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise DatasetFormatError(f"{where}: expected an object action -> list of per-frame classes, or leave it out")
+    allowed = {UNKNOWN_CONDITION, PRECONDITION, EFFECT, UNSATISFIED}
+    out = {}
+    for action, values in data.items():
+        if not isinstance(values, list) or len(values) != num_frames:
+            raise DatasetFormatError(
+                f"{where}.{action}: expected a list of {num_frames} per-frame classes (one per frame), "
+                f"got {type(values).__name__} of length {len(values) if isinstance(values, list) else '-'}"
+            )
+        bad = next((v for v in values if isinstance(v, bool) or v not in allowed), None)
+        if bad is not None:
+            raise DatasetFormatError(
+                f"{where}.{action}: {bad!r} is not a class; use 0 precondition, 1 effect, 2 unsatisfied, "
+                f"{UNKNOWN_CONDITION} not measured"
+            )
+        out[" ".join(str(action).split())] = tuple(int(v) for v in values)
+    return out
 
 
 @dataclass(frozen=True)

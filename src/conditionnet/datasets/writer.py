@@ -41,6 +41,7 @@ class EpisodeBuilder:
             for cam in info.cameras
         }
         self.segments: list[Segment] = []
+        self.conditions: dict[str, list[int]] = {}  # optional, see EpisodeMeta.conditions
         self.num_frames = 0
 
     def add_frame(self, frames: Mapping[str, np.ndarray]) -> int:
@@ -61,6 +62,10 @@ class EpisodeBuilder:
     def _close(self) -> EpisodeMeta:
         for sink in self._sinks.values():
             sink.close()
+        for action, values in self.conditions.items():
+            if len(values) != self.num_frames:
+                raise ValueError(f"episode {self.episode_id}: conditions[{action!r}] has {len(values)} entries "
+                                 f"for {self.num_frames} frames; give one class per frame")
         height, width = self._info.image_size
         return EpisodeMeta(
             episode_id=self.episode_id,
@@ -72,6 +77,7 @@ class EpisodeBuilder:
             },
             segments=tuple(self.segments),
             extra=self.extra,
+            conditions={a: tuple(v) for a, v in self.conditions.items()},
         )
 
 

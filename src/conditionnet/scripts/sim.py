@@ -12,16 +12,18 @@ def register(subparsers) -> None:
 
     p = sub.add_parser(
         "generate",
-        help="write single-action (or --full-task) episodes with successes and failures",
+        help="write single-action and whole-task episodes with successes and failures",
         description="Deterministic for a seed and resumable: re-running skips finished episodes.",
     )
     p.add_argument("--suite", default="bartending", help="task suite (built-in simulator: bartending)")
-    p.add_argument("--preset", choices=("paper", "quick"), help="paper: 544 demonstrations; quick: 36")
-    p.add_argument("--episodes", type=int, help="number of episodes (overrides the preset)")
+    p.add_argument("--preset", choices=("paper", "quick"),
+                   help="paper: 544 single-action demonstrations + 30 whole-task episodes; quick: 36 single-action")
+    p.add_argument("--episodes", type=int, help="single-action episodes (overrides the preset; 0: none)")
+    p.add_argument("--task-episodes", type=int,
+                   help="whole 6-action task episodes, one failure injected in about half (overrides the preset)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--out", required=True, help="dataset directory (created, or resumed)")
-    p.add_argument("--full-task", action="store_true", help="whole 6-action task per episode")
     p.add_argument("--success-rate", type=float, help="fraction of planned successes (default 406/544)")
     p.add_argument("--image-size", type=int, default=224, help="square frame size in pixels")
     p.add_argument("--fps", type=float, default=10.0, help="frames (control ticks) per second of sim time")
@@ -48,8 +50,8 @@ def _generate(args: argparse.Namespace) -> int:
     from conditionnet.sim.config import SceneConfig
     from conditionnet.sim.generate import config_from_preset, generate
 
-    if args.preset is None and args.episodes is None:
-        raise CLIError("sim generate: give --episodes N or --preset paper|quick")
+    if args.preset is None and args.episodes is None and args.task_episodes is None:
+        raise CLIError("sim generate: give --episodes N, --task-episodes N or --preset paper|quick")
     cameras = tuple(c.strip() for c in args.cameras.split(",") if c.strip())
     unknown = [c for c in cameras if c not in ("front", "side")]
     if unknown or not cameras:
@@ -68,7 +70,7 @@ def _generate(args: argparse.Namespace) -> int:
             seed=args.seed,
             workers=args.workers,
             suite=args.suite,
-            full_task=args.full_task,
+            task_episodes=args.task_episodes,
             success_rate=args.success_rate,
             scene=scene,
             preview=not args.no_preview,

@@ -76,6 +76,8 @@ class EpisodeResult:
     frame_phases: list[str]
     events: list[tuple[int, str]]
     info: dict[str, Any] = field(default_factory=dict)
+    # measured 3-class state of every task action at every frame ("precondition"/"effect"/"unsatisfied")
+    conditions: dict[str, list[str]] = field(default_factory=dict)
 
     def extra(self) -> dict[str, Any]:
         return {
@@ -122,12 +124,15 @@ def _execute(scene: BartendingScene, spec: EpisodeSpec, on_frame) -> EpisodeResu
     segments: list[SegmentRecord] = []
     # precondition of each action, AND-ed over every frame of its pre segment
     pre_ok = [True] * len(actions)
+    conditions: dict[str, list[str]] = {a: [] for a in TASK}
 
     def emit(label: str, check: tuple[int, ...]) -> None:
         nonlocal frame
         if on_frame is not None:
             on_frame(scene.render())
         phases.append(label)
+        for a in TASK:
+            conditions[a].append(measure.condition(scene, a))
         for j in check:
             pre_ok[j] = pre_ok[j] and measure.precondition(scene, actions[j])
         frame += 1
@@ -180,4 +185,4 @@ def _execute(scene: BartendingScene, spec: EpisodeSpec, on_frame) -> EpisodeResu
         "layout": {k: [round(float(v), 4) for v in val] for k, val in scene.layout.items()},
         "colours": {k: [round(float(v), 3) for v in val] for k, val in scene.colours.items()},
     }
-    return EpisodeResult(spec, frame, segments, phases, list(scene.state.events), info)
+    return EpisodeResult(spec, frame, segments, phases, list(scene.state.events), info, conditions)

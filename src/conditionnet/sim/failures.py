@@ -20,8 +20,9 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
                        ("pushed", 0.15)),
     # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
     # should hold is gone), so the model sees these actions' precondition unmet, not only their effect.
-    "pour juice into cup": (("spill", 0.25), ("pushed", 0.15), ("cup_missing", 0.2), ("drop", 0.1),
-                            ("missing_object", 0.3)),
+    # pushed: a person shoves the arm mid-pour, the monitor's spill scenario; 0.15 left too few to learn it
+    "pour juice into cup": (("spill", 0.25), ("pushed", 0.25), ("cup_missing", 0.15), ("drop", 0.1),
+                            ("missing_object", 0.25)),
     "place bottle on table": (("topple", 1.0),),
     "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
     "wipe table": (("dirt_left", 0.5), ("drop", 0.2), ("missing_object", 0.3)),

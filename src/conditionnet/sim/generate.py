@@ -33,7 +33,10 @@ log = logging.getLogger(__name__)
 PAPER_SUCCESS_RATE = 406 / 544
 
 PRESETS: dict[str, dict[str, Any]] = {
-    "paper": {"episodes": 544},  # as many action demonstrations as (Im)PerfectPour
+    # as many single-action demonstrations as (Im)PerfectPour, plus whole-task episodes: monitoring asks
+    # about every action in worlds that earlier actions (or their failures) left, which single-action
+    # episodes never show
+    "paper": {"episodes": 544, "task_episodes": 30},
     "quick": {"episodes": 36},  # 6 per action; minutes on a laptop, for the demo
 }
 
@@ -41,11 +44,11 @@ PRESETS: dict[str, dict[str, Any]] = {
 @dataclass(frozen=True)
 class GenerateConfig:
     out: Path
-    episodes: int = 36
+    episodes: int = 36  # single-action episodes
     seed: int = 0
     workers: int = 2
     suite: str = "bartending"
-    full_task: bool = False
+    task_episodes: int = 0  # whole-task episodes (all 6 actions in a row), written after the single-action ones
     success_rate: float = PAPER_SUCCESS_RATE
     scene: SceneConfig = field(default_factory=lambda: SceneConfig(renderer="tiny"))
     train_ratio: float = 0.7
@@ -53,8 +56,9 @@ class GenerateConfig:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        if self.episodes < 1:
-            raise ValueError(f"episodes must be >= 1, got {self.episodes}")
+        if self.episodes < 0 or self.task_episodes < 0 or self.episodes + self.task_episodes < 1:
+            raise ValueError(f"episodes ({self.episodes}) and task_episodes ({self.task_episodes}) must be >= 0 "
+                             "with at least one episode in all")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if not 0.0 <= self.success_rate <= 1.0:
@@ -63,19 +67,24 @@ class GenerateConfig:
             raise ValueError(f"suite {self.suite!r} has no simulator; the built-in suite is 'bartending'")
 
 
-def episode_id(cfg: GenerateConfig, index: int) -> str:
-    kind = "task" if cfg.full_task else "act"
+def episode_id(cfg: GenerateConfig, index: int, whole_task: bool = False) -> str:
+    kind = "task" if whole_task else "act"
     return f"bartending-{kind}-s{cfg.seed}-{index:05d}"
 
 
-def plan_episode(cfg: GenerateConfig, index: int) -> EpisodeSpec:
-    """The spec of episode `index`; a pure function of (seed, index, full_task, success_rate)."""
-    rng = np.random.default_rng([int(cfg.seed), int(index), 1 if cfg.full_task else 0])
+def episode_keys(cfg: GenerateConfig) -> list[tuple[int, bool]]:
+    """(index, whole_task) of every episode of `cfg`, single-action ones first."""
+    return [(i, False) for i in range(cfg.episodes)] + [(i, True) for i in range(cfg.task_episodes)]
+
+
+def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> EpisodeSpec:
+    """The spec of episode `index`; a pure function of (seed, index, whole_task, success_rate)."""
+    rng = np.random.default_rng([int(cfg.seed), int(index), 1 if whole_task else 0])
     scene_seed = int(rng.integers(0, 2**31 - 1))
     # demonstrations differ in pace: approach 1.0-1.5 s, effect shown 0.9-1.3 s (>= 8 frames each)
     timing = {"approach_ticks": int(rng.integers(10, 16)), "effect_ticks": int(rng.integers(9, 14))}
-    eid = episode_id(cfg, index)
-    if cfg.full_task:
+    eid = episode_id(cfg, index, whole_task)
+    if whole_task:
         # one injected failure per failing episode; later actions then run on whatever world is left
         fail_p = min(1.0, (1.0 - cfg.success_rate) * 2.0)
         if rng.random() < fail_p:
@@ -101,7 +110,7 @@ def _writer(cfg: GenerateConfig):
         cameras=sc.cameras,
         image_size=sc.image_size,
         extra={"generator": "conditionnet.sim", "scene": _jsonable(asdict(sc)), "seed": cfg.seed,
-               "full_task": cfg.full_task},
+               "task_episodes": cfg.task_episodes},
     )
 
 
@@ -115,12 +124,14 @@ def _jsonable(obj):
 
 def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
     """Run `spec` in `scene`, streaming frames into `writer`; returns a small summary."""
+    from ..datasets.format import CONDITION_CLASSES
     from .episode import run_episode
 
     with writer.episode(spec.episode_id) as ep:
         result = run_episode(spec, scene=scene, on_frame=ep.add_frame)
         for seg in result.segments:
             ep.add_segment(seg.to_segment())
+        ep.conditions = {a: [CONDITION_CLASSES.index(c) for c in v] for a, v in result.conditions.items()}
         ep.extra.update(result.extra())
     return {
         "frames": result.num_frames,
@@ -147,7 +158,7 @@ def stale_episode(writer, spec: EpisodeSpec) -> str | None:
             f"settings. Generate into a new --out directory, or delete {path.parent} to regenerate it.")
 
 
-def _worker(cfg: GenerateConfig, indices: list[int], queue) -> None:
+def _worker(cfg: GenerateConfig, keys: list[tuple[int, bool]], queue) -> None:
     from .scene import BartendingScene
 
     # This process reports only through `queue`: send its fd 1 (where PyBullet's C code prints, and
@@ -163,8 +174,8 @@ def _worker(cfg: GenerateConfig, indices: list[int], queue) -> None:
         queue.put(("fatal", None, traceback.format_exc()))
         return
     try:
-        for index in indices:
-            spec = plan_episode(cfg, index)
+        for index, whole_task in keys:
+            spec = plan_episode(cfg, index, whole_task)
             if writer.has_episode(spec.episode_id):
                 stale = stale_episode(writer, spec)
                 queue.put(("error", spec.episode_id, stale) if stale else ("skip", spec.episode_id, None))
@@ -202,12 +213,12 @@ class GenerateReport:
 
 
 def generate(cfg: GenerateConfig) -> GenerateReport:
-    """Write `cfg.episodes` episodes into `cfg.out` (skipping finished ones) and the split."""
+    """Write the episodes of `cfg` into `cfg.out` (skipping finished ones) and the split."""
     from tqdm import tqdm
 
     t0 = time.perf_counter()
     _writer(cfg)  # creates (or checks) dataset.json once, before workers race for it
-    indices = list(range(cfg.episodes))
+    indices = episode_keys(cfg)
     workers = max(1, min(cfg.workers, len(indices)))
     chunks = [indices[w::workers] for w in range(workers)]  # interleaved: actions spread evenly
     report = GenerateReport()
@@ -278,16 +289,13 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
 def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
     """A GenerateConfig from a preset plus explicit values (None = not given).
 
-    Presets count action demonstrations: with `full_task` the episode count is divided by the task
-    length, so `--preset paper --full-task` also gives ~544 labelled action segments.
+    An explicit `episodes` or `task_episodes` replaces the preset's value (0 turns that kind off).
     """
     values: dict[str, Any] = {}
     if preset is not None:
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
         values.update(PRESETS[preset])
-        if overrides.get("full_task"):
-            values["episodes"] = max(1, -(-values["episodes"] // len(TASK)))
     values.update({k: v for k, v in overrides.items() if v is not None})
     return GenerateConfig(**values)
 

@@ -18,20 +18,27 @@ suite's relations "post-state of A ≡ pre-state of B":
 - one-way backward (post C ≡ pre A only): (I-, I+, C) with I- labelled C's effect and I+ unlabelled.
 One-way samples leave the consistency loss (their images are not a transition of the new action).
 Among the applicable options one is chosen uniformly.
+
+Other-action samples (probability `other_action_prob`, episodes with measured `conditions` only, i.e.
+simulated ones): the same two frames with the text of another task action B, labelled with B's measured
+state at each frame (e.g. "pour juice into cup: unsatisfied" while the robot holds the cloth). They
+generalise the swap beyond the relations table: the monitor asks every action about every frame, and a
+"next feasible action" is only as good as the model's answer for actions it is not executing. They leave
+the consistency loss (the frames are not a transition of B).
 """
 
 from __future__ import annotations
 
 import hashlib
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Protocol, Sequence
+from typing import Iterable, Mapping, Protocol, Sequence
 
 import numpy as np
 import torch
 
-from conditionnet.datasets import EFFECT, PRECONDITION, UNSATISFIED, Dataset, Segment
+from conditionnet.datasets import EFFECT, PRECONDITION, UNKNOWN_CONDITION, UNSATISFIED, Dataset, Segment
 
 from .losses import IGNORE_INDEX
 
@@ -49,6 +56,8 @@ class Unit:
     camera: str  # "" = drawn from `cameras` per sample
     segment: Segment
     cameras: tuple[str, ...] = ()
+    # the episode's measured per-frame state of every action (EpisodeMeta.conditions), shared by its units
+    conditions: Mapping[str, tuple[int, ...]] = field(default_factory=dict, compare=False, repr=False)
 
     @property
     def key(self) -> str:
@@ -70,14 +79,15 @@ def make_units(
         raise ValueError(f"camera(s) {unknown} not in dataset {ds.root} (has {list(ds.info.cameras)})")
     units = []
     for eid in episode_ids:
-        for i, seg in enumerate(ds.meta(eid).segments):
+        meta = ds.meta(eid)
+        for i, seg in enumerate(meta.segments):
             if seg.pre[1] <= seg.pre[0] or seg.post[1] <= seg.post[0]:
                 log.debug("skipping %s segment %d: empty pre or post phase", eid, i)
                 continue
             if per_camera:
-                units.extend(Unit(eid, i, cam, seg) for cam in cams)
+                units.extend(Unit(eid, i, cam, seg, conditions=meta.conditions) for cam in cams)
             else:
-                units.append(Unit(eid, i, "", seg, tuple(cams)))
+                units.append(Unit(eid, i, "", seg, tuple(cams), meta.conditions))
     return units
 
 
@@ -192,7 +202,7 @@ class TripletSpec:
     text_row: int
     labels: tuple[int, int]
     consistency: bool
-    swap: str  # "" or the SwapOption kind
+    swap: str  # "", a SwapOption kind, or "other" (another action's measured state)
 
 
 def _rng(*keys: int) -> np.random.Generator:
@@ -213,6 +223,7 @@ class TripletSampler:
         paraphrase: bool = True,
         rank: int = 0,
         world_size: int = 1,
+        other_action_prob: float = 0.0,
     ):
         if not units:
             raise ValueError("no training units: the training split has no segment with pre and post frames")
@@ -224,7 +235,9 @@ class TripletSampler:
         self.relations = relations or Relations()
         self.paraphrase = paraphrase
         self.rank, self.world_size = rank, world_size
+        self.other_action_prob = other_action_prob
         known = set(text.actions)
+        self._known = known
         self._options = {
             a: [o for o in self.relations.options(a) if o.action in known] for a in known
         }
@@ -254,6 +267,10 @@ class TripletSampler:
         f_pre = int(rng.integers(seg.pre[0], seg.pre[1]))
         f_post = int(rng.integers(seg.post[0], seg.post[1]))
         action = seg.action
+        if augment and self.other_action_prob > 0 and unit.conditions:
+            other = self._other_action(unit, action, f_pre, f_post, camera, rng)
+            if other is not None:
+                return other
         swap_draw = rng.random()
         options = self._options.get(action, []) if augment and not seg.anomalous else []
         if options and swap_draw < self.swap_prob:
@@ -266,6 +283,20 @@ class TripletSampler:
             return TripletSpec(unit, camera, f_pre, f_post, row, (EFFECT, IGNORE_INDEX), False, opt.kind)
         row = self.text.sample(action, rng, self.paraphrase and augment)
         return TripletSpec(unit, camera, f_pre, f_post, row, (pre_label(seg), post_label(seg)), not seg.anomalous, "")
+
+    def _other_action(self, unit: Unit, action: str, f_pre: int, f_post: int, camera: str,
+                      rng: np.random.Generator) -> TripletSpec | None:
+        # draws nothing for episodes without measurements, so their batches stay as without this option
+        others = sorted(b for b in unit.conditions if b != action and b in self._known)
+        if not others or rng.random() >= self.other_action_prob:
+            return None
+        b = others[int(rng.integers(len(others)))]
+        states = unit.conditions[b]
+        labels = tuple(IGNORE_INDEX if states[f] == UNKNOWN_CONDITION else states[f] for f in (f_pre, f_post))
+        if labels == (IGNORE_INDEX, IGNORE_INDEX):
+            return None
+        row = self.text.sample(b, rng, self.paraphrase)
+        return TripletSpec(unit, camera, f_pre, f_post, row, labels, False, "other")
 
     def fixed_triplets(self, units: Sequence[Unit], count: int, seed: int) -> list[TripletSpec]:
         """A reproducible set of un-augmented, canonical-text triplets (validation loss)."""

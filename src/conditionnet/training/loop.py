@@ -215,6 +215,8 @@ def train(
         log.info("model.text_dim set to %d to match text encoder %s", txt.dim, getattr(txt, "name", "?"))
         cfg.model = replace(cfg.model, text_dim=txt.dim)
     actions = {u.segment.action for u in train_units + val_units}
+    if cfg.data.other_action_prob > 0:
+        actions |= {a for u in train_units for a in u.conditions}
     suite = ds.info.suite
     relations = load_relations(cfg.data.relations or suite) if cfg.data.swap_prob > 0 else load_relations(None)
     relations_actions = relations.actions() if any(a in actions for a in relations.actions()) else set()
@@ -233,7 +235,7 @@ def train(
 
     sampler = TripletSampler(
         train_units, table, cfg.data.batch_size, cfg.seed, cfg.data.swap_prob, relations,
-        cfg.data.paraphrase and bank is not None, rank, world,
+        cfg.data.paraphrase and bank is not None, rank, world, cfg.data.other_action_prob,
     )
     val_specs = sampler.fixed_triplets(val_units, cfg.data.val_triplets, cfg.seed)
     source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds)
