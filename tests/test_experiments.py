@@ -46,6 +46,7 @@ def test_default_rows_cover_the_papers_tables():
     assert "model.use_condition_transformer=false" in rows["no_condition_transformer"].overrides
     assert "model.use_consistency_loss=false" in rows["no_consistency"].overrides
     assert not rows["no_paraphrase"].paraphrase and "robustness" in rows["no_paraphrase"].tables
+    assert rows["no_other_action"].overrides == ["data.other_action_prob=0"]
     assert set(rows["conditionnet"].tables) == {"quantitative", "ablation", "robustness"}
     assert not rows["tp_vqa"].seeded
 

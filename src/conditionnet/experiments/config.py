@@ -68,6 +68,9 @@ def default_rows() -> list[RowSpec]:
                 overrides=["model.use_consistency_loss=false"]),
         RowSpec("no_paraphrase", "ConditionNET, no paraphrases in training", "triplet", tables=["robustness"],
                 overrides=["data.paraphrase=false"], paraphrase=False),
+        # our addition to the paper's training: measures what the other-action samples change offline
+        RowSpec("no_other_action", "w/o other-action samples (ours)", "triplet", tables=["ablation"],
+                overrides=["data.other_action_prob=0"]),
     ]
 
 
