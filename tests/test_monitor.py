@@ -239,6 +239,28 @@ def test_open_pre_streak_holds_the_approach_until_the_rule_decides():
     assert "pour juice into cup" not in run.done and run.task_result == "idle"
 
 
+def test_an_effect_streak_at_the_end_of_the_approach_does_not_hold_the_robot():
+    # the grasp pose can look like the action's result: the model says `effect` from the last approach
+    # frame on. That is not a lost precondition, so the robot must not stand there until it fires.
+    seen = {"n": 0}
+
+    def fn(obs: Observation, action: str):
+        label = obs.oracle[action]
+        if action == "pick up cloth" and obs.context.get("action") == action and obs.context.get("phase") == "pre":
+            seen["n"] += 1
+            if seen["n"] >= 9:
+                return EFFECT
+        return label
+
+    mon, run = _run(fn, world=SymbolicBartending(timing=SkillTiming(pre=12)))
+    assert run.anomalies == [] and run.task_result == "finished"
+    # an `unsatisfied` streak at the same place still holds and halts (the test above, the other class)
+    seen["n"] = 0
+    _, lost = _run(_corrupt(lambda obs, a: a == "pick up cloth" and obs.context.get("phase") == "pre"),
+                   world=SymbolicBartending(timing=SkillTiming(pre=12)))
+    assert [(a.action, a.phase) for a in lost.anomalies] == [("pick up cloth", "pre")]
+
+
 def test_virtual_evaluator_busy_and_poll():
     src = OracleSource(["a"])
     ev = VirtualLatencyEvaluator(src, latency_s=0.25)

@@ -31,7 +31,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from conditionnet.anomaly import DEFAULT_WINDOW, EXPECTED_BY_PHASE, ConsecutiveMismatchFilter
-from conditionnet.datasets.format import PRECONDITION
+from conditionnet.datasets.format import PRECONDITION, UNSATISFIED
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
 from .sources import ConditionSource, Observation
@@ -269,8 +269,22 @@ class Monitor:
         return filt.count if (filt is not None and filt.phase == phase) else 0
 
     def _pre_verdict(self, att: Attempt) -> bool:
-        """Go on to the core motion unless a pre-phase mismatch streak is open (then hold, bounded)."""
-        return self._open_streak(att, "pre") == 0 or att.pre_hold_ticks >= self.config.pre_wait_ticks
+        """Go on to the core motion unless the precondition looks lost: hold (bounded) while a pre-phase
+        streak of `unsatisfied` is open, or an approach frame is still being evaluated, so the 8-frame
+        rule can decide first.
+
+        A streak of `effect` at the end of an approach is the grasp pose resembling the action's result,
+        not a lost precondition; holding still there would keep that pose in view until it fires, so the
+        core motion starts, as in the paper's tree.
+        """
+        if att.pre_hold_ticks >= self.config.pre_wait_ticks:
+            return True
+        in_flight = self.evaluator.in_flight()
+        if in_flight is not None and in_flight.context.get("attempt") == att.id and in_flight.context.get("phase") == "pre":
+            return False  # the last approach frame is still being evaluated: its answer may open a streak
+        if self._open_streak(att, "pre") == 0:
+            return True
+        return self.latest.get(att.action) != UNSATISFIED
 
     def _effect_verdict(self, att: Attempt) -> bool | None:
         if att.effect_failed:
