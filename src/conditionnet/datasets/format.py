@@ -222,11 +222,12 @@ class EpisodeMeta:
                 Segment.from_json(s, f"{where}.segments[{i}]") for i, s in enumerate(data["segments"])
             ),
             extra=dict(data.get("extra") or {}),
-            conditions=_conditions_from_json(data.get("conditions"), int(data["num_frames"]), f"{where}.conditions"),
+            conditions=conditions_from_json(data.get("conditions"), int(data["num_frames"]), f"{where}.conditions"),
         )
 
 
-def _conditions_from_json(data: Any, num_frames: int, where: str) -> dict[str, tuple[int, ...]]:
+def conditions_from_json(data: Any, num_frames: int, where: str) -> dict[str, tuple[int, ...]]:
+    """`EpisodeMeta.conditions` from its JSON form, checked (the writer checks with it too)."""
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -236,7 +237,7 @@ def _conditions_from_json(data: Any, num_frames: int, where: str) -> dict[str, t
     for action, values in data.items():
         if not isinstance(values, list) or len(values) != num_frames:
             raise DatasetFormatError(
-                f"{where}.{action}: expected a list of {num_frames} per-frame classes (one per frame), "
+                f"{where}.{action}: expected a list of {num_frames} per-frame classes (one class per frame), "
                 f"got {type(values).__name__} of length {len(values) if isinstance(values, list) else '-'}"
             )
         bad = next((v for v in values if isinstance(v, bool) or v not in allowed), None)

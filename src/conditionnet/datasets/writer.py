@@ -20,6 +20,7 @@ from .format import (
     EpisodeMeta,
     Segment,
     check_episode_id,
+    conditions_from_json,
     read_json,
 )
 from .video import FrameSink
@@ -62,10 +63,9 @@ class EpisodeBuilder:
     def _close(self) -> EpisodeMeta:
         for sink in self._sinks.values():
             sink.close()
-        for action, values in self.conditions.items():
-            if len(values) != self.num_frames:
-                raise ValueError(f"episode {self.episode_id}: conditions[{action!r}] has {len(values)} entries "
-                                 f"for {self.num_frames} frames; give one class per frame")
+        # the reader's check, before anything is committed
+        conditions = conditions_from_json({a: list(v) for a, v in self.conditions.items()}, self.num_frames,
+                                          f"episode {self.episode_id}: conditions")
         height, width = self._info.image_size
         return EpisodeMeta(
             episode_id=self.episode_id,
@@ -77,7 +77,7 @@ class EpisodeBuilder:
             },
             segments=tuple(self.segments),
             extra=self.extra,
-            conditions={a: tuple(v) for a, v in self.conditions.items()},
+            conditions=conditions,
         )
 
 

@@ -263,6 +263,13 @@ class Monitor:
     def _predicted(self, action: str) -> int | None:
         return self.latest.get(action)
 
+    def _evaluating(self, att: Attempt, phase: str | None = None) -> bool:
+        """Whether the frame being evaluated now was captured during `att` (in `phase`, if given)."""
+        obs = self.evaluator.in_flight()
+        if obs is None or obs.context.get("attempt") != att.id:
+            return False
+        return phase is None or obs.context.get("phase") == phase
+
     def _open_streak(self, att: Attempt, phase: str) -> int:
         """Consecutive mismatching evaluated frames of `att` in `phase`, so far (0 in another phase)."""
         filt = self.filters.get(att.id)
@@ -279,8 +286,7 @@ class Monitor:
         """
         if att.pre_hold_ticks >= self.config.pre_wait_ticks:
             return True
-        in_flight = self.evaluator.in_flight()
-        if in_flight is not None and in_flight.context.get("attempt") == att.id and in_flight.context.get("phase") == "pre":
+        if self._evaluating(att, "pre"):
             return False  # the last approach frame is still being evaluated: its answer may open a streak
         if self._open_streak(att, "pre") == 0:
             return True
@@ -289,8 +295,7 @@ class Monitor:
     def _effect_verdict(self, att: Attempt) -> bool | None:
         if att.effect_failed:
             return False
-        in_flight = self.evaluator.in_flight()
-        if in_flight is not None and in_flight.context.get("attempt") == att.id:
+        if self._evaluating(att):
             return None  # a frame of this effect phase is still being evaluated
         n = self.post_evaluated.get(att.id, 0)
         streak = self._open_streak(att, "post")

@@ -13,11 +13,9 @@ from typing import Sequence
 
 import numpy as np
 
-from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+from conditionnet.datasets.format import CONDITION_CLASSES
 
 from .world import DONE, Perturbation
-
-_LABELS = {"precondition": PRECONDITION, "effect": EFFECT, "unsatisfied": UNSATISFIED}
 
 
 class SimSkill:
@@ -106,7 +104,7 @@ class SimWorld:
     def measure(self, actions: Sequence[str]) -> dict[str, int]:
         from conditionnet.sim import measure
 
-        return {a: _LABELS[measure.condition(self.scene, a)] for a in actions}
+        return {a: CONDITION_CLASSES.index(measure.condition(self.scene, a)) for a in actions}
 
     def apply(self, perturbation: Perturbation) -> None:
         kind, prm, s = perturbation.kind, perturbation.params, self.scene
