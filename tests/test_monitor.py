@@ -339,6 +339,17 @@ def test_cli_lists_scenarios_prints_tree_and_rejects_bad_input(tmp_path, capsys)
     assert "unknown" in capsys.readouterr().err
     assert main(["monitor", "--scenario", "nominal"]) == 2  # neither --run nor --oracle
     assert main(["monitor", "--run", str(tmp_path / "missing")]) == 2
+    for bad in ("x", "3-", "4-2", "1,1", "-2"):
+        assert main(["monitor", "--oracle", "--seed", bad]) == 2
+        assert "--seed" in capsys.readouterr().err
+
+
+def test_cli_seed_spec_lists_and_ranges():
+    from conditionnet.scripts.monitor import _seed_list
+
+    assert _seed_list("0") == [0]
+    assert _seed_list("0-3") == [0, 1, 2, 3]
+    assert _seed_list("5, 0-1,9") == [5, 0, 1, 9]
 
 
 def test_monitor_core_imports_neither_torch_nor_pybullet():

@@ -61,3 +61,21 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
     probs = [r["probs"] for e in lines for r in e["results"] if "probs" in r]
     assert probs and all(abs(sum(p) - 1.0) < 1e-3 for row in probs for p in row.values())
     assert (tmp_path / "out" / "camera_overlay.mp4").stat().st_size > 0
+
+
+def test_the_monitor_draws_the_camera_with_the_training_data_renderer(tmp_path):
+    import json
+
+    from conditionnet.monitor.scenarios import training_renderer
+
+    data, run = tmp_path / "data", tmp_path / "run"
+    data.mkdir()
+    run.mkdir()
+    assert training_renderer(None) == "tiny"  # the oracle, or no run: the generator's default
+    assert training_renderer(run) == "tiny"  # an older run without train_summary.json
+    (run / "train_summary.json").write_text(json.dumps({"data_dir": str(data)}))
+    assert training_renderer(run) == "tiny"  # data moved away or imported: no dataset.json
+    (data / "dataset.json").write_text(json.dumps({"extra": {"scene": {"renderer": "egl"}}}))
+    assert training_renderer(run) == "egl"
+    (data / "dataset.json").write_text(json.dumps({"extra": {"scene": {"renderer": "vulkan"}}}))
+    assert training_renderer(run) == "tiny"

@@ -58,6 +58,19 @@ def test_sim_slow_inference_drops_frames_but_still_detects():
     assert res.passed, res.problems
 
 
+def test_sim_scenarios_over_several_seeds_write_a_pass_rate(tmp_path):
+    from conditionnet.monitor.scenarios import run_seeds
+
+    results = run_seeds(None, ["nominal", "cup_missing"], tmp_path, [0, 3], oracle=True, video=False)
+    assert [(r.scenario, r.seed) for r in results] == [("nominal", 0), ("cup_missing", 0), ("nominal", 3),
+                                                       ("cup_missing", 3)]
+    assert all(r.passed for r in results), {(r.scenario, r.seed): r.problems for r in results if not r.passed}
+    assert (tmp_path / "seed-3" / "cup_missing" / "events.jsonl").exists()
+    table = (tmp_path / "pass_rate.md").read_text()
+    assert "| cup_missing | 2 | 2/2 | - | 2/2 |" in table and "4/4 scenario runs" in table
+    assert len(json.loads((tmp_path / "summary.json").read_text())) == 4
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_sim_all_scenarios_other_seeds(tmp_path, seed):

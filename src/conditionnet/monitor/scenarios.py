@@ -209,6 +209,23 @@ def task_predecessors(actions: Sequence[str]) -> dict[str, tuple[str, ...]]:
     return {a: ((actions[i - 1],) if i > 0 else ()) for i, a in enumerate(actions)}
 
 
+def training_renderer(run_dir: str | os.PathLike | None) -> str:
+    """The sim renderer of the run's training data ("tiny", the generator's default, when unknown).
+
+    The model only knows the images it was trained on: TinyRenderer and EGL frames differ in background,
+    lighting and shading enough to flip predictions, so the monitor's camera must draw like the dataset.
+    """
+    if run_dir is None:
+        return "tiny"
+    try:
+        data_dir = json.loads(Path(run_dir, "train_summary.json").read_text(encoding="utf-8"))["data_dir"]
+        meta = json.loads(Path(data_dir, "dataset.json").read_text(encoding="utf-8"))
+        renderer = meta["extra"]["scene"]["renderer"]
+    except (OSError, ValueError, KeyError, TypeError):  # moved data, imported data, older runs
+        return "tiny"
+    return renderer if renderer in ("tiny", "egl", "auto") else "tiny"
+
+
 def run_scenario(
     run_dir: str | os.PathLike | None,
     scenario: str | ScenarioSpec,
@@ -224,12 +241,14 @@ def run_scenario(
     world=None,
     source=None,
     progress: bool = False,
+    renderer: str | None = None,
 ) -> ScenarioResult:
     """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
 
     `run_dir` is a trained run (model.safetensors + config) or None together with `oracle=True`.
     `world`/`source` may be given to reuse objects (tests use the symbolic world); by default a fresh
-    `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`.
+    `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`. `renderer` (tiny/egl/auto) draws
+    the sim camera; None uses the renderer the run's training data was generated with (`training_renderer`).
     """
     spec = get_scenario(scenario) if isinstance(scenario, str) else scenario
     if run_dir is None and not oracle and source is None:
@@ -247,8 +266,10 @@ def run_scenario(
     if world is None:
         from .simworld import SimWorld, SimWorldConfig
 
+        if renderer is None:
+            renderer = training_renderer(None if oracle else run_dir)
         world = SimWorld(seed=seed, actions=actions, config=SimWorldConfig(
-            image_size=image_size, camera=camera, renderer="auto" if want_pixels else "tiny"))
+            image_size=image_size, camera=camera, renderer=renderer))
     if config is None:
         # the oracle answers instantly; the model's latency is its measured inference time
         config = MonitorConfig(latency_s=0.0 if source.name == "oracle" else None)
@@ -362,3 +383,46 @@ def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, 
         _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
         write_text_atomic(out / "summary.md", summary_markdown(results))
     return results
+
+
+def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
+    """One line per scenario over every seed run: how often it reached its expected outcome, and why not."""
+    head = "| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms |"
+    lines = [head, "|" + "---|" * (head.count("|") - 1)]
+    by_name: dict[str, list[ScenarioResult]] = {}
+    for r in results:
+        by_name.setdefault(r.scenario, []).append(r)
+    for name, rs in by_name.items():
+        expects = bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame for r in rs)
+        detected = [r for r in rs if r.anomaly_frame is not None]
+        delays = sorted(r.detection_delay_frames for r in rs if r.detection_delay_frames is not None)
+        delay = f"{delays[len(delays) // 2]}" if delays else "-"
+        failed = ", ".join(str(r.seed) for r in rs if not r.passed) or "-"
+        lines.append(
+            f"| {name} | {len(rs)} | {sum(r.passed for r in rs)}/{len(rs)} | {failed} | "
+            f"{f'{len(detected)}/{len(rs)}' if expects else '-'} | {delay} | {sum(r.false_alarms for r in rs)} |"
+        )
+    total = sum(r.passed for r in results)
+    return "\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n"
+
+
+def run_seeds(run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], oracle: bool = False,
+              **kwargs) -> list[ScenarioResult]:
+    """Every scenario on every scene seed (out_dir/seed-<s>/<name>/), then pass_rate.md and summary.json.
+
+    One seed is one scene (layout, colours, light, camera jitter); a pass rate over several says more
+    about a model than one scene does.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
+        from .sources import ModelSource
+
+        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())
+    results: list[ScenarioResult] = []
+    for seed in seeds:
+        results += run_scenarios(run_dir, names, out / f"seed-{seed}", oracle=oracle, seed=seed, **kwargs)
+        _write_json(out / "summary.json", [r.row() for r in results])
+        write_text_atomic(out / "pass_rate.md", pass_rate_markdown(results))
+    return results
+

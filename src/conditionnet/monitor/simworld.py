@@ -55,7 +55,7 @@ class SimWorldConfig:
     image_size: tuple[int, int] = (224, 224)
     camera: str = "front"
     randomize: bool = True
-    renderer: str = "auto"
+    renderer: str = "tiny"  # the generator's default: the model must see images drawn like its training data
     scene_overrides: dict = field(default_factory=dict)  # extra SceneConfig fields
 
 

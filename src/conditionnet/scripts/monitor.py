@@ -22,7 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--scenario", default="nominal",
                    help="scenario name, comma-separated names, or 'all' (see --list)")
     p.add_argument("--out", default="monitor_out", help="output directory (default: monitor_out)")
-    p.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    p.add_argument("--seed", default="0",
+                   help="scene seed, or several: 0,3,7 or 0-4 (then OUT/seed-N/ per seed and OUT/pass_rate.md)")
     p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
     p.add_argument("--latency-ms", type=float, default=None,
                    help="virtual inference latency per frame in ms (default: 0 for the oracle, measured for the model)")
@@ -30,6 +31,8 @@ def register(subparsers) -> None:
                    help="run inference in a worker thread against the wall clock, pacing ticks at the camera rate")
     p.add_argument("--image-size", type=int, default=224, help="camera image side in pixels (default 224)")
     p.add_argument("--camera", default="front", choices=("front", "side"), help="sim camera the monitor sees")
+    p.add_argument("--renderer", choices=("tiny", "egl", "auto"),
+                   help="sim camera renderer (default: the one the run's training data was generated with, else tiny)")
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
     p.add_argument("--threads", type=int, default=0,
                    help="torch intra-op threads for the model (default 0: torch's choice; 1 helps on a busy CPU)")
@@ -37,6 +40,23 @@ def register(subparsers) -> None:
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
     p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
     p.set_defaults(func=_monitor)
+
+
+def _seed_list(value: str) -> list[int]:
+    from conditionnet.cli import CLIError
+
+    seeds: list[int] = []
+    try:
+        for part in (v.strip() for v in str(value).split(",") if v.strip()):
+            lo, dash, hi = part.partition("-") if not part.startswith("-") else (part, "", "")
+            if dash and int(hi) < int(lo):
+                raise ValueError(part)
+            seeds += list(range(int(lo), int(hi) + 1)) if dash else [int(lo)]
+    except ValueError:
+        raise CLIError(f"--seed {value!r}: give an integer, a list (0,3,7) or a range (0-4)") from None
+    if not seeds or any(s < 0 for s in seeds) or len(set(seeds)) != len(seeds):
+        raise CLIError(f"--seed {value!r}: give distinct non-negative seeds, e.g. 0 or 0-4")
+    return seeds
 
 
 def _scenario_list(value: str) -> list[str]:
@@ -53,7 +73,8 @@ def _scenario_list(value: str) -> list[str]:
 def _monitor(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.monitor.monitor import MonitorConfig
-    from conditionnet.monitor.scenarios import SCENARIOS, run_scenario, run_scenarios, summary_markdown
+    from conditionnet.monitor.scenarios import (SCENARIOS, pass_rate_markdown, run_scenario, run_scenarios,
+                                                run_seeds, summary_markdown)
 
     if args.list:
         for name, spec in SCENARIOS.items():
@@ -78,6 +99,7 @@ def _monitor(args: argparse.Namespace) -> int:
     if args.window < 1:
         raise CLIError(f"--window must be >= 1, got {args.window}")
     names = _scenario_list(args.scenario)
+    seeds = _seed_list(args.seed)
     if args.threads and not args.oracle:
         import torch
 
@@ -88,18 +110,20 @@ def _monitor(args: argparse.Namespace) -> int:
     cfg = MonitorConfig(window=args.window, max_ticks=args.max_ticks, latency_s=latency,
                         threaded=args.realtime, pace=args.realtime)
     kwargs = dict(config=cfg, image_size=(args.image_size, args.image_size), camera=args.camera,
-                  video=not args.no_video, progress=True)
+                  video=not args.no_video, progress=True, renderer=args.renderer)
     run_dir = None if args.oracle else args.run
-    if len(names) == 1:
-        res = run_scenario(run_dir, names[0], Path(args.out), oracle=args.oracle, seed=args.seed, **kwargs)
+    if len(seeds) > 1:
+        results = run_seeds(run_dir, names, Path(args.out), seeds, oracle=args.oracle, **kwargs)
+    elif len(names) == 1:
+        res = run_scenario(run_dir, names[0], Path(args.out), oracle=args.oracle, seed=seeds[0], **kwargs)
         results = [res]
         Path(args.out, "summary.md").write_text(summary_markdown(results), encoding="utf-8")
     else:
-        results = run_scenarios(run_dir, names, Path(args.out), oracle=args.oracle, seed=args.seed, **kwargs)
+        results = run_scenarios(run_dir, names, Path(args.out), oracle=args.oracle, seed=seeds[0], **kwargs)
     for r in results:
         print(json.dumps(r.row()))
     print()
-    print(summary_markdown(results), end="")
+    print(summary_markdown(results) if len(seeds) == 1 else pass_rate_markdown(results), end="")
     for r in results:
         for problem in r.problems:
             print(f"[{r.scenario}] {problem}")
