@@ -381,3 +381,43 @@ def test_retry_runs_although_the_model_calls_the_failed_pre_state_unsatisfied():
     attempts = [a for a in mon.state.attempts if a.action == "pick up cloth"]
     assert len(attempts) == 2 and attempts[1].role.startswith("re-grasp") and attempts[1].outcome == "success"
     assert run.task_result == "finished_with_recovery"
+
+
+def test_a_retry_approach_the_model_calls_unsatisfied_throughout_is_not_halted():
+    # The re-grasp's own approach frames look like the failed attempt's aftermath, which the labels call
+    # `unsatisfied`: a model says so for 8+ frames (seen on the simulator). Without the repeat rule the
+    # retry's pre phase raised a second anomaly and halted the action.
+    from conditionnet.datasets.format import PRECONDITION
+
+    state = {"failed": False}
+
+    def model_like(obs, action):
+        label = obs.oracle[action]
+        ctx = obs.context
+        if ctx.get("action") == "pick up cloth" and ctx.get("phase") == "post":
+            state["failed"] = True  # from the first effect phase on
+        if action == "pick up cloth" and state["failed"] and label == PRECONDITION:
+            return UNSATISFIED
+        return label
+
+    mon, run = _run(model_like, triggers=[Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)])
+    assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
+    retry = [a for a in mon.state.attempts if a.action == "pick up cloth"][1]
+    assert retry.repeat and retry.outcome == "success"
+    pre = [r for r in run.results if r["attempt"] == retry.id and r["phase"] == "pre"]
+    assert len(pre) >= 8 and all(r["predicted"] == "unsatisfied" and r["mismatches"] == 0 for r in pre)
+    assert {r["expected"] for r in pre} == {"not effect"}
+    assert run.task_result == "finished_with_recovery"
+
+
+def test_repeat_filter_counts_only_effect_in_pre_and_is_unchanged_in_post():
+    from conditionnet.anomaly import ConsecutiveMismatchFilter
+    from conditionnet.datasets.format import PRECONDITION
+
+    filt = ConsecutiveMismatchFilter(3, repeat=True)
+    assert not any(filt.update("pre", UNSATISFIED) for _ in range(5)) and filt.count == 0
+    assert [filt.update("pre", EFFECT) for _ in range(3)] == [False, False, True]
+    plain = ConsecutiveMismatchFilter(3)
+    assert [plain.update("pre", UNSATISFIED) for _ in range(3)] == [False, False, True]
+    for f in (ConsecutiveMismatchFilter(2, repeat=True), ConsecutiveMismatchFilter(2)):
+        assert [f.update("post", PRECONDITION), f.update("post", UNSATISFIED)] == [False, True]

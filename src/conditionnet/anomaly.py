@@ -30,12 +30,18 @@ class ConsecutiveMismatchFilter:
     - is suspended (neither counts nor fires) in `core` or any phase without an expectation,
     - restarts when the phase changes (a new phase is judged on its own frames).
     `phase_length`, when known, shortens the window for phases shorter than it.
+
+    `repeat=True` is for another attempt of an action that already ran in this task (a re-grasp, a redo
+    after a drop): its `pre` frames mismatch only when they show the `effect`. The label rules call the
+    aftermath of a failed attempt `unsatisfied` for that action, though the world is back in its
+    pre-state, so a trained model says `unsatisfied` there, which is no reason to stop the retry.
     """
 
-    def __init__(self, window: int = DEFAULT_WINDOW):
+    def __init__(self, window: int = DEFAULT_WINDOW, repeat: bool = False):
         if int(window) < 1:
             raise ValueError(f"window must be >= 1, got {window}")
         self.window = int(window)
+        self.repeat = bool(repeat)
         self.reset()
 
     def reset(self) -> None:
@@ -56,7 +62,8 @@ class ConsecutiveMismatchFilter:
         expected = self.expected(phase)
         if expected is None:
             return False
-        if int(predicted) != expected:
+        mismatch = int(predicted) == EFFECT if (self.repeat and phase == "pre") else int(predicted) != expected
+        if mismatch:
             self.count += 1
         else:
             self.count = 0

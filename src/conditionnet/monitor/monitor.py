@@ -381,8 +381,8 @@ class Monitor:
             pred = self.latest[att.action]
             rec["predicted"] = CLASS_NAMES[pred]
             exp = EXPECTED_BY_PHASE.get(phase)
-            rec["expected"] = None if exp is None else CLASS_NAMES[exp]
-            filt = self.filters.setdefault(att_id, ConsecutiveMismatchFilter(self.config.window))
+            rec["expected"] = None if exp is None else "not effect" if (att.repeat and phase == "pre") else CLASS_NAMES[exp]
+            filt = self.filters.setdefault(att_id, ConsecutiveMismatchFilter(self.config.window, repeat=att.repeat))
             before = filt.triggered and filt.phase == phase
             fired = filt.update(phase, pred)
             rec["mismatches"] = filt.count
