@@ -89,6 +89,25 @@ def test_full_task_segments_overlap_and_succeed():
     assert segs[-1].post[1] == result.num_frames
 
 
+def test_whole_task_episodes_come_in_both_chain_orders_from_the_initial_world(tmp_path):
+    from conditionnet.sim.episode import TASK_ORDERS
+
+    cfg = GenerateConfig(out=tmp_path, episodes=0, task_episodes=30, seed=0)
+    plans = [plan_episode(cfg, i, whole_task=True) for i in range(cfg.task_episodes)]
+    assert {p.actions for p in plans} == set(TASK_ORDERS) and all(p.stage == 0 for p in plans)
+    for p in plans:
+        if p.failure_index is not None:  # the failure lands on the action it was drawn for
+            assert p.plan.kind in failures.kinds_for(p.actions[p.failure_index])
+    cloth_first = TASK_ORDERS[1]
+    result = run_episode(EpisodeSpec("c", 4, cloth_first), SceneConfig(image_size=(32, 32)), render=False)
+    assert [s.action for s in result.segments] == list(cloth_first)
+    assert all(s.success and s.precondition_met for s in result.segments), [(s.action, s.failure) for s in result.segments]
+    pick = result.segments[0]
+    assert result.conditions["pick up bottle"][pick.pre[0]] == "precondition"  # the bottle waits on the table
+    assert result.conditions["pick up bottle"][result.segments[3].pre[1] - 1] == "precondition"
+    assert result.conditions["wipe table"][result.segments[0].post[1] - 1] == "precondition"  # cloth held, table dirty
+
+
 def test_full_task_failure_propagates_to_later_preconditions():
     plan = failures.plan("pick up bottle", "grasp_miss", np.random.default_rng(0))
     result = run_episode(EpisodeSpec("f", 6, TASK, 0, plan), SceneConfig(image_size=(32, 32)), render=False)

@@ -20,6 +20,11 @@ from .scene import BartendingScene
 from .skills import SkillLibrary, SkillParams
 
 TASK: tuple[str, ...] = SkillLibrary.ACTIONS
+# The task is two chains of three actions (bottle, then cloth), each holding one object from pick-up to
+# place; one gripper, so a chain is never interleaved with the other. Both chain orders are valid runs of
+# the task, and a monitor's tree takes the cloth chain first whenever it judges the bottle's pick-up
+# infeasible, so whole-task episodes come in both.
+TASK_ORDERS: tuple[tuple[str, ...], ...] = (TASK, TASK[3:] + TASK[:3])
 
 
 @dataclass(frozen=True)
@@ -35,6 +40,9 @@ class EpisodeSpec:
 
     @property
     def stage(self) -> int:
+        """How many task actions the world is set up as done: a whole task, in either order, starts at 0."""
+        if len(self.actions) == len(TASK) and set(self.actions) == set(TASK):
+            return 0
         return TASK.index(self.actions[0])
 
     def to_json(self) -> dict[str, Any]:

@@ -25,7 +25,7 @@ import numpy as np
 
 from . import failures
 from .config import SceneConfig
-from .episode import TASK, EpisodeSpec
+from .episode import TASK, TASK_ORDERS, EpisodeSpec
 
 log = logging.getLogger(__name__)
 
@@ -85,13 +85,16 @@ def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> E
     timing = {"approach_ticks": int(rng.integers(10, 16)), "effect_ticks": int(rng.integers(9, 14))}
     eid = episode_id(cfg, index, whole_task)
     if whole_task:
+        # the chain order has its own stream, so the failure draws of an index stay what they were
+        order = TASK_ORDERS[int(np.random.default_rng([int(cfg.seed), int(index), 2]).integers(0, len(TASK_ORDERS)))]
         # one injected failure per failing episode; later actions then run on whatever world is left
         fail_p = min(1.0, (1.0 - cfg.success_rate) * 2.0)
         if rng.random() < fail_p:
             k = int(rng.integers(0, len(TASK)))
             kind = failures.draw_kind(TASK[k], rng)
-            return EpisodeSpec(eid, scene_seed, TASK, k, failures.plan(TASK[k], kind, rng), params=timing)
-        return EpisodeSpec(eid, scene_seed, TASK, params=timing)
+            return EpisodeSpec(eid, scene_seed, order, order.index(TASK[k]), failures.plan(TASK[k], kind, rng),
+                               params=timing)
+        return EpisodeSpec(eid, scene_seed, order, params=timing)
     action = TASK[index % len(TASK)]
     if rng.random() >= cfg.success_rate:
         kind = failures.draw_kind(action, rng)
