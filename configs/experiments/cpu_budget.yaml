@@ -6,6 +6,9 @@
 #   conditionnet experiments --data data/sim_paper --out runs/experiments_cpu --config configs/experiments/cpu_budget.yaml
 # Rows run seed-major (seed 0 of every row first), so a pass cut short still fills every row once.
 seeds: 3
+# ConditionNET and its ablations first: on this CPU a pass is often cut short, and Tables II-III need them
+rows: [conditionnet, no_state_transformer, no_condition_transformer, no_consistency, no_other_action,
+       no_paraphrase, dino_mlp, clip_mlp, tp_vqa, fino_net]
 # data.unit=segment: one unit per segment, its camera drawn per visit, so an epoch has half the steps;
 # warm-up 5% of them as in the paper (2 of 40 epochs).
 train_overrides: [optim.epochs=20, optim.warmup_epochs=1, data.unit=segment]

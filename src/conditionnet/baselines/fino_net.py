@@ -264,7 +264,10 @@ def train_fino_net(model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConf
     total = steps_per_epoch * cfg.epochs if cfg.max_steps is None else min(cfg.max_steps, steps_per_epoch * cfg.epochs)
     history, order = [], []
     model.train()
-    for step in range(total):
+    from tqdm import tqdm
+
+    bar = tqdm(range(total), desc="FINO-Net train", unit="step", leave=False)
+    for step in bar:
         if len(order) < min(cfg.batch_size, len(windows)):
             fresh = list(range(len(windows)))
             rng.shuffle(fresh)
@@ -279,6 +282,7 @@ def train_fino_net(model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConf
         opt.step()
         entry = {"step": step + 1, "loss": float(loss.detach())}
         history.append(entry)
+        bar.set_postfix(loss=f"{entry['loss']:.4f}", refresh=False)
         if log is not None:
             log(entry)
     model.eval()
