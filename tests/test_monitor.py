@@ -188,10 +188,12 @@ def test_pre_phase_anomaly_moves_to_next_feasible_action_by_priority():
 
 
 def test_drop_while_carrying_regrasps_before_anything_else():
-    _, run = _run(triggers=[Trigger(Perturbation("drop_held"), "pour juice into cup", "pre", 2)])
+    mon, run = _run(triggers=[Trigger(Perturbation("drop_held"), "pour juice into cup", "pre", 2)])
     starts = [e["action"] for e in run.tree_log if e["event"] == "start"]
     assert starts[:4] == ["pick up bottle", "pour juice into cup", "pick up bottle", "pour juice into cup"]
     assert run.done == list(BARTENDING_ACTIONS)
+    # the redo's precondition is checked as usual: the dropped bottle may have toppled
+    assert [a.repeat for a in mon.state.attempts if a.action == "pick up bottle"] == [False, False]
 
 
 def test_outcome_checker_reports_false_alarms_and_wrong_results():

@@ -31,8 +31,8 @@ class ConsecutiveMismatchFilter:
     - restarts when the phase changes (a new phase is judged on its own frames).
     `phase_length`, when known, shortens the window for phases shorter than it.
 
-    `repeat=True` is for another attempt of an action that already ran in this task (a re-grasp, a redo
-    after a drop): its `pre` frames mismatch only when they show the `effect`. The label rules call the
+    `repeat=True` is for another attempt of an action whose effect check failed (a re-grasp): its `pre`
+    frames mismatch only when they show the `effect`. The label rules call the
     aftermath of a failed attempt `unsatisfied` for that action, though the world is back in its
     pre-state, so a trained model says `unsatisfied` there, which is no reason to stop the retry.
     """

@@ -111,7 +111,7 @@ class Attempt:
     closed: bool = False
     outcome: str | None = None  # success | effect_failed | halted | cancelled
     post_ticks_after_skill: int = 0  # ticks waited for the effect verdict after the skill's effect frames
-    repeat: bool = False  # an earlier, not halted, attempt of this action ran (see ConsecutiveMismatchFilter)
+    repeat: bool = False  # an earlier attempt of this action failed its effect check (see ConsecutiveMismatchFilter)
     pre_hold_ticks: int = 0  # ticks held at the end of the approach for the precondition verdict
 
 
@@ -141,9 +141,10 @@ class ExecutionState:
         return all(self.closed(a) for a in self.actions)
 
     def new_attempt(self, action: str, top: str, role: str, tick: int) -> Attempt:
-        # after a failed effect or a lost one (re-grasp, redo after a drop), not after a halt: a halted
-        # precondition is judged afresh when the action is tried again
-        repeat = any(x.action == action and x.outcome != "halted" for x in self.attempts)
+        # only after this action's own effect check failed (re-grasp): the label rules make that attempt's
+        # aftermath `unsatisfied`. A redo after a lost effect (a drop during a later action) or after a
+        # halt has no such labels, and its precondition may really be gone (a toppled bottle).
+        repeat = any(x.action == action and x.outcome == "effect_failed" for x in self.attempts)
         att = Attempt(next(self._ids), action, top, role, start_tick=tick, repeat=repeat)
         self.attempts.append(att)
         self.active.append(att)
