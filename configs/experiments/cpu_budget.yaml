@@ -13,7 +13,8 @@ rows: [conditionnet, no_state_transformer, no_condition_transformer, no_consiste
 # warm-up 5% of them as in the paper (2 of 40 epochs).
 train_overrides: [optim.epochs=20, optim.warmup_epochs=1, data.unit=segment]
 frame: {epochs: 20}
-# FINO-Net at the default 112 px / 32-64-64 takes ≈ 12 s a step here (≈ 2 h for 10 epochs); 64 px with
-# 16-32-32 filters takes ≈ 1 s (≈ 11 min). A much smaller net than the authors' (224 px, 64-128-128).
+# FINO-Net at the default 112 px / 32-64-64 took ≈ 20 s a step here with a training job on the other
+# core (3+ h for 10 epochs); 64 px with 16-32-32 filters took ≈ 1.4 s (≈ 15 min). A much smaller net than
+# the authors' (224 px, 64-128-128).
 fino: {image_size: 64, filters: [16, 32, 32], epochs: 10}
 latency: {runs: 10, warmup: 2}
