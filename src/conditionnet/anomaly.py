@@ -13,12 +13,21 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Mapping, Sequence
 
-from conditionnet.datasets.format import EFFECT, PRECONDITION
+from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PRECONDITION
 
 DEFAULT_WINDOW = 8
 
 #: The state each phase expects; `core` (and anything else) expects nothing.
 EXPECTED_BY_PHASE: dict[str, int] = {"pre": PRECONDITION, "post": EFFECT}
+
+
+def expectation(phase: str | None, repeat: bool = False) -> str | None:
+    """What a matching frame of `phase` shows, in words (None where nothing is checked); `repeat` as in
+    `ConsecutiveMismatchFilter`."""
+    expected = EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+    if expected is None:
+        return None
+    return "not effect" if (repeat and phase == "pre") else CONDITION_CLASSES[expected]
 
 
 class ConsecutiveMismatchFilter:
@@ -52,6 +61,9 @@ class ConsecutiveMismatchFilter:
 
     def expected(self, phase: str | None) -> int | None:
         return EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+
+    def expectation(self, phase: str | None) -> str | None:
+        return expectation(phase, self.repeat)
 
     def update(self, phase: str | None, predicted: int, phase_length: int | None = None) -> bool:
         """Feed one frame; returns True while the current phase is judged anomalous."""

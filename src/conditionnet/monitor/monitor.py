@@ -30,16 +30,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from conditionnet.anomaly import DEFAULT_WINDOW, EXPECTED_BY_PHASE, ConsecutiveMismatchFilter
-from conditionnet.datasets.format import PRECONDITION, UNSATISFIED
+from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation
+from conditionnet.datasets.format import CONDITION_CLASSES, PRECONDITION, UNSATISFIED
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
 from .sources import ConditionSource, Observation
 from .world import MonitorWorld, Perturbation
 
 log = logging.getLogger(__name__)
-
-CLASS_NAMES = ("precondition", "effect", "unsatisfied")
 
 
 @dataclass(frozen=True)
@@ -379,10 +377,9 @@ class Monitor:
             att = self.state.attempts[att_id]
             phase = ctx["phase"]
             pred = self.latest[att.action]
-            rec["predicted"] = CLASS_NAMES[pred]
-            exp = EXPECTED_BY_PHASE.get(phase)
-            rec["expected"] = None if exp is None else "not effect" if (att.repeat and phase == "pre") else CLASS_NAMES[exp]
+            rec["predicted"] = CONDITION_CLASSES[pred]
             filt = self.filters.setdefault(att_id, ConsecutiveMismatchFilter(self.config.window, repeat=att.repeat))
+            rec["expected"] = filt.expectation(phase)
             before = filt.triggered and filt.phase == phase
             fired = filt.update(phase, pred)
             rec["mismatches"] = filt.count
@@ -457,7 +454,8 @@ class Monitor:
                 self._emit(event)
                 if self.on_frame is not None:
                     self.on_frame(image, {**label, "results": received, "latest": self.latest,
-                                          "latest_probs": self.latest_probs, "anomalies": self.anomalies})
+                                          "latest_probs": self.latest_probs, "anomalies": self.anomalies,
+                                          "expected": expectation(cur.phase, cur.repeat) if cur else None})
                 # stop conditions
                 if st.all_closed() and st.committed is None:
                     if st.failed:

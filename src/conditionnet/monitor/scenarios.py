@@ -366,15 +366,21 @@ def summary_markdown(results: Sequence[ScenarioResult]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
+    """Put a ModelSource into `kwargs` unless one is given (or the oracle or a test world is used), so
+    several scenario runs share one loaded model."""
+    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
+        from .sources import ModelSource
+
+        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())
+
+
 def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0,
                   **kwargs) -> list[ScenarioResult]:
     """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
-        from .sources import ModelSource
-
-        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())  # load the model once for all
+    _load_model_once(run_dir, oracle, kwargs)
     results = []
     for name in names:
         res = run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
@@ -393,7 +399,7 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
     for r in results:
         by_name.setdefault(r.scenario, []).append(r)
     for name, rs in by_name.items():
-        expects = bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame for r in rs)
+        expects = bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame is not None for r in rs)
         detected = [r for r in rs if r.anomaly_frame is not None]
         delays = sorted(r.detection_delay_frames for r in rs if r.detection_delay_frames is not None)
         delay = f"{delays[len(delays) // 2]}" if delays else "-"
@@ -415,14 +421,10 @@ def run_seeds(run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], orac
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
-        from .sources import ModelSource
-
-        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())
+    _load_model_once(run_dir, oracle, kwargs)
     results: list[ScenarioResult] = []
     for seed in seeds:
         results += run_scenarios(run_dir, names, out / f"seed-{seed}", oracle=oracle, seed=seed, **kwargs)
         _write_json(out / "summary.json", [r.row() for r in results])
         write_text_atomic(out / "pass_rate.md", pass_rate_markdown(results))
     return results
-

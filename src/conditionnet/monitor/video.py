@@ -14,8 +14,8 @@ from typing import Sequence
 
 import numpy as np
 
-CLASS_NAMES = ("precondition", "effect", "unsatisfied")
-EXPECTED = {"pre": "precondition", "post": "effect"}
+from conditionnet.datasets.format import CONDITION_CLASSES
+
 BAR_COLOURS = ((60, 140, 230), (60, 190, 90), (220, 70, 60))
 
 
@@ -58,7 +58,7 @@ class OverlayVideoWriter:
         action, phase = info.get("action"), info.get("phase")
         d.text((6, 3), f"frame {info.get('frame')}  {'Idle' if action is None else action}", fill="white", font=font)
         if action is not None:
-            exp = EXPECTED.get(phase, "not checked")
+            exp = info.get("expected") or "not checked"
             role = info.get("role")
             extra = f"  [{role}]" if role and role != "nominal" else ""
             d.text((6, 20), f"phase {phase}  expects {exp}{extra}", fill=(200, 200, 200), font=font)
@@ -70,7 +70,7 @@ class OverlayVideoWriter:
             for k in range(3):
                 x = 6 + k * bw
                 d.rectangle([x, y0 + 18, x + int((bw - 8) * float(p[k])), y0 + 34], fill=BAR_COLOURS[k])
-                d.text((x, y0), f"{CLASS_NAMES[k]} {float(p[k]):.2f}", fill="white", font=font)
+                d.text((x, y0), f"{CONDITION_CLASSES[k]} {float(p[k]):.2f}", fill="white", font=font)
         anomalies = info.get("anomalies") or []
         recent = [a for a in anomalies if 0 <= info.get("frame", 0) - a.tick < self.flash_frames]
         if recent:

@@ -72,6 +72,7 @@ def _scenario_list(value: str) -> list[str]:
 
 def _monitor(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError
+    from conditionnet.fileio import write_text_atomic
     from conditionnet.monitor.monitor import MonitorConfig
     from conditionnet.monitor.scenarios import (SCENARIOS, pass_rate_markdown, run_scenario, run_scenarios,
                                                 run_seeds, summary_markdown)
@@ -117,7 +118,7 @@ def _monitor(args: argparse.Namespace) -> int:
     elif len(names) == 1:
         res = run_scenario(run_dir, names[0], Path(args.out), oracle=args.oracle, seed=seeds[0], **kwargs)
         results = [res]
-        Path(args.out, "summary.md").write_text(summary_markdown(results), encoding="utf-8")
+        write_text_atomic(Path(args.out, "summary.md"), summary_markdown(results))
     else:
         results = run_scenarios(run_dir, names, Path(args.out), oracle=args.oracle, seed=seeds[0], **kwargs)
     for r in results:
