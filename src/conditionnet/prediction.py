@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from conditionnet.datasets import CONDITION_CLASSES
+from conditionnet.precision import bf16_autocast_copy
 
 
 class RunError(FileNotFoundError):
@@ -85,6 +86,9 @@ class Predictor:
         self._text_encoder = text_encoder
         self._image_encoder = image_encoder
         self.amp = amp if amp is not None else getattr(config, "amp", "bf16")
+        # what runs: under bf16 a copy with pre-cast matmul weights (same outputs, no per-call casts),
+        # taken here: later changes to `model` are not seen, so make a new Predictor after training more
+        self._infer = bf16_autocast_copy(self.model) if self.amp == "bf16" else self.model
         self._text: dict[str, torch.Tensor] = {}
 
     @classmethod
@@ -127,14 +131,14 @@ class Predictor:
     def encode_state(self, tokens: torch.Tensor):
         """Backbone tokens (N, 257, D) -> the model's per-frame state (reuse it for any number of actions)."""
         with self._autocast():
-            return self.model.encode_state(torch.as_tensor(tokens).float())
+            return self._infer.encode_state(torch.as_tensor(tokens).float())
 
     @torch.inference_mode()
     def condition(self, state, actions: Sequence[str] | torch.Tensor) -> np.ndarray:
         """Probabilities (N, A, 3) for a state from encode_state and A actions (strings or embeddings)."""
         text = actions if torch.is_tensor(actions) else self.embed_actions(actions)
         with self._autocast():
-            logits = self.model.condition(state, text)
+            logits = self._infer.condition(state, text)
         return torch.softmax(logits.float(), dim=-1).numpy()
 
     def predict_tokens(self, tokens: torch.Tensor, actions: Sequence[str], batch_size: int = 64) -> np.ndarray:

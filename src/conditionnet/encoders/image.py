@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 
 from conditionnet.encoders.vit import VisionTransformer
+from conditionnet.precision import bf16_autocast_copy
 
 log = logging.getLogger(__name__)
 
@@ -79,6 +80,8 @@ class ImageEncoder:
         self.device = torch.device(device)
         self.image_size = model.config.image_size
         self.weights_sha256 = state_dict_sha256(self.model)
+        # bf16: run a copy with pre-cast matmul weights (same outputs, no per-call weight casts)
+        self._infer = bf16_autocast_copy(self.model) if dtype == "bf16" else self.model
         self._mean = torch.tensor(IMAGENET_MEAN, device=self.device).view(1, 3, 1, 1)
         self._std = torch.tensor(IMAGENET_STD, device=self.device).view(1, 3, 1, 1)
 
@@ -155,7 +158,7 @@ class ImageEncoder:
         x = x.to(self.device, torch.float32)
         if self.dtype == "bf16":
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16):
-                out = self.model(x)
+                out = self._infer(x)
         else:
             out = self.model(x)
         return out.float()
