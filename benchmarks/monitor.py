@@ -135,6 +135,15 @@ def main(argv=None) -> int:
     }
     nv, mp = res["naive_fp32_backbone_per_action"], res["monitor_path_bf16_batched"]
     res["speedup_median"] = round(nv["median_ms"] / mp["median_ms"], 2)
+    # The work per step, to tell a slow kernel from a CPU that is simply too small for the target.
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as fc:
+        monitor_path()
+    gflop = fc.get_total_flops() / 1e9
+    res["monitor_gflop_per_step"] = round(gflop, 2)
+    res["monitor_gflops_at_median"] = round(gflop / (mp["median_ms"] / 1e3), 1)
+    res["gflops_needed_for_target"] = round(gflop / (TARGET_MS / 1e3), 1)
     res["meets_target"] = mp["median_ms"] <= TARGET_MS
     print(f"model: {model_desc}")
     print(f"machine: {res['machine']}; 1-min load average {load0:.1f} -> {load1:.1f} (other jobs share the cores)")
@@ -146,6 +155,9 @@ def main(argv=None) -> int:
     print(f"{'CPU time per step (all threads), median':44s} naive {cn['median_ms']:.1f} ms, monitor {cm['median_ms']:.1f} ms")
     print(f"speed-up {res['speedup_median']}x; target median <= {TARGET_MS:.0f} ms: "
           f"{'met' if res['meets_target'] else 'NOT met'}; max |p_naive - p_monitor| = {diff:.4f}")
+    print(f"monitor path work: {gflop:.1f} GFLOP per step in linear/conv layers (torch's FlopCounterMode; the "
+          f"attention kernels add ~10 % it does not count) -> {res['monitor_gflops_at_median']:.0f} GFLOP/s at the "
+          f"median; {TARGET_MS:.0f} ms needs >= {res['gflops_needed_for_target']:.0f} GFLOP/s")
     print(f"paper: {res['paper']}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:
