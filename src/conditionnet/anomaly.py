@@ -21,13 +21,23 @@ DEFAULT_WINDOW = 8
 EXPECTED_BY_PHASE: dict[str, int] = {"pre": PRECONDITION, "post": EFFECT}
 
 
+def expected_class(phase: str | None) -> int | None:
+    """The class a matching frame of `phase` shows (None in `core` and where nothing is checked)."""
+    return EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+
+
+def _effect_only(phase: str | None, repeat: bool) -> bool:
+    """The retry rule: a repeat attempt's `pre` frames mismatch only when they show the effect."""
+    return repeat and phase == "pre"
+
+
 def expectation(phase: str | None, repeat: bool = False) -> str | None:
     """What a matching frame of `phase` shows, in words (None where nothing is checked); `repeat` as in
     `ConsecutiveMismatchFilter`."""
-    expected = EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+    expected = expected_class(phase)
     if expected is None:
         return None
-    return "not effect" if (repeat and phase == "pre") else CONDITION_CLASSES[expected]
+    return "not effect" if _effect_only(phase, repeat) else CONDITION_CLASSES[expected]
 
 
 class ConsecutiveMismatchFilter:
@@ -60,7 +70,7 @@ class ConsecutiveMismatchFilter:
         self.trigger_phase: str | None = None
 
     def expected(self, phase: str | None) -> int | None:
-        return EXPECTED_BY_PHASE.get(phase) if phase is not None else None
+        return expected_class(phase)
 
     def expectation(self, phase: str | None) -> str | None:
         return expectation(phase, self.repeat)
@@ -74,7 +84,7 @@ class ConsecutiveMismatchFilter:
         expected = self.expected(phase)
         if expected is None:
             return False
-        mismatch = int(predicted) == EFFECT if (self.repeat and phase == "pre") else int(predicted) != expected
+        mismatch = int(predicted) == EFFECT if _effect_only(phase, self.repeat) else int(predicted) != expected
         if mismatch:
             self.count += 1
         else:
