@@ -2,7 +2,8 @@
 
 Under CPU autocast every `linear` / `conv` casts its fp32 weight and bias to bf16 on each call, and the
 cast cache only lives as long as one autocast context, so a per-frame inference loop pays for casting
-all the weights every frame (≈ 10 % of a DINOv2 ViT-S/14 forward here). A copy whose matmul weights
+all the weights every frame (≈ 10 % of the profiled CPU time of a DINOv2 ViT-S/14 forward at batch 1 here,
+3 % of a whole monitor step measured end to end). A copy whose matmul weights
 are stored in bf16 gives bit-identical outputs under autocast, since autocast would have made the same
 cast, and skips that work. Norm parameters stay fp32: autocast runs those ops in fp32.
 """
