@@ -1,6 +1,6 @@
 """Per-step latency of the monitor's model: 1 camera frame x all task actions (6 for bartending).
 
-    .venv/bin/python benchmarks/monitor.py [--run RUN_DIR] [--steps 60] [--warmup 5]
+    .venv/bin/python benchmarks/monitor.py [--run RUN_DIR] [--image-size 224] [--steps 60] [--warmup 5]
 
 Two paths over the same weights and the same frame (a 224x224 render of the sim scene when pybullet
 is present, else random pixels):
@@ -10,7 +10,8 @@ is present, else random pixels):
            and State Transformer once (bf16 autocast), the Condition Transformer once over all actions
            in one batch, text embeddings cached (computed before timing).
 Without --run a randomly initialised ConditionNET (paper size) is used: latency does not depend on
-the weights. Prints median and p95 per step in ms; the paper reports 21 +- 18 ms on an RTX A4000.
+the weights. The backbone's input side is the run's `features.image_size` (else --image-size, default
+224 as in the paper; 168 gives a 12 x 12 patch grid and about half the work). Prints median and p95 per step in ms; the paper reports 21 +- 18 ms on an RTX A4000.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ def main(argv=None) -> int:
     ap.add_argument("--run", help="trained run dir (model.safetensors + config.yaml); default: random init")
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=5)
+    ap.add_argument("--image-size", type=int, default=None,
+                    help="backbone input side without --run (default 224; a run uses its features.image_size)")
     ap.add_argument("--threads", type=int, default=None, help="torch intra-op threads (default: torch's choice)")
     ap.add_argument("--json", help="also write the results to this JSON file")
     args = ap.parse_args(argv)
@@ -70,7 +73,15 @@ def main(argv=None) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     actions = list(task_actions())
-    enc_bf16 = load_image_encoder(dtype="bf16")
+    if args.run:
+        from conditionnet.prediction import load_run
+
+        size = load_run(args.run).config.features.image_size
+        if args.image_size not in (None, size):
+            ap.error(f"--image-size {args.image_size}: the run was trained on {size} px features")
+    else:
+        size = args.image_size or 224
+    enc_bf16 = load_image_encoder(dtype="bf16", image_size=size)
     enc_fp32 = ImageEncoder(enc_bf16.model, enc_bf16.source, dtype="fp32")  # same weights, fp32 compute
     if args.run:
         pred = Predictor.from_run(args.run, image_encoder=enc_bf16, amp="bf16")
@@ -80,9 +91,10 @@ def main(argv=None) -> int:
         from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
 
         torch.manual_seed(0)
-        model = ConditionNet(ConditionNetConfig()).eval()
+        model = ConditionNet(ConditionNetConfig(num_patches=(size // 14) ** 2)).eval()
         pred = Predictor(model, None, text_encoder=load_text_encoder("minilm"), image_encoder=enc_bf16, amp="bf16")
-        model_desc = "randomly initialised ConditionNET (paper size; no trained run given, latency does not depend on weights)"
+        model_desc = (f"randomly initialised ConditionNET (paper size, {size} px input; no trained run given, latency "
+                      "does not depend on weights)")
     model = pred.model
     text = pred.embed_actions(actions)  # cached once, as in the monitor
     image, image_desc = _frame()
@@ -126,7 +138,7 @@ def main(argv=None) -> int:
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, "
                    f"{torch.get_num_threads()} threads, CPU only",
         "load_average_1min": [round(load0, 2), round(load1, 2)],
-        "model": model_desc, "parameters_per_step": n_params, "frame": image_desc, "actions": len(actions),
+        "model": model_desc, "image_size": size, "parameters_per_step": n_params, "frame": image_desc, "actions": len(actions),
         "naive_fp32_backbone_per_action": _stats(t_naive),
         "monitor_path_bf16_batched": _stats(t_mon),
         "cpu_time_per_step_ms": {"naive": _stats(c_naive), "monitor": _stats(c_mon)},

@@ -175,5 +175,13 @@ def test_cli_features(tmp_path, monkeypatch, capsys):
     assert "frames/s" in out and "dinov2_vits14" in out and "bf16" in out
     cache = FeatureCache.open(data, json.loads(next((data / "features").glob("*/index.json")).read_text())["cache_key"])
     assert len(cache) == 6 and cache.tokens("ep0000", "front", 0).shape == (257, 384)
+    # another input size: its own cache beside the first, a 12 x 12 patch grid
+    assert main(["features", str(data), "--image-size", "168", "--no-progress"]) == 0
+    assert "168px" in capsys.readouterr().out
+    keys = {json.loads(p.read_text())["cache_key"] for p in (data / "features").glob("*/index.json")}
+    (key168,) = [k for k in keys if "-168px-" in k]
+    assert len(keys) == 2 and FeatureCache.open(data, key168).tokens("ep0000", "front", 0).shape == (145, 384)
+    assert main(["features", str(data), "--image-size", "100"]) == 2
+    assert "multiple of the patch size 14" in capsys.readouterr().err
     assert main(["features", str(tmp_path / "nothing")]) == 2
     assert "dataset.json" in capsys.readouterr().err

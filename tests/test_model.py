@@ -157,3 +157,24 @@ def test_first_token_only_matches_the_full_encoder():
     x2 = x.clone()
     x2[:, 9] += torch.randn(32)  # not a constant shift: LayerNorm would remove that
     assert not torch.allclose(enc(x2, first_token_only=True)[:, 0], short[:, 0])
+
+
+@pytest.mark.parametrize("depth", [1, 2, 3])
+def test_shared_tokens_projected_once_match_one_sequence_per_action(depth):
+    """forward_prefixed (first block's q/k/v of the shared tokens computed once per frame) gives, for every
+    (frame, action), token 0's output of the plain pass over [prefix, shared...]."""
+    from conditionnet.models.conditionnet.modeling_conditionnet import Encoder
+
+    torch.manual_seed(0)
+    enc = Encoder(ConditionNetConfig(width=32, num_heads=4, dropout=0.0), depth=depth).eval()
+    prefix, shared = torch.randn(3, 5, 32), torch.randn(3, 11, 32)
+    out = enc.forward_prefixed(prefix, shared)
+    assert out.shape == (15, 1, 32)
+    for n in range(3):
+        for a in range(5):
+            plain = enc(torch.cat([prefix[n, a][None, None], shared[n][None]], dim=1))[0, 0]
+            torch.testing.assert_close(out[n * 5 + a, 0], plain, rtol=1e-5, atol=1e-5)
+    # gradients reach the shared tokens through every action (training calls the same path)
+    shared.requires_grad_(True)
+    enc.forward_prefixed(prefix, shared).sum().backward()
+    assert shared.grad is not None and shared.grad.abs().sum() > 0

@@ -79,3 +79,15 @@ def test_cli_predict(run_dir, tmp_path, capsys, monkeypatch):
     out = capsys.readouterr().out
     assert "precondition" in out and "pick up bottle" in out and "place bottle on table" in out
     assert main(["predict", "--run", str(run_dir), "--image", str(tmp_path / "none.png"), "--action", "x"]) == 2
+
+
+def test_image_encoder_is_built_at_the_runs_input_size(run_dir, monkeypatch):
+    """A run trained on 168 px features is monitored through a 168 px backbone, not the 224 default."""
+    import conditionnet.encoders as encoders
+
+    calls = []
+    monkeypatch.setattr(encoders, "load_image_encoder", lambda **kw: calls.append(kw) or "encoder")
+    pred = Predictor.from_run(run_dir, text_encoder=HashTextEncoder(32))
+    pred.config.features.image_size = 168
+    assert pred.image_encoder == "encoder"
+    assert calls == [{"weights": None, "dtype": "bf16", "image_size": 168}]

@@ -111,7 +111,8 @@ class Predictor:
             from conditionnet.encoders import load_image_encoder
 
             f = self.config.features
-            self._image_encoder = load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype)
+            self._image_encoder = load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype,
+                                                     image_size=f.image_size)
         return self._image_encoder
 
     def _autocast(self):

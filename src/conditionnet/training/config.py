@@ -64,6 +64,9 @@ class FeatureConfig:
     source: str = "cache"  # "cache": the dataset's feature cache; "synthetic": label-dependent noise (tests)
     image_weights: str = ""  # image encoder weights path; "" = default search (docs/weights.md)
     image_dtype: str = "bf16"
+    # the backbone's input side in pixels (a multiple of 14): 224 as in the paper; 168 (12 x 12 patches,
+    # model.num_patches=144) halves the per-frame cost on a small CPU (docs/results.md, latency)
+    image_size: int = 224
     build_if_missing: bool = True  # compute the cache once if the dataset has none
     text_encoder: str = "minilm"  # "minilm" | "clip"
     text_path: str = ""
@@ -98,6 +101,8 @@ class TrainConfig:
             (self.amp in ("bf16", "fp32"), "amp must be 'bf16' or 'fp32'"),
             (self.data.unit in ("segment_camera", "segment"), "data.unit must be 'segment_camera' or 'segment'"),
             (self.features.source in ("cache", "synthetic"), "features.source must be 'cache' or 'synthetic'"),
+            (self.features.image_size >= 14 and self.features.image_size % 14 == 0,
+             f"features.image_size must be a positive multiple of the patch size 14, got {self.features.image_size}"),
         ]
         for ok, message in checks:
             if not ok:

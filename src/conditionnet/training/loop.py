@@ -111,7 +111,16 @@ def open_token_source(cfg: TrainConfig, data_dir: Path, ds: Dataset):
     from conditionnet.encoders import load_image_encoder
     from conditionnet.features import FeatureCache, FeaturesMissingError
 
-    enc = load_image_encoder(weights=cfg.features.image_weights or None, dtype=cfg.features.image_dtype)
+    enc = load_image_encoder(weights=cfg.features.image_weights or None, dtype=cfg.features.image_dtype,
+                             image_size=cfg.features.image_size)
+    patches = getattr(cfg.model, "num_patches", None)
+    if patches is not None and patches != enc.num_tokens - 1:
+        side = enc.image_size // enc.config.patch_size
+        raise TrainingError(
+            f"model.num_patches={patches} does not match features.image_size={enc.image_size} ({side} x {side} = "
+            f"{enc.num_tokens - 1} patches); set model.num_patches={enc.num_tokens - 1}, or features.image_size "
+            "to the size the model was built for"
+        )
     try:
         return FeatureCache.open(data_dir, enc)
     except FeaturesMissingError as exc:

@@ -43,12 +43,32 @@ class SelfAttention(nn.Module):
         self.attn_dropout = cfg.attn_dropout
         self.resid_dropout = nn.Dropout(cfg.dropout)
 
-    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
-        """Self-attention over x; with `first_token_only`, only token 0 queries (keys/values: all tokens)."""
-        b, n, c = x.shape
-        q, k, v = self.qkv(x).view(b, n, 3, self.num_heads, c // self.num_heads).permute(2, 0, 3, 1, 4)
+    def heads(self, t: torch.Tensor) -> torch.Tensor:
+        """(B, N, k*W) projections -> (k, B, heads, N, W/heads)."""
+        b, n, kw = t.shape
+        k = kw // self.proj.in_features
+        return t.view(b, n, k, self.num_heads, -1).permute(2, 0, 3, 1, 4)
+
+    def forward(self, x: torch.Tensor | None, first_token_only: bool = False,
+                qkv: torch.Tensor | None = None) -> torch.Tensor:
+        """Self-attention over x; with `first_token_only`, only token 0 queries (keys/values: all tokens).
+
+        `qkv`: this layer's (B, N, 3W) projections of x, computed by the caller (x is then not read).
+        """
+        if qkv is not None:
+            q, k, v = self.heads(qkv)
+        elif first_token_only:
+            # the other tokens' queries would be thrown away: project token 0's query alone
+            c = x.shape[-1]
+            w, bias = self.qkv.weight, self.qkv.bias
+            (q,) = self.heads(F.linear(x[:, :1], w[:c], bias[:c]))
+            k, v = self.heads(F.linear(x, w[c:], bias[c:]))
+        else:
+            q, k, v = self.heads(self.qkv(x))
         if first_token_only:
             q = q[:, :, :1]
+        b = q.shape[0]
+        c = self.proj.in_features
         # SDPA uses the fused CPU kernel and keeps bf16 under autocast (3x faster than fp32 here).
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
         return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(b, q.shape[2], c)))
@@ -76,8 +96,9 @@ class Block(nn.Module):
         self.ln_2 = nn.LayerNorm(cfg.width)
         self.mlp = MLP(cfg)
 
-    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
-        x = (x[:, :1] if first_token_only else x) + self.attn(self.ln_1(x), first_token_only)
+    def forward(self, x: torch.Tensor, first_token_only: bool = False, qkv: torch.Tensor | None = None) -> torch.Tensor:
+        a = self.attn(None if qkv is not None else self.ln_1(x), first_token_only, qkv)
+        x = (x[:, :1] if first_token_only else x) + a
         return x + self.mlp(self.ln_2(x))
 
 
@@ -98,6 +119,24 @@ class Encoder(nn.Module):
         last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
             x = block(x, first_token_only and i == last)
+        return self.ln_f(x)
+
+    def forward_prefixed(self, prefix: torch.Tensor, shared: torch.Tensor) -> torch.Tensor:
+        """Token 0's output (N*A, 1, W) for the N*A sequences [prefix[n, a], shared[n, 0], ...].
+
+        prefix: (N, A, W), one token per (frame, action); shared: (N, L, W), the same L tokens for every
+        action of a frame. The first block's norm and q/k/v projections act token by token, so the shared
+        tokens' are computed once per frame rather than once per action; the rest is `forward`.
+        """
+        n, a, w = prefix.shape
+        first = self.blocks[0]
+        qkv_p, qkv_s = first.attn.qkv(first.ln_1(prefix)), first.attn.qkv(first.ln_1(shared))
+        seq = lambda p, s: torch.cat([p.reshape(n * a, 1, -1), s.unsqueeze(1).expand(-1, a, -1, -1).reshape(  # noqa: E731
+            n * a, s.shape[1], -1)], dim=1)
+        last = len(self.blocks) - 1
+        x = first(seq(prefix, shared), last == 0, qkv=seq(qkv_p, qkv_s))
+        for i, block in enumerate(self.blocks[1:], start=1):
+            x = block(x, i == last)
         return self.ln_f(x)
 
 
@@ -193,10 +232,8 @@ class ConditionNet(nn.Module):
         if not self.config.use_condition_transformer:
             e = torch.cat([cls.unsqueeze(1).expand(-1, a, -1), s], dim=-1)
         else:
-            f = feats.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, feats.shape[1], feats.shape[2])
             # Only E (the output at the action token) is read, so the last block runs for that token alone.
-            h = self.condition_transformer(torch.cat([s.reshape(n * a, 1, -1), f], dim=1), first_token_only=True)
-            e = h[:, 0].view(n, a, -1)
+            e = self.condition_transformer.forward_prefixed(s, feats)[:, 0].view(n, a, -1)
         return self.head(e)
 
     def predict_frames(self, tokens: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
