@@ -6,6 +6,7 @@ The same scenarios on the PyBullet simulator are in test_monitor_sim.py.
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -185,6 +186,30 @@ def test_pre_phase_anomaly_moves_to_next_feasible_action_by_priority():
     starts = [e["action"] for e in run.tree_log if e["event"] == "start"]
     assert starts == ["pick up bottle", "pick up cloth", "wipe table", "place cloth on table"]
     assert run.task_result == "idle"
+
+
+def test_bottle_removed_after_the_cloth_chain_goes_idle():
+    """When the tree took the cloth chain first (the bottle's pick-up judged infeasible on frame 0), the
+    removal leaves nothing feasible: Idle is the expected next step, not the cloth pick-up already done."""
+    from conditionnet.monitor.scenarios import next_action_after
+
+    spec = SCENARIOS["bottle_removed"]
+
+    def fn(obs: Observation, action: str):
+        return UNSATISFIED if action == "pick up bottle" and obs.frame == 0 else obs.oracle[action]
+
+    _, run = _run(fn, triggers=spec.triggers)
+    starts = [e["action"] for e in run.tree_log if e["event"] == "start"]
+    assert starts == ["pick up cloth", "wipe table", "place cloth on table", "pick up bottle"]
+    assert run.halted == ["pick up bottle"] and next_action_after(run, run.anomalies[0].tick) == "Idle"
+    ok, problems, _ = check_outcome(spec, run)
+    assert ok, problems
+    # bottle first, the same Idle would be wrong: the cloth chain is still to do
+    _, run = _run(triggers=spec.triggers)
+    assert check_outcome(spec, run)[0]
+    broken = dataclasses.replace(run, tree_log=[e for e in run.tree_log if e["action"] != "pick up cloth"])
+    ok, problems, _ = check_outcome(spec, broken)
+    assert not ok and any("expected 'pick up cloth'" in p for p in problems)
 
 
 def test_drop_while_carrying_regrasps_before_anything_else():

@@ -34,6 +34,9 @@ class ExpectedOutcome:
     anomalies: tuple[tuple[str, str], ...] = ()  # (action, phase) that must be detected, in order
     decision: str | None = None  # substring of the first anomaly's decision
     next_action: str | None = None  # what the tree runs after the first anomaly ("Idle" for none)
+    # what it runs instead when next_action had already been done before the anomaly (the tree took
+    # the other chain first), e.g. "Idle": nothing feasible is left
+    next_action_if_done: str | None = None
     task_result: str = "finished"
     not_done: tuple[str, ...] = ()  # actions that must stay undone (e.g. pour without a cup)
 
@@ -63,7 +66,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {s.name: s for s in (
         "bottle_removed", "a person takes the bottle away while the arm approaches it",
         (Trigger(Perturbation("remove_bottle"), PICK_BOTTLE, "pre", 4),),
         ExpectedOutcome(((PICK_BOTTLE, "pre"),), decision="halt pick up bottle", next_action=PICK_CLOTH,
-                        task_result="idle", not_done=(PICK_BOTTLE, POUR, "place bottle on table")),
+                        next_action_if_done="Idle", task_result="idle", not_done=(PICK_BOTTLE, POUR, "place bottle on table")),
     ),
     ScenarioSpec(
         "cloth_grasp_fail", "the first cloth grasp closes above the cloth (the paper's example): re-pick",
@@ -127,9 +130,13 @@ def check_outcome(spec: ScenarioSpec, run: MonitorRun) -> tuple[bool, list[str],
         if exp.decision and exp.decision not in first.decision:
             problems.append(f"decision {first.decision!r} does not contain {exp.decision!r}")
         if exp.next_action:
+            want = exp.next_action
+            if exp.next_action_if_done is not None and any(
+                    e["event"] == "done" and e["action"] == want and e["tick"] < first.tick for e in run.tree_log):
+                want = exp.next_action_if_done
             nxt = next_action_after(run, first.tick)
-            if nxt != exp.next_action:
-                problems.append(f"after the anomaly the tree ran {nxt!r}, expected {exp.next_action!r}")
+            if nxt != want:
+                problems.append(f"after the anomaly the tree ran {nxt!r}, expected {want!r}")
     if run.task_result != exp.task_result:
         problems.append(f"task result {run.task_result!r}, expected {exp.task_result!r}")
     for a in exp.not_done:
