@@ -76,7 +76,8 @@ def main(argv=None) -> int:
     if args.run:
         from conditionnet.prediction import load_run
 
-        size = load_run(args.run).config.features.image_size
+        run = load_run(args.run)
+        size = run.config.features.image_size
         if args.image_size not in (None, size):
             ap.error(f"--image-size {args.image_size}: the run was trained on {size} px features")
     else:
@@ -84,7 +85,7 @@ def main(argv=None) -> int:
     enc_bf16 = load_image_encoder(dtype="bf16", image_size=size)
     enc_fp32 = ImageEncoder(enc_bf16.model, enc_bf16.source, dtype="fp32")  # same weights, fp32 compute
     if args.run:
-        pred = Predictor.from_run(args.run, image_encoder=enc_bf16, amp="bf16")
+        pred = Predictor(run.model, run.config, image_encoder=enc_bf16, amp="bf16")
         model_desc = f"trained run {args.run}"
     else:
         from conditionnet.encoders.text import load_text_encoder

@@ -108,11 +108,9 @@ class Predictor:
     @property
     def image_encoder(self):
         if self._image_encoder is None:
-            from conditionnet.encoders import load_image_encoder
+            from conditionnet.training.loop import load_image_encoder_for
 
-            f = self.config.features
-            self._image_encoder = load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype,
-                                                     image_size=f.image_size)
+            self._image_encoder = load_image_encoder_for(self.config)
         return self._image_encoder
 
     def _autocast(self):

@@ -104,15 +104,21 @@ def load_text_encoder_for(cfg: TrainConfig):
     return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
 
 
+def load_image_encoder_for(cfg: TrainConfig):
+    """The frozen backbone the run's features come from (weights, dtype, input size of `cfg.features`)."""
+    from conditionnet.encoders import load_image_encoder
+
+    f = cfg.features
+    return load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype, image_size=f.image_size)
+
+
 def open_token_source(cfg: TrainConfig, data_dir: Path, ds: Dataset):
     """The dataset's feature cache for the configured image encoder (built once if missing and allowed)."""
     if cfg.features.source == "synthetic":
         return SyntheticTokens(ds, cfg.model.num_tokens, cfg.model.token_dim, seed=cfg.seed)
-    from conditionnet.encoders import load_image_encoder
     from conditionnet.features import FeatureCache, FeaturesMissingError
 
-    enc = load_image_encoder(weights=cfg.features.image_weights or None, dtype=cfg.features.image_dtype,
-                             image_size=cfg.features.image_size)
+    enc = load_image_encoder_for(cfg)
     patches = getattr(cfg.model, "num_patches", None)
     if patches is not None and patches != enc.num_tokens - 1:
         side = enc.image_size // enc.config.patch_size

@@ -110,15 +110,17 @@ class Encoder(nn.Module):
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(depth))
         self.ln_f = nn.LayerNorm(cfg.width)
 
-    def forward(self, x: torch.Tensor, first_token_only: bool = False) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, first_token_only: bool = False,
+                first_qkv: torch.Tensor | None = None) -> torch.Tensor:
         """All output tokens, or with `first_token_only` just token 0 as (N, 1, W).
 
         Token 0 of the last block depends on every token of the block before, but no other output of the
         last block is needed for it, so the last block computes its query, MLP and norm for token 0 alone.
+        `first_qkv`: the first block's q/k/v projections of x, when the caller has them (`forward_prefixed`).
         """
         last = len(self.blocks) - 1
         for i, block in enumerate(self.blocks):
-            x = block(x, first_token_only and i == last)
+            x = block(x, first_token_only and i == last, first_qkv if i == 0 else None)
         return self.ln_f(x)
 
     def forward_prefixed(self, prefix: torch.Tensor, shared: torch.Tensor) -> torch.Tensor:
@@ -128,16 +130,17 @@ class Encoder(nn.Module):
         action of a frame. The first block's norm and q/k/v projections act token by token, so the shared
         tokens' are computed once per frame rather than once per action; the rest is `forward`.
         """
-        n, a, w = prefix.shape
-        first = self.blocks[0]
-        qkv_p, qkv_s = first.attn.qkv(first.ln_1(prefix)), first.attn.qkv(first.ln_1(shared))
-        seq = lambda p, s: torch.cat([p.reshape(n * a, 1, -1), s.unsqueeze(1).expand(-1, a, -1, -1).reshape(  # noqa: E731
-            n * a, s.shape[1], -1)], dim=1)
-        last = len(self.blocks) - 1
-        x = first(seq(prefix, shared), last == 0, qkv=seq(qkv_p, qkv_s))
-        for i, block in enumerate(self.blocks[1:], start=1):
-            x = block(x, i == last)
-        return self.ln_f(x)
+        n, a = prefix.shape[:2]
+
+        def sequences(p: torch.Tensor, s: torch.Tensor) -> torch.Tensor:  # (N, A, C), (N, L, C) -> (N*A, 1+L, C)
+            s = s.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, s.shape[1], -1)
+            return torch.cat([p.reshape(n * a, 1, -1), s], dim=1)
+
+        def project(t: torch.Tensor) -> torch.Tensor:  # the first block's norm and q/k/v, token by token
+            return self.blocks[0].attn.qkv(self.blocks[0].ln_1(t))
+
+        return self.forward(sequences(prefix, shared), first_token_only=True,
+                            first_qkv=sequences(project(prefix), project(shared)))
 
 
 class ConditionNet(nn.Module):
