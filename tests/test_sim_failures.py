@@ -56,6 +56,20 @@ def test_push_during_pour_spills():
         assert measure.diagnose(scene, "pour juice into cup", True) == "pushed"
 
 
+def test_pour_push_comes_at_varied_times_and_a_late_push_still_spills():
+    plans = [failures.plan("pour juice into cup", "pushed", np.random.default_rng(s)) for s in range(40)]
+    ticks = {p.perturbations[0].tick for p in plans}
+    assert all(p.perturbations[0].phase == "core" for p in plans)
+    assert min(ticks) <= 4 and max(ticks) >= 11 and len(ticks) >= 6  # early (cup near empty) to late
+    # the latest push the plan can draw: most juice is already in the cup, yet >10% lands on the table
+    with BartendingScene(FAST, seed=4, scenario=Scenario(stage=1)) as scene:
+        skill = SkillLibrary().create("pour juice into cup", scene)
+        _run(skill, scene, lambda phase, tick: phase == "core" and tick == 11 and scene.push_arm((0.0, 40.0, 0.0), 10))
+        js = measure.juice_stats(scene)
+        assert js.in_cup > js.total / 2 and js.on_table > 0.1 * js.total
+        assert measure.diagnose(scene, "pour juice into cup", True) == "pushed"
+
+
 def test_remove_cup_mid_episode_breaks_precondition():
     with BartendingScene(FAST, seed=1, scenario=Scenario(stage=1)) as scene:
         assert measure.precondition(scene, "pour juice into cup")

@@ -12,6 +12,7 @@ from conditionnet.training.data import (
     TripletSampler,
     Unit,
     load_relations,
+    repeat_failures,
 )
 from conditionnet.training.losses import IGNORE_INDEX
 from conditionnet.text import load_paraphrase_bank
@@ -225,6 +226,22 @@ def test_segment_units_draw_a_camera_per_sample(tmp_path):
     cams = {s.triplet(per_seg[0], np.random.default_rng(k)).camera for k in range(30)}
     assert cams == {"front", "side"}
 
+
+
+def test_failed_units_are_visited_failure_repeat_times_per_epoch():
+    from conditionnet.training.config import config_from_dict
+
+    ok, failed = [unit(PICK, i=i) for i in range(4)], [unit(POUR, success=False, i=10), unit(POUR, pre_met=False, i=11)]
+    assert repeat_failures(ok + failed, 1) == ok + failed
+    units = repeat_failures(ok + failed, 3)
+    assert len(units) == 4 + 2 * 3 and sum(u.key == failed[0].key for u in units) == 3
+    s = sampler(units, swap_prob=0.0)
+    assert s.batches_per_epoch == 3  # 10 visits, batches of 4
+    visits = [u.key for step in range(3) for u in s.epoch_units(0)[step * 4:(step + 1) * 4]]
+    assert sorted(visits) == sorted(u.key for u in units)
+    with pytest.raises(ConfigError, match="failure_repeat"):
+        config_from_dict({"data": {"failure_repeat": 0}}).validate()
+    assert load_config(None, ["data.failure_repeat=3"]).data.failure_repeat == 3
 
 
 def test_image_size_must_fit_the_patch_grid():

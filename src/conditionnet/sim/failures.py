@@ -24,8 +24,8 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
     # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
     # should hold is gone), so the model sees these actions' precondition unmet, not only their effect.
     # pushed: a person shoves the arm mid-pour, the monitor's spill scenario
-    "pour juice into cup": (("spill", 0.15), ("pushed", 0.25), ("cup_missing", 0.3), ("drop", 0.15),
-                            ("missing_object", 0.15)),
+    "pour juice into cup": (("spill", 0.15), ("pushed", 0.3), ("cup_missing", 0.3), ("drop", 0.15),
+                            ("missing_object", 0.1)),
     "place bottle on table": (("topple", 1.0),),
     "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
     "wipe table": (("dirt_left", 0.5), ("drop", 0.2), ("missing_object", 0.3)),
@@ -112,7 +112,11 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
     if kind == "pushed":
         if action == "pour juice into cup":
             force = _horizontal(rng, float(rng.uniform(35, 45)))
-            return FailurePlan(kind, perturbations=(Perturbation("core", 7, "push_arm", {"force": force, "ticks": 10}),))
+            # A push at core tick 3 leaves ~4 of 36 particles in the cup, at tick 11 ~27 (with ~9 on the
+            # table: still a spill); by tick 15 the pour is over. A fixed tick taught the model one look
+            # of a spill (a near-empty cup) and it took a half-full cup beside a puddle for success.
+            tick = int(rng.integers(3, 13))
+            return FailurePlan(kind, perturbations=(Perturbation("core", tick, "push_arm", {"force": force, "ticks": 10}),))
         # pulled back while reaching in: the fingers close short of the object
         force = (-float(rng.uniform(30, 40)), float(rng.uniform(-5, 5)), float(rng.uniform(0, 15)))
         return FailurePlan(kind, perturbations=(Perturbation("core", 1, "push_arm", {"force": force, "ticks": 16}),))

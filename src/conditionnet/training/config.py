@@ -35,6 +35,9 @@ class DataConfig:
     swap_prob: float = 0.5  # pre/post swap augmentation probability (paper: 0.5)
     # another action's measured state on the same frames (simulated data only; not in the paper)
     other_action_prob: float = 0.25
+    # every unit of a failed segment this many times per epoch (1: the paper's one visit); failures are
+    # a quarter of the paper-preset data and a kind such as a spilled pour only a few segments of it
+    failure_repeat: int = 1
     relations: str = ""  # suite name or YAML path for the swap relations; "" = the dataset's suite
     paraphrase: bool = True
     paraphrase_bank: str = ""  # suite name or YAML path; "" = the dataset's suite
@@ -93,6 +96,7 @@ class TrainConfig:
             (self.data.batch_size >= 1, "data.batch_size must be >= 1"),
             (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),
             (0.0 <= self.data.other_action_prob <= 1.0, "data.other_action_prob must be in [0, 1]"),
+            (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),
             (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
             (self.optim.lr > 0, "optim.lr must be > 0"),
             (len(self.optim.betas) == 2 and all(0 <= b < 1 for b in self.optim.betas),

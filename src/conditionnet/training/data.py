@@ -91,6 +91,12 @@ def make_units(
     return units
 
 
+def repeat_failures(units: Sequence[Unit], repeat: int) -> list[Unit]:
+    """`units` with each unit of a failed (anomalous) segment listed `repeat` times: an epoch then visits
+    it that often, each visit drawing its own swap, paraphrase and camera."""
+    return [u for u in units for _ in range(repeat if u.segment.anomalous else 1)]
+
+
 def pre_label(seg: Segment) -> int:
     return PRECONDITION if seg.precondition_met else UNSATISFIED
 

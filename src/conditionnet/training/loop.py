@@ -42,6 +42,7 @@ from .data import (
     collate,
     load_relations,
     make_units,
+    repeat_failures,
 )
 from .losses import condition_loss, loss_weights_from_first_batch
 
@@ -249,7 +250,7 @@ def train(
              getattr(txt, "source", "?"))
 
     sampler = TripletSampler(
-        train_units, table, cfg.data.batch_size, cfg.seed, cfg.data.swap_prob, relations,
+        repeat_failures(train_units, cfg.data.failure_repeat), table, cfg.data.batch_size, cfg.seed, cfg.data.swap_prob, relations,
         cfg.data.paraphrase and bank is not None, rank, world, cfg.data.other_action_prob,
     )
     val_specs = sampler.fixed_triplets(val_units, cfg.data.val_triplets, cfg.seed)
