@@ -64,7 +64,12 @@ def test_pour_push_comes_at_varied_times_and_a_late_push_still_spills():
     # the latest push the plan can draw: most juice is already in the cup, yet >10% lands on the table
     with BartendingScene(FAST, seed=4, scenario=Scenario(stage=1)) as scene:
         skill = SkillLibrary().create("pour juice into cup", scene)
-        _run(skill, scene, lambda phase, tick: phase == "core" and tick == 11 and scene.push_arm((0.0, 40.0, 0.0), 10))
+
+        def push(phase, tick):
+            if phase == "core" and tick == 11:
+                scene.push_arm((0.0, 40.0, 0.0), 10)
+
+        _run(skill, scene, push)
         js = measure.juice_stats(scene)
         assert js.in_cup > js.total / 2 and js.on_table > 0.1 * js.total
         assert measure.diagnose(scene, "pour juice into cup", True) == "pushed"

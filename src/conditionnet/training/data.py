@@ -93,7 +93,8 @@ def make_units(
 
 def repeat_failures(units: Sequence[Unit], repeat: int) -> list[Unit]:
     """`units` with each unit of a failed (anomalous) segment listed `repeat` times: an epoch then visits
-    it that often, each visit drawing its own swap, paraphrase and camera."""
+    it that often, each visit drawing its own paraphrase and other-action sample (and camera, with
+    `data.unit=segment`); failed segments are never swapped."""
     return [u for u in units for _ in range(repeat if u.segment.anomalous else 1)]
 
 

@@ -250,7 +250,8 @@ def train(
              getattr(txt, "source", "?"))
 
     sampler = TripletSampler(
-        repeat_failures(train_units, cfg.data.failure_repeat), table, cfg.data.batch_size, cfg.seed, cfg.data.swap_prob, relations,
+        repeat_failures(train_units, cfg.data.failure_repeat), table, cfg.data.batch_size, cfg.seed,
+        cfg.data.swap_prob, relations,
         cfg.data.paraphrase and bank is not None, rank, world, cfg.data.other_action_prob,
     )
     val_specs = sampler.fixed_triplets(val_units, cfg.data.val_triplets, cfg.seed)
