@@ -12,7 +12,7 @@ import threading
 import numpy as np
 import pytest
 
-from conditionnet.datasets.format import EFFECT, UNSATISFIED
+from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
 from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, ThreadedEvaluator, Trigger, VirtualLatencyEvaluator
 from conditionnet.monitor.scenarios import SCENARIOS, check_outcome, run_scenario, summary_markdown
@@ -230,8 +230,31 @@ def test_outcome_checker_reports_false_alarms_and_wrong_results():
 def test_summary_markdown_has_one_line_per_scenario():
     results = [run_scenario(None, SCENARIOS[n], None, oracle=True, world=SymbolicBartending(), video=False)
                for n in ("nominal", "cup_missing")]
-    md = summary_markdown(results).strip().splitlines()
-    assert len(md) == 2 + 2 and md[2].startswith("| nominal |") and md[3].startswith("| cup_missing |")
+    rows = [line for line in summary_markdown(results).splitlines() if line.startswith("|")]
+    assert len(rows) == 2 + 2 and rows[2].startswith("| nominal |") and rows[3].startswith("| cup_missing |")
+
+
+def test_events_record_the_sim_state_so_false_alarms_are_told_from_real_failures():
+    # a source wrong on 8 pre frames of `place bottle on table` raises a false alarm the sim contradicts
+    fake = ScriptedSource(BARTENDING_ACTIONS, _corrupt(_pre_frames("place bottle on table", 0, 8)))
+    res = run_scenario(None, SCENARIOS["nominal"], None, source=fake, world=SymbolicBartending(), video=False)
+    assert res.false_alarms == 1 and res.false_alarms_real == 0
+    assert res.anomalies[0]["measured"] == "precondition" and res.anomalies[0]["sim_mismatch"] is False
+    assert res.truth_agreement is not None and 0.5 < res.truth_agreement < 1.0
+    # the oracle agrees with the sim on every checked frame, and the failure it flags is real
+    res = run_scenario(None, SCENARIOS["cloth_grasp_fail"], None, oracle=True, world=SymbolicBartending(), video=False)
+    assert res.passed and res.truth_agreement == 1.0
+    assert res.anomalies and all(a["sim_mismatch"] for a in res.anomalies)
+    # a source that never reads the sim (as the model) still gets it measured, unless that is turned off
+    class Blind(ScriptedSource):
+        needs_oracle = False
+
+    for record, measured in ((True, True), (False, False)):
+        world = SymbolicBartending()
+        mon = Monitor(world, Blind(world.actions, lambda obs, a: PRECONDITION),
+                      MonitorConfig(render=False, record_truth=record, max_ticks=40))
+        run = mon.run()
+        assert run.results and all(("measured" in r) is measured for r in run.results)
 
 
 # -- real-time rule: newest frame, dropped frames, never blocking ------------------------------------

@@ -40,6 +40,14 @@ def expectation(phase: str | None, repeat: bool = False) -> str | None:
     return "not effect" if _effect_only(phase, repeat) else CONDITION_CLASSES[expected]
 
 
+def is_mismatch(phase: str | None, label: int, repeat: bool = False) -> bool:
+    """Whether a frame of `phase` showing `label` disagrees with what the phase expects (never in `core`)."""
+    expected = expected_class(phase)
+    if expected is None:
+        return False
+    return int(label) == EFFECT if _effect_only(phase, repeat) else int(label) != expected
+
+
 class ConsecutiveMismatchFilter:
     """Streaming filter: fires once `window` consecutive frames of one phase mismatch.
 
@@ -81,11 +89,9 @@ class ConsecutiveMismatchFilter:
             self.phase = phase
             self.count = 0
             self.triggered = False
-        expected = self.expected(phase)
-        if expected is None:
+        if self.expected(phase) is None:
             return False
-        mismatch = int(predicted) == EFFECT if _effect_only(phase, self.repeat) else int(predicted) != expected
-        if mismatch:
+        if is_mismatch(phase, predicted, self.repeat):
             self.count += 1
         else:
             self.count = 0

@@ -51,6 +51,9 @@ class MonitorConfig:
     threaded: bool = False  # real worker thread + wall clock instead of the virtual evaluator
     pace: bool = False  # threaded only: sleep so ticks run at the camera rate
     render: bool = True  # capture camera images (the oracle without video does not need pixels)
+    # measure the world's state at every capture even when a model answers: events then say, per frame,
+    # what the sim measured, so a missed failure or a false alarm can be told from a real one
+    record_truth: bool = True
 
     def __post_init__(self) -> None:
         if self.window < 1:
@@ -363,6 +366,12 @@ class Monitor:
         log.info("anomaly at frame %d (%s, %s): %s", frame, att.action, phase, decision)
         return ev
 
+    def _measured(self, obs: Observation) -> dict:
+        """The sim's label per action at capture, by name ({} when the world was not measured)."""
+        if obs.oracle is None:
+            return {}
+        return {"measured": {a: CONDITION_CLASSES[obs.oracle[a]] for a in self.actions}}
+
     def _on_result(self, res: Result, tick: int) -> dict:
         obs = res.obs
         self.latest_probs = res.probs
@@ -372,6 +381,7 @@ class Monitor:
                "action": ctx.get("action"), "phase": ctx.get("phase"), "attempt": ctx.get("attempt"),
                "probs": {a: [round(float(p), 4) for p in res.probs[i]] for i, a in enumerate(self.actions)},
                "predicted": None, "expected": None, "mismatches": 0, "anomaly": None}
+        rec.update(self._measured(obs))
         att_id = ctx.get("attempt")
         if att_id is not None:
             att = self.state.attempts[att_id]
@@ -441,7 +451,7 @@ class Monitor:
                          "role": cur.role if cur else None, "top": st.committed}
                 self.frame_labels.append(label)
                 image = self.world.render() if cfg.render or self.source.needs_image else None
-                oracle = self.world.measure(self.actions) if self.source.needs_oracle else None
+                oracle = self.world.measure(self.actions) if self.source.needs_oracle or cfg.record_truth else None
                 obs = Observation(tick, tick, tick * period, image, oracle,
                                   {"attempt": label["attempt"], "action": label["action"], "phase": label["phase"]})
                 captured += 1
@@ -478,7 +488,8 @@ class Monitor:
                                      "probs": {a: [round(float(p), 4) for p in r.probs[i]] for i, a in enumerate(self.actions)},
                                      "action": r.obs.context.get("action"), "phase": r.obs.context.get("phase"),
                                      "attempt": r.obs.context.get("attempt"), "predicted": None, "expected": None,
-                                     "mismatches": 0, "anomaly": None, "after_stop": True})
+                                     "mismatches": 0, "anomaly": None, "after_stop": True,
+                                     **self._measured(r.obs)})
                 evaluated += 1
         finally:
             self.evaluator.close()

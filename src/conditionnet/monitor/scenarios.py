@@ -172,14 +172,47 @@ class ScenarioResult:
     latency_ms_median: float | None
     latency_ms_p95: float | None
     wall_s: float
+    # how often the source's class for the running action equals the sim's measurement, over the
+    # frames the tree checks (pre/post); None when the world was not measured
+    truth_agreement: float | None = None
+    false_alarms_real: int = 0  # false alarms at whose frame the sim also measured a mismatch
     files: dict[str, str] = field(default_factory=dict)
 
     def row(self) -> dict:
         """The one-line summary (what the lead tabulates)."""
         keys = ("scenario", "source", "seed", "passed", "anomaly_frame", "perturbation_frame",
                 "detection_delay_frames", "decision", "next_action", "task_result", "expected_task_result",
-                "false_alarms", "frames", "frames_dropped", "latency_ms_median")
+                "false_alarms", "false_alarms_real", "truth_agreement", "frames", "frames_dropped",
+                "latency_ms_median")
         return {k: getattr(self, k) for k in keys}
+
+
+def _sim_mismatch(expected: str | None, measured: str) -> bool:
+    """The filter's rule (`conditionnet.anomaly.is_mismatch`) applied to the sim's label, from the words
+    the monitor records ("not effect" is a retry's pre phase)."""
+    if expected is None:
+        return False
+    return measured == "effect" if expected == "not effect" else measured != expected
+
+
+def truth_check(results: Sequence[dict]) -> tuple[float | None, dict[tuple[int, int], dict]]:
+    """Model against sim on a run's evaluated frames.
+
+    Returns the agreement over checked frames (the running action's predicted class equals the sim's
+    measured one; None without measurements), and per (frame, attempt) of every checked frame the sim's
+    label and whether the sim, too, calls it a mismatch.
+    """
+    agree = total = 0
+    per_frame: dict[tuple[int, int], dict] = {}
+    for r in results:
+        measured, expected = r.get("measured"), r.get("expected")
+        if not measured or expected is None or r.get("predicted") is None:
+            continue
+        label = measured[r["action"]]
+        total += 1
+        agree += label == r["predicted"]
+        per_frame[(r["frame"], r["attempt"])] = {"measured": label, "sim_mismatch": _sim_mismatch(expected, label)}
+    return (round(agree / total, 4) if total else None), per_frame
 
 
 def _percentile(values: Sequence[float], q: float) -> float | None:
@@ -323,6 +356,13 @@ def run_scenario(
     wanted = set(spec.expected.anomalies)
     first = next((a for a in run.anomalies if (a.action, a.phase) in wanted), None)
     lat = [x for x in run.latency_ms if x is not None]
+    agreement, truth = truth_check(run.results)
+    anomalies = []
+    for a in run.anomalies:
+        seen = truth.get((a.frame, a.attempt))
+        anomalies.append({**asdict(a), "measured": seen["measured"] if seen else None,
+                          "sim_mismatch": seen["sim_mismatch"] if seen else None})
+    real = sum(1 for f in false_alarms if (truth.get((f["frame"], f["attempt"])) or {}).get("sim_mismatch"))
     result = ScenarioResult(
         scenario=spec.name, source=source.name, seed=seed, passed=passed, problems=problems,
         task_result=run.task_result, expected_task_result=spec.expected.task_result,
@@ -331,10 +371,11 @@ def run_scenario(
         detection_delay_frames=(first.frame - pert_frame) if (first and pert_frame is not None) else None,
         decision=first.decision if first else (run.anomalies[0].decision if run.anomalies else None),
         next_action=next_action_after(run, first.tick) if first else None,
-        false_alarms=len(false_alarms), anomalies=[asdict(a) for a in run.anomalies],
+        false_alarms=len(false_alarms), anomalies=anomalies,
         done=run.done, not_done=[a for a in actions if a not in run.done],
         frames=run.frames_captured, frames_evaluated=run.frames_evaluated, frames_dropped=run.frames_dropped,
         latency_ms_median=_percentile(lat, 50), latency_ms_p95=_percentile(lat, 95), wall_s=round(wall, 2),
+        truth_agreement=agreement, false_alarms_real=real,
     )
     if out is not None:
         write_jsonl(out / "events.jsonl", events)
@@ -358,19 +399,34 @@ def _write_json(path: Path, obj) -> None:
     write_text_atomic(path, json.dumps(obj, indent=2, default=str) + "\n")
 
 
+_TRUTH_NOTE = ("\n*model = sim*: share of the checked (pre/post) frames on which the answer for the running "
+               "action equals the sim's measurement; a false alarm is *real* when the sim, too, measured a "
+               "mismatch at its frame.\n")
+
+
+def _share(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def _false_alarms(r: ScenarioResult) -> str:
+    """The count, and how many of them the sim confirms (the world really was off, just not as the
+    scenario planned)."""
+    return f"{r.false_alarms} ({r.false_alarms_real} real)" if r.false_alarms_real else str(r.false_alarms)
+
+
 def summary_markdown(results: Sequence[ScenarioResult]) -> str:
     head = ("| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
-            "expected | false alarms | dropped | pass |")
+            "expected | false alarms | model = sim | dropped | pass |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         anomaly = "none" if r.anomaly_frame is None else str(r.anomaly_frame)
         lines.append(
             f"| {r.scenario} | {r.source} | {anomaly} | {r.perturbation_frame if r.perturbation_frame is not None else '-'} | "
             f"{r.detection_delay_frames if r.detection_delay_frames is not None else '-'} | {r.decision or '-'} | "
-            f"{r.next_action or '-'} | {r.task_result} | {r.expected_task_result} | {r.false_alarms} | "
-            f"{r.frames_dropped}/{r.frames} | {'yes' if r.passed else 'NO'} |"
+            f"{r.next_action or '-'} | {r.task_result} | {r.expected_task_result} | {_false_alarms(r)} | "
+            f"{_share(r.truth_agreement)} | {r.frames_dropped}/{r.frames} | {'yes' if r.passed else 'NO'} |"
         )
-    return "\n".join(lines) + "\n"
+    return "\n".join(lines) + "\n" + _TRUTH_NOTE
 
 
 def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
@@ -398,9 +454,20 @@ def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, 
     return results
 
 
+def _mean(values: Sequence[float | None]) -> float | None:
+    vals = [v for v in values if v is not None]
+    return sum(vals) / len(vals) if vals else None
+
+
+def _false_alarms_sum(rs: Sequence[ScenarioResult]) -> str:
+    n, real = sum(r.false_alarms for r in rs), sum(r.false_alarms_real for r in rs)
+    return f"{n} ({real} real)" if real else str(n)
+
+
 def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
     """One line per scenario over every seed run: how often it reached its expected outcome, and why not."""
-    head = "| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms |"
+    head = ("| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms "
+            "| model = sim |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     by_name: dict[str, list[ScenarioResult]] = {}
     for r in results:
@@ -413,10 +480,12 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
         failed = ", ".join(str(r.seed) for r in rs if not r.passed) or "-"
         lines.append(
             f"| {name} | {len(rs)} | {sum(r.passed for r in rs)}/{len(rs)} | {failed} | "
-            f"{f'{len(detected)}/{len(rs)}' if expects else '-'} | {delay} | {sum(r.false_alarms for r in rs)} |"
+            f"{f'{len(detected)}/{len(rs)}' if expects else '-'} | {delay} | {_false_alarms_sum(rs)} | "
+            f"{_share(_mean([r.truth_agreement for r in rs]))} |"
         )
     total = sum(r.passed for r in results)
-    return "\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n"
+    return ("\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n"
+            + _TRUTH_NOTE)
 
 
 def run_seeds(run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], oracle: bool = False,
