@@ -265,6 +265,15 @@ def test_render_table_bold_best_ordering_and_not_run():
     assert "Anomaly F1 ordering — ours: DINO+MLP > ConditionNET > FINO-Net; paper: ConditionNET >" in text
     assert "Condition F1 ordering — ours: ConditionNET > DINO+MLP; paper: ConditionNET > DINO+MLP (Kendall τ = +1.00)" in text
     assert kendall_tau([1, 2, 3], [3, 2, 1]) == -1.0
+    # a pair equal at two decimals is written "=" and is a tie for tau, not a discordant pair
+    results = {"conditionnet": row("ConditionNET", 0.90, 0.7402, tables=("robustness",)),
+               "no_paraphrase": row("no paraphrases", 0.80, 0.7405, tables=("robustness",))}
+    results["no_paraphrase"]["paraphrase"] = False
+    for r in results.values():
+        r["summary"] = {k.replace("canonical", "paraphrased"): v for k, v in r["summary"].items()}
+    text = render_table(results, "robustness")
+    assert "Condition F1 ordering — ours: No = Yes; paper: Yes > No (Kendall τ = +0.00)" in text
+    assert kendall_tau([0.7402, 0.7405], [0.92, 0.89], tie=5e-3) == 0.0
 
 
 def test_a_failing_row_is_recorded_and_the_rest_still_runs(tiny_data, tmp_path):

@@ -141,15 +141,25 @@ def _paper_key(table: str, name: str, r: dict) -> str | None:
     return r["label"] if r["label"] in PAPER[table] else None
 
 
-def kendall_tau(a: list[float], b: list[float]) -> float | None:
-    """Kendall's tau-a between two score lists over the same items (ties count as neither)."""
+# Scores closer than this are equal at the tables' two decimals: the ordering text writes "=" and
+# Kendall's tau counts the pair as tied, so the two never disagree.
+TIE = 5e-3
+
+
+def _sign(d: float, tie: float) -> int:
+    return 0 if abs(d) < tie else (1 if d > 0 else -1)
+
+
+def kendall_tau(a: list[float], b: list[float], tie: float = 0.0) -> float | None:
+    """Kendall's tau-a between two score lists over the same items (ties, |difference| < `tie`, count
+    as neither concordant nor discordant)."""
     n = len(a)
     if n < 2:
         return None
     s = 0
     for i in range(n):
         for j in range(i + 1, n):
-            s += (1 if (a[i] - a[j]) * (b[i] - b[j]) > 0 else -1 if (a[i] - a[j]) * (b[i] - b[j]) < 0 else 0)
+            s += _sign(a[i] - a[j], tie) * _sign(b[i] - b[j], tie)
     return s / (n * (n - 1) / 2)
 
 
@@ -174,10 +184,10 @@ def ordering_lines(results: dict, table: str) -> list[str]:
             ranked = sorted(items, key=lambda x: -x[1])
             text = ranked[0][0]
             for (_, prev), (k, v) in zip(ranked, ranked[1:]):
-                text += (" = " if abs(prev - v) < 5e-3 else " > ") + k  # equal at the tables' 2 decimals
+                text += (" = " if abs(prev - v) < TIE else " > ") + k
             return text
 
-        tau = kendall_tau([v for _, v in ours], [v for _, v in theirs])
+        tau = kendall_tau([v for _, v in ours], [v for _, v in theirs], tie=TIE)
         out.append(f"{task.capitalize()} F1 ordering — ours: {fmt(ours)}; paper: {fmt(theirs)} "
                    f"(Kendall τ = {tau:+.2f}).")
     return [""] + out if out else []
