@@ -256,6 +256,14 @@ def test_events_record_the_sim_state_so_false_alarms_are_told_from_real_failures
         run = mon.run()
         assert run.results and all(("measured" in r) is measured for r in run.results)
 
+    class Unmeasurable(SymbolicBartending):  # a real robot: no oracle to compare with
+        def measure(self, actions):
+            return None
+
+    res = run_scenario(None, SCENARIOS["nominal"], None, source=Blind(BARTENDING_ACTIONS, lambda obs, a: PRECONDITION),
+                       world=Unmeasurable(), video=False, config=MonitorConfig(render=False, max_ticks=40))
+    assert res.truth_agreement is None and res.false_alarms_real == 0
+
 
 # -- real-time rule: newest frame, dropped frames, never blocking ------------------------------------
 

@@ -11,7 +11,8 @@ Contract (one control tick = 1/fps seconds of world time):
   while moving through the skill's phases `pre` → `core` → `post` → `done`.
 - `idle_step()` advances the world by one tick without motion (Idle, or waiting for the effect check).
 - `measure(actions)` returns, per action, the condition label measured from the world state
-  (PRECONDITION / EFFECT / UNSATISFIED): the oracle.
+  (PRECONDITION / EFFECT / UNSATISFIED): the oracle. The monitor also records it beside a model's
+  answers; a world that cannot measure itself (a real robot) returns None.
 - `render()` returns the camera image (HxWx3 uint8) or None when the world has no pixels.
 - `apply(perturbation)` applies a named perturbation now (remove object, push arm, grasp miss, drop).
 """
@@ -75,7 +76,7 @@ class MonitorWorld(Protocol):
 
     def idle_step(self) -> None: ...
 
-    def measure(self, actions: Sequence[str]) -> dict[str, int]: ...
+    def measure(self, actions: Sequence[str]) -> dict[str, int] | None: ...
 
     def render(self) -> np.ndarray | None: ...
 
