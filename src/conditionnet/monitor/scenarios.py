@@ -21,6 +21,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
 
+from conditionnet.anomaly import is_mismatch
+from conditionnet.datasets.format import CONDITION_CLASSES
 from conditionnet.fileio import write_text_atomic
 
 from .monitor import Monitor, MonitorConfig, MonitorRun, Trigger, write_jsonl
@@ -187,14 +189,6 @@ class ScenarioResult:
         return {k: getattr(self, k) for k in keys}
 
 
-def _sim_mismatch(expected: str | None, measured: str) -> bool:
-    """The filter's rule (`conditionnet.anomaly.is_mismatch`) applied to the sim's label, from the words
-    the monitor records ("not effect" is a retry's pre phase)."""
-    if expected is None:
-        return False
-    return measured == "effect" if expected == "not effect" else measured != expected
-
-
 def truth_check(results: Sequence[dict]) -> tuple[float | None, dict[tuple[int, int], dict]]:
     """Model against sim on a run's evaluated frames.
 
@@ -211,7 +205,9 @@ def truth_check(results: Sequence[dict]) -> tuple[float | None, dict[tuple[int, 
         label = measured[r["action"]]
         total += 1
         agree += label == r["predicted"]
-        per_frame[(r["frame"], r["attempt"])] = {"measured": label, "sim_mismatch": _sim_mismatch(expected, label)}
+        # "not effect" is what a retry's pre phase expects: the filter's repeat rule
+        mismatch = is_mismatch(r["phase"], CONDITION_CLASSES.index(label), repeat=expected == "not effect")
+        per_frame[(r["frame"], r["attempt"])] = {"measured": label, "sim_mismatch": mismatch}
     return (round(agree / total, 4) if total else None), per_frame
 
 
