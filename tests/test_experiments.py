@@ -244,6 +244,29 @@ def test_cli_tables_only_and_errors(tiny_data, tmp_path, capsys):
     assert main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path), "--rows", "nope"]) == 2
 
 
+def test_val_curves_plot_mean_over_seeds_keep_resumed_steps_once_and_skip_cut_lines(tmp_path):
+    from conditionnet.experiments.tables import _val_curve, collect_val_curves, plot_val_curves
+
+    head = "step,epoch,val_loss,val_accuracy\n"
+    for seed, body in ((0, "16,0,1.1,0.40\n32,1,1.0,0.45\n32,1,0.9,0.50\n48,2,0.8\n"), (1, "16,0,1.1,0.30\n32,1,1.0,0.60\n")):
+        logs = tmp_path / "runs" / "conditionnet" / f"seed{seed}" / "logs"
+        logs.mkdir(parents=True)
+        (logs / "val.csv").write_text(head + body)
+        (logs.parent / "metrics.json").write_text("{}")
+    (tmp_path / "runs" / "conditionnet" / "seed2" / "logs").mkdir(parents=True)  # in progress: left out
+    (tmp_path / "runs" / "conditionnet" / "seed2" / "logs" / "val.csv").write_text(head + "16,0,1.1,0.9\n")
+    (tmp_path / "runs" / "dino_mlp" / "seed0" / "logs").mkdir(parents=True)
+    (tmp_path / "runs" / "dino_mlp" / "seed0" / "logs" / "val.csv").write_text(head)  # nothing logged
+    (tmp_path / "runs" / "dino_mlp" / "seed0" / "metrics.json").write_text("{}")
+    assert _val_curve(tmp_path / "runs" / "conditionnet" / "seed0" / "logs" / "val.csv") == {16: 0.40, 32: 0.50}
+    results = {"conditionnet": {"label": "ConditionNET"}, "dino_mlp": {"label": "DINO+MLP"}}
+    assert collect_val_curves(tmp_path, results) == {"ConditionNET": [{16: 0.40, 32: 0.50}, {16: 0.30, 32: 0.60}]}
+    out = plot_val_curves(tmp_path, results, tmp_path / "val_accuracy.png")
+    assert out is not None and out.stat().st_size > 1000
+    assert plot_val_curves(tmp_path, {"dino_mlp": {"label": "DINO+MLP"}}, tmp_path / "none.png") is None
+    assert not (tmp_path / "none.png").exists()
+
+
 def test_render_table_bold_best_ordering_and_not_run():
     from conditionnet.experiments.tables import kendall_tau, render_table
 

@@ -266,6 +266,71 @@ def plot_f1(results: dict, path: Path) -> Path | None:
     return path
 
 
+def _val_curve(csv_path: Path) -> dict[int, float]:
+    """step -> validation accuracy from a run's logs/val.csv (a resumed run logs some steps twice: the
+    last value wins)."""
+    import csv
+
+    curve: dict[int, float] = {}
+    with open(csv_path, newline="", encoding="utf-8") as fh:
+        for rec in csv.DictReader(fh):
+            try:
+                curve[int(rec["step"])] = float(rec["val_accuracy"])
+            except (KeyError, TypeError, ValueError):
+                continue  # a line cut short by a kill
+    return curve
+
+
+def collect_val_curves(out_dir: Path, results: dict) -> dict[str, list[dict[int, float]]]:
+    """Row label -> one step -> validation accuracy curve per finished seed (rows without any left out)."""
+    curves: dict[str, list[dict[int, float]]] = {}
+    for name, r in results.items():
+        # finished runs only, as in the tables: a run in progress would cut every seed's curve short
+        runs = sorted(p for p in (Path(out_dir) / "runs" / name).glob("seed*/logs/val.csv")
+                      if (p.parent.parent / "metrics.json").exists())
+        found = [c for c in (_val_curve(p) for p in runs) if c]
+        if found:
+            curves[r["label"]] = found
+    return curves
+
+
+def plot_val_curves(out_dir: Path, results: dict, path: Path) -> Path | None:
+    """Validation accuracy against training step per trained row: mean over seeds, band min-max.
+
+    The tables give where each row ended; this shows whether it was still climbing there, which on a
+    short schedule decides more of an ablation's score than the architecture does.
+    """
+    curves = collect_val_curves(out_dir, results)
+    if not curves:
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    fig, ax = plt.subplots(figsize=(9.5, 4.2))
+    for label, runs in curves.items():
+        steps = sorted(set.intersection(*(set(c) for c in runs)))  # steps every seed reached
+        if not steps:
+            continue
+        vals = np.array([[c[s] for s in steps] for c in runs])
+        line, = ax.plot(steps, vals.mean(0), label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+        if len(runs) > 1:
+            ax.fill_between(steps, vals.min(0), vals.max(0), color=line.get_color(), alpha=0.15)
+    ax.set_xlabel("training step")
+    ax.set_ylabel("validation accuracy")
+    ax.set_ylim(0, 1.0)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    fig.tight_layout()
+    path = Path(path)
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    return path
+
+
 def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: ExperimentConfig, data_dir: str = "") -> None:
 
     out_dir = Path(out_dir)
@@ -287,5 +352,9 @@ def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: Exper
     if lat:
         parts += [lat, ""]
     parts += ["![F1 per row](f1.png)", ""]
+    if plot_val_curves(out_dir, results, out_dir / "val_accuracy.png") is not None:
+        parts += ["Validation accuracy during training (mean over seeds; band: min–max). A row still climbing "
+                  "at its last step measures how fast it learns on this schedule, not where it ends.", "",
+                  "![Validation accuracy per step](val_accuracy.png)", ""]
     write_text_atomic(out_dir / "tables.md", "\n".join(parts))
     plot_f1(results, out_dir / "f1.png")
