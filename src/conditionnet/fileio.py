@@ -44,3 +44,16 @@ def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
 
 def write_json_atomic(path: str | os.PathLike, data: Any, indent: int = 2) -> Path:
     return write_text_atomic(path, json.dumps(data, indent=indent) + "\n")
+
+
+def save_figure_atomic(fig, path: str | os.PathLike, dpi: int) -> Path:
+    """Write a matplotlib figure as PNG atomically (a half-written file never replaces the old one), then
+    free it; the caller lays it out first."""
+    import matplotlib.pyplot as plt
+
+    try:
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=dpi)
+    finally:
+        plt.close(fig)
+    return Path(path)

@@ -7,6 +7,8 @@ from typing import Sequence
 
 import numpy as np
 
+from conditionnet.fileio import save_figure_atomic
+
 CLASS_COLORS = {0: "#1f77b4", 1: "#2ca02c", 2: "#d62728"}  # precondition, effect, unsatisfied
 PHASE_COLORS = {"pre": "#cfe3f5", "core": "#e6e6e6", "post": "#d5f0d0"}
 
@@ -36,10 +38,7 @@ def plot_confusion(matrix: Sequence[Sequence[int]], classes: Sequence[str], titl
     ax.set_ylabel("true")
     ax.set_title(title)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure_atomic(fig, path, dpi=110)
 
 
 def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict], path: Path,
@@ -79,7 +78,4 @@ def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict
     handles += [Patch(color=c, label=f"{p} phase") for p, c in PHASE_COLORS.items()]
     fig.legend(handles=handles, loc="lower center", ncol=6, fontsize=7, frameon=False)
     fig.tight_layout(rect=(0, 0.5 / fig.get_figheight(), 1, 1))  # room for the legend below the axes
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure_atomic(fig, path, dpi=110)

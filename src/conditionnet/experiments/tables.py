@@ -6,7 +6,7 @@ import json
 import math
 from pathlib import Path
 
-from conditionnet.fileio import atomic_path, write_json_atomic, write_text_atomic
+from conditionnet.fileio import save_figure_atomic, write_json_atomic, write_text_atomic
 
 from .config import ExperimentConfig
 
@@ -259,11 +259,7 @@ def plot_f1(results: dict, path: Path) -> Path | None:
     axes[0][0].set_ylabel("F1 (weighted)")
     axes[0][-1].legend(fontsize=8, loc="upper right")
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure_atomic(fig, path, dpi=120)
 
 
 def _val_curve(csv_path: Path) -> dict[int, float]:
@@ -324,11 +320,7 @@ def plot_val_curves(out_dir: Path, results: dict, path: Path) -> Path | None:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    path = Path(path)
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure_atomic(fig, path, dpi=120)
 
 
 def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: ExperimentConfig, data_dir: str = "") -> None:

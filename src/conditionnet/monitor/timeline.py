@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from conditionnet.fileio import atomic_path
+from conditionnet.fileio import save_figure_atomic
 
 # paper palette: red, green, blue, magenta, teal, olive (then tab10 for longer tasks)
 ACTION_COLOURS = ("#b22222", "#2ca02c", "#2323b4", "#b42eb4", "#23a5a5", "#b4961e")
@@ -97,10 +97,4 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
     fig.legend(handles=handles, loc="upper center", ncol=min(6, len(actions)), fontsize=7, frameon=True,
                bbox_to_anchor=(0.5, 1.0))
     fig.subplots_adjust(top=0.86 if not title else 0.84, left=0.12, right=0.98, bottom=0.1)
-    path = Path(path)
-    try:
-        with atomic_path(path, suffix=".png") as tmp:
-            fig.savefig(tmp, dpi=130)
-    finally:
-        plt.close(fig)
-    return path
+    return save_figure_atomic(fig, path, dpi=130)
