@@ -24,6 +24,26 @@ def test_plans_are_deterministic_balanced_and_paper_like(tmp_path):
     assert {"spill", "grasp_miss", "pushed", "missing_object", "topple", "dirt_left"} <= kinds
 
 
+def test_pour_gets_a_larger_share_of_failures_and_the_overall_rate_holds(tmp_path):
+    rates = {a: failures.failure_rate(a, 0.25, TASK) for a in TASK}
+    assert rates["pour juice into cup"] == pytest.approx(2 * rates["wipe table"])
+    assert sum(rates.values()) / len(TASK) == pytest.approx(0.25)
+    # saturation: the pour cannot fail more than always; the other actions take the rest
+    high = {a: failures.failure_rate(a, 0.9, TASK) for a in TASK}
+    assert high["pour juice into cup"] == 1.0 and sum(high.values()) / len(TASK) == pytest.approx(0.9)
+    assert all(failures.failure_rate(a, 1.0, TASK) == 1.0 for a in TASK)
+    assert all(failures.failure_rate(a, 0.0, TASK) == 0.0 for a in TASK)
+    with pytest.raises(ValueError, match="unknown action"):
+        failures.failure_rate("juggle", 0.25, TASK)
+
+    plans = [plan_episode(GenerateConfig(out=tmp_path, episodes=544, seed=0), i) for i in range(544)]
+    failed = {a: sum(p.failure_index is not None for p in plans if p.actions[0] == a) for a in TASK}
+    assert failed["pour juice into cup"] > 1.5 * max(v for a, v in failed.items() if a != "pour juice into cup")
+    # juice on the table: enough distinct spilled pours to learn from
+    wet = sum(p.plan.kind in ("spill", "pushed") for p in plans if p.actions[0] == "pour juice into cup")
+    assert wet >= 20
+
+
 def test_episode_frames_and_labels_are_deterministic():
     cfg = SceneConfig(image_size=(40, 40))
     plan = failures.plan("pour juice into cup", "spill", np.random.default_rng(3))

@@ -213,6 +213,18 @@ def test_default_config_file_is_the_paper():
     assert cfg.model.width == 384 and cfg.model.state_depth == 2 and cfg.model.condition_depth == 2
 
 
+def test_every_config_file_loads_and_the_monitor_one_matches_its_features():
+    from pathlib import Path
+
+    files = sorted((Path(__file__).parents[1] / "configs").glob("*.yaml"))
+    assert len(files) >= 5
+    cfgs = {f.stem: load_config(f) for f in files}
+    cpu = cfgs["train_monitor_cpu"]
+    # the token grid must be the one the backbone gives at this input size (14 px patches)
+    assert cpu.model.num_patches == (cpu.features.image_size // 14) ** 2 == 144
+    assert cpu.data.failure_repeat == 3 and cpu.optim.lr == cfgs["train_default"].optim.lr
+
+
 def test_segment_units_draw_a_camera_per_sample(tmp_path):
     from conditionnet.datasets import Dataset
     from conditionnet.training.data import make_units

@@ -24,13 +24,43 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
     # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
     # should hold is gone), so the model sees these actions' precondition unmet, not only their effect.
     # pushed: a person shoves the arm mid-pour, the monitor's spill scenario
-    "pour juice into cup": (("spill", 0.15), ("pushed", 0.3), ("cup_missing", 0.3), ("drop", 0.15),
+    "pour juice into cup": (("spill", 0.2), ("pushed", 0.35), ("cup_missing", 0.25), ("drop", 0.1),
                             ("missing_object", 0.1)),
     "place bottle on table": (("topple", 1.0),),
     "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
     "wipe table": (("dirt_left", 0.5), ("drop", 0.2), ("missing_object", 0.3)),
     "place cloth on table": (("missing_object", 1.0),),
 }
+
+#: Relative share of the failed single-action demonstrations each action gets (1.0 when absent). The pour
+#: has the most ways to fail, and (Im)PerfectPour is a pouring dataset. With an equal share the paper
+#: preset held 8 pushed and 5 spilled pours (13 of 544 demonstrations with juice on the table). That was
+#: too few: the model took a half-full cup beside a puddle for success. A larger share for the pour keeps
+#: the overall success rate; each other action loses about 3 of its 23 failures.
+FAILURE_SHARE: dict[str, float] = {"pour juice into cup": 2.0}
+
+
+def failure_rate(action: str, overall: float, actions: tuple[str, ...] = tuple(CATALOGUE)) -> float:
+    """The chance that a single-action demonstration of `action` is planned to fail.
+
+    `overall` is the failure rate over `actions`, each drawn equally often. Rates are proportional to
+    `FAILURE_SHARE` and average to `overall`; an action whose rate would pass 1 fails always and the rest
+    of the failures go to the others in proportion.
+    """
+    if action not in actions:
+        raise ValueError(f"unknown action {action!r}; use one of {actions}")
+    share = {a: FAILURE_SHARE.get(a, 1.0) for a in actions}
+    saturated: set[str] = set()
+    while True:
+        free = [a for a in actions if a not in saturated]
+        budget = overall * len(actions) - len(saturated)
+        total = sum(share[a] for a in free)
+        rate = {a: budget * share[a] / total for a in free} if total > 0 else {}
+        over = {a for a, r in rate.items() if r > 1.0}
+        if not over:
+            return 1.0 if action in saturated else max(0.0, rate.get(action, 0.0))
+        saturated |= over
+
 
 PERTURBATIONS = ("remove_object", "push_arm", "drop_held", "knock_over", "offset_next_grasp", "remove_cup")
 

@@ -96,7 +96,8 @@ def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> E
                                params=timing)
         return EpisodeSpec(eid, scene_seed, order, params=timing)
     action = TASK[index % len(TASK)]
-    if rng.random() >= cfg.success_rate:
+    # fail on the top end of the draw, so a larger share for one action adds failures and keeps the rest
+    if rng.random() >= 1.0 - failures.failure_rate(action, 1.0 - cfg.success_rate, TASK):
         kind = failures.draw_kind(action, rng)
         return EpisodeSpec(eid, scene_seed, (action,), 0, failures.plan(action, kind, rng), params=timing)
     return EpisodeSpec(eid, scene_seed, (action,), params=timing)
