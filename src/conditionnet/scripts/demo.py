@@ -53,7 +53,12 @@ def _demo(args: argparse.Namespace) -> int:
 
     def simulate():
         size = ["--episodes", str(args.episodes)] if args.episodes else ["--preset", "quick"]
-        call(["sim", "generate", *size, "--seed", "0", "--workers", str(args.workers), "--out", str(data)])
+        try:
+            call(["sim", "generate", *size, "--seed", "0", "--workers", str(args.workers), "--out", str(data)])
+        except CLIError as exc:
+            # the usual cause: OUT was made by an older version, and its model was trained on that data too
+            raise CLIError(f"{exc}. If the errors above say the data was made differently (another "
+                           f"simulator version or other settings), start afresh: delete {out} or pass --out NEW_DIR") from exc
         call(["data", "validate", "--no-frames", str(data)])
 
     def features():
@@ -88,6 +93,11 @@ def _demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def _num(value) -> str:
+    """A metric cell; n/a where there was nothing to score (e.g. a validation split with no episodes)."""
+    return "n/a" if value is None or value != value else f"{value:.3f}"
+
+
 def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios, stages, total: float) -> Path:
     """Collect the stages' outputs into OUT/report.md (links are relative to OUT)."""
     def rel(p: Path) -> str:
@@ -110,7 +120,8 @@ def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios,
         lines += ["| task | accuracy | precision | recall | F1 |", "|---|---:|---:|---:|---:|"]
         for key, title in (("anomaly_detection", "anomaly detection"), ("condition_learning", "condition learning")):
             t = m[key]
-            lines.append(f"| {title} | {t['accuracy']:.3f} | {t['precision']:.3f} | {t['recall']:.3f} | {t['f1']:.3f} |")
+            cells = " | ".join(_num(t.get(k)) for k in ("accuracy", "precision", "recall", "f1"))
+            lines.append(f"| {title} | {cells} |")
         lines += ["", f"Full report: [{rel(run / 'eval' / 'report.md')}]({rel(run / 'eval' / 'report.md')})", ""]
         for png in ("confusion_condition.png", "confusion_anomaly.png"):
             if (run / "eval" / png).exists():
@@ -123,7 +134,8 @@ def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios,
     if summary.exists():
         lines += [summary.read_text().strip(), ""]
     for name in scenarios:
-        folder = monitor_dir / name
+        # `conditionnet monitor` writes one scenario straight into its --out, several into --out/<name>/
+        folder = monitor_dir if len(scenarios) == 1 else monitor_dir / name
         lines += [f"### {name}", ""]
         if (folder / "timeline.png").exists():
             lines.append(f"![{name} timeline]({rel(folder / 'timeline.png')})")
