@@ -27,7 +27,7 @@ def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_pa
     assert not (out / "run").exists() and not (out / "report.md").exists()
 
 
-@pytest.mark.slow  # ≈ 5 min: a one-epoch model keeps the nominal scenario retrying to its tick limit
+@pytest.mark.slow  # ≈ 2 min idle (5 under load): a one-epoch model keeps the nominal scenario retrying
 def test_tiny_demo_runs_every_stage_and_writes_the_report(tmp_path):
     out = tmp_path / "demo_out"
     assert main(["demo", "--out", str(out), "--episodes", "6", "--workers", "1", "--scenarios", "nominal",
