@@ -128,6 +128,30 @@ def test_whole_task_episodes_come_in_both_chain_orders_from_the_initial_world(tm
     assert result.conditions["wipe table"][result.segments[0].post[1] - 1] == "precondition"  # cloth held, table dirty
 
 
+def test_whole_task_failures_take_every_kind_in_turn_in_both_orders(tmp_path):
+    from conditionnet.sim.episode import TASK_ORDERS
+    from conditionnet.sim.generate import config_from_preset
+
+    cfg = config_from_preset("paper", out=tmp_path, episodes=0)
+    plans = [plan_episode(cfg, i, whole_task=True) for i in range(cfg.task_episodes)]
+    failing = [p for p in plans if p.failure_index is not None]
+    fail_p = 2 * (1 - cfg.success_rate)
+    assert len(failing) == int(cfg.task_episodes * fail_p)
+    shown = {(p.actions[p.failure_index], p.plan.kind) for p in failing}
+    assert shown == set(failures.TASK_FAILURES)  # the aftermath of every kind, a missing bottle included
+    for pair in failures.TASK_FAILURES[: len(failing) - len(failures.TASK_FAILURES)]:
+        orders = {p.actions for p in failing if (p.actions[p.failure_index], p.plan.kind) == pair}
+        assert orders == set(TASK_ORDERS), pair  # the second round runs the other chain first
+    assert len({p.actions for p in plans if p.failure_index is None}) == 2  # nominal ones in both orders too
+    # evenly spread over the indices: a shorter run (`--task-episodes 10`) keeps the rate
+    for start in range(0, cfg.task_episodes, 10):
+        assert sum(p.failure_index is not None for p in plans[start:start + 10]) in (5, 6)
+    none = [plan_episode(GenerateConfig(out=tmp_path, task_episodes=10, success_rate=1.0), i, True) for i in range(10)]
+    assert all(p.failure_index is None for p in none)
+    every = [plan_episode(GenerateConfig(out=tmp_path, task_episodes=10, success_rate=0.0), i, True) for i in range(10)]
+    assert all(p.failure_index is not None for p in every)
+
+
 def test_full_task_failure_propagates_to_later_preconditions():
     plan = failures.plan("pick up bottle", "grasp_miss", np.random.default_rng(0))
     result = run_episode(EpisodeSpec("f", 6, TASK, 0, plan), SceneConfig(image_size=(32, 32)), render=False)
@@ -178,9 +202,9 @@ def test_presets(tmp_path):
     from conditionnet.sim.generate import config_from_preset
 
     paper = config_from_preset("paper", out=tmp_path)
-    assert (paper.episodes, paper.task_episodes) == (544, 30)
+    assert (paper.episodes, paper.task_episodes) == (544, 60)
     only_tasks = config_from_preset("paper", out=tmp_path, episodes=0)
-    assert (only_tasks.episodes, only_tasks.task_episodes) == (0, 30)
+    assert (only_tasks.episodes, only_tasks.task_episodes) == (0, 60)
     assert config_from_preset("quick", out=tmp_path).task_episodes == 0
     with pytest.raises(ValueError, match="at least one episode"):
         config_from_preset(None, out=tmp_path, episodes=0)

@@ -113,6 +113,12 @@ def kinds_for(action: str) -> tuple[str, ...]:
     return tuple(kind for kind, _ in CATALOGUE[action])
 
 
+#: Every (action, kind) of the catalogue. Whole-task episodes exist to show the world a failure leaves the
+#: later actions; drawn at random, 15 failing ones of 30 missed whole kinds (no missing bottle at all), so
+#: they take these in turn instead.
+TASK_FAILURES: tuple[tuple[str, str], ...] = tuple((a, k) for a, kinds in CATALOGUE.items() for k, _ in kinds)
+
+
 def draw_kind(action: str, rng: np.random.Generator) -> str:
     kinds, weights = zip(*CATALOGUE[action])
     w = np.asarray(weights, dtype=float)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import multiprocessing as mp
 import os
 import queue as queue_module
@@ -35,8 +36,8 @@ PAPER_SUCCESS_RATE = 406 / 544
 PRESETS: dict[str, dict[str, Any]] = {
     # as many single-action demonstrations as (Im)PerfectPour, plus whole-task episodes: monitoring asks
     # about every action in worlds that earlier actions (or their failures) left, which single-action
-    # episodes never show
-    "paper": {"episodes": 544, "task_episodes": 30},
+    # episodes never show; 60 of them fail 30 times, every failure kind once and most in both chain orders
+    "paper": {"episodes": 544, "task_episodes": 60},
     "quick": {"episodes": 36},  # 6 per action; minutes on a laptop, for the demo
 }
 
@@ -85,14 +86,19 @@ def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> E
     timing = {"approach_ticks": int(rng.integers(10, 16)), "effect_ticks": int(rng.integers(9, 14))}
     eid = episode_id(cfg, index, whole_task)
     if whole_task:
-        # the chain order has its own stream, so the failure draws of an index stay what they were
+        # the chain order has its own stream (a failing episode's is set below)
         order = TASK_ORDERS[int(np.random.default_rng([int(cfg.seed), int(index), 2]).integers(0, len(TASK_ORDERS)))]
-        # one injected failure per failing episode; later actions then run on whatever world is left
+        # One injected failure per failing episode; later actions then run on whatever world is left.
+        # Failing episodes are spread evenly over the indices at `fail_p` and take the catalogue's
+        # (action, kind) pairs in turn, the second round in the other chain order, so each failure's
+        # aftermath is shown once a preset has as many failing episodes as pairs.
         fail_p = min(1.0, (1.0 - cfg.success_rate) * 2.0)
-        if rng.random() < fail_p:
-            k = int(rng.integers(0, len(TASK)))
-            kind = failures.draw_kind(TASK[k], rng)
-            return EpisodeSpec(eid, scene_seed, order, order.index(TASK[k]), failures.plan(TASK[k], kind, rng),
+        j = math.floor(index * fail_p)  # failing episodes before this index
+        if math.floor((index + 1) * fail_p) > j:
+            pairs = failures.TASK_FAILURES
+            action, kind = pairs[j % len(pairs)]
+            order = TASK_ORDERS[(j + j // len(pairs)) % len(TASK_ORDERS)]
+            return EpisodeSpec(eid, scene_seed, order, order.index(action), failures.plan(action, kind, rng),
                                params=timing)
         return EpisodeSpec(eid, scene_seed, order, params=timing)
     action = TASK[index % len(TASK)]
