@@ -25,6 +25,15 @@ def test_sim_scenario_with_oracle_reaches_expected_outcome(name):
         assert res.anomaly_frame is not None and res.anomaly_frame >= res.perturbation_frame
 
 
+def test_sim_drop_carrying_recovers_with_a_detection_as_late_as_a_models():
+    # A model first sees the slipped bottle 2 frames after the sim does (it is still falling), so it detects
+    # the drop at 9 frames. On scene 0 the redo's approach then started with the open hand over the
+    # standing bottle and knocked it over; the pick-up's approach now clears the bottle first.
+    res = run_scenario(None, "drop_carrying", None, oracle=True, seed=0, video=False, config=MonitorConfig(window=10))
+    assert res.anomaly_frame - res.perturbation_frame == 9
+    assert res.passed, res.problems
+
+
 def test_sim_scenario_writes_events_timeline_and_video(tmp_path):
     # 40 ticks are enough to see the removal, the anomaly and the halt (rendering is the cost here)
     res = run_scenario(None, "bottle_removed", tmp_path, oracle=True, seed=0, image_size=(64, 64),

@@ -44,6 +44,28 @@ def _obj_or_layout(scene, name: str) -> tuple[np.ndarray, np.ndarray]:
     return np.array([x, y, TABLE_TOP_Z]), quat_from_axis_angle([0, 0, 1], yaw)
 
 
+def clear_of_bottle(scene, hand: Pose, margin: float = 0.03) -> list[Pose]:
+    """Waypoints that take the hand up over the bottle's top, then back behind its pre-grasp pose.
+
+    A bottle that slipped out of the hand lands under it, its neck between the open fingers; a
+    joint-space approach from there sweeps the fingers through the neck and knocks the bottle over.
+    Empty unless the hand is within 8 cm of the bottle's axis and lower than `margin` over its top.
+    """
+    if not scene.has("bottle"):
+        return []
+    grasp = bottle_side_grasp(scene)[0]
+    top = grasp[2] - BOTTLE.grasp_height + BOTTLE.height
+    pos, quat = np.asarray(hand[0], float), np.asarray(hand[1], float)
+    # the fingers open 2 x 4 cm: a hand this close straddles the neck or touches the bottle (4-7 cm after a
+    # drop; an approach from anywhere else starts 20 cm or more away)
+    near = np.linalg.norm(pos[:2] - grasp[:2]) < 0.08
+    if not near or pos[2] > top + margin:
+        return []
+    up = np.array([pos[0], pos[1], top + margin])
+    back = np.array([grasp[0] - APPROACH_BACKOFF, grasp[1], top + margin])
+    return [(up, quat), (back, SIDE_QUAT.copy())]
+
+
 def bottle_side_grasp(scene) -> Pose:
     pos, quat = _obj_or_layout(scene, "bottle")
     up = rotate(quat, [0, 0, 1])
