@@ -85,4 +85,5 @@ def test_sim_scenarios_over_several_seeds_write_a_pass_rate(tmp_path):
 def test_sim_all_scenarios_other_seeds(tmp_path, seed):
     results = run_scenarios(None, list(SCENARIOS), tmp_path, oracle=True, seed=seed, video=False)
     assert all(r.passed for r in results), {r.scenario: r.problems for r in results if not r.passed}
-    assert (tmp_path / "summary.md").read_text().count("\n") == len(SCENARIOS) + 2
+    rows = [line for line in (tmp_path / "summary.md").read_text().splitlines() if line.startswith("|")]
+    assert len(rows) == len(SCENARIOS) + 2  # header, rule, one row per scenario (a footnote follows)
