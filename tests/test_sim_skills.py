@@ -98,12 +98,11 @@ def test_render_shapes_and_unknown_action():
 
 def test_clear_of_bottle_only_when_the_hand_is_over_it():
     from conditionnet.sim import poses
-    from conditionnet.sim.assets import BOTTLE
 
     with BartendingScene(FAST, seed=2) as scene:
         assert poses.clear_of_bottle(scene, scene.ee_pose()) == []  # the start pose: a nominal approach
         grasp, quat = poses.bottle_side_grasp(scene)
-        top = grasp[2] - BOTTLE.grasp_height + BOTTLE.height
+        top = scene.bottle_mouth()[0][2]
         over = (grasp + np.array([0.03, 0.0, 0.15]), quat)  # where a slipped bottle leaves the hand
         up, back = poses.clear_of_bottle(scene, over)
         assert up[0][2] > top and back[0][2] > top  # never lower than the bottle's top ...

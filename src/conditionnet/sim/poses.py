@@ -54,7 +54,7 @@ def clear_of_bottle(scene, hand: Pose, margin: float = 0.03) -> list[Pose]:
     if not scene.has("bottle"):
         return []
     grasp = bottle_side_grasp(scene)[0]
-    top = grasp[2] - BOTTLE.grasp_height + BOTTLE.height
+    top = scene.bottle_mouth()[0][2]
     pos, quat = np.asarray(hand[0], float), np.asarray(hand[1], float)
     # the fingers open 2 x 4 cm: a hand this close straddles the neck or touches the bottle (4-7 cm after a
     # drop; an approach from anywhere else starts 20 cm or more away)
