@@ -49,13 +49,13 @@ optim:
 features:
   source: cache
   image_weights: ''
-  image_dtype: bf16
+  image_dtype: auto          # precision: bf16 only where the CPU computes it natively, else fp32
   build_if_missing: true
   text_encoder: minilm
   text_path: ''
 seed: 0
-amp: bf16
-num_threads: 0
+amp: auto                    # training precision, same rule (docs/performance.md)
+num_threads: 0               # 0: one per physical core
 checkpoint_every_steps: 100
 keep_checkpoints: 2
 log_every_steps: 10

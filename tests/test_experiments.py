@@ -145,7 +145,7 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
     ctx = Context(tiny_data, tmp_path / "ctx", cfg)
     run = load_run(out / "runs" / "conditionnet" / "seed0")
     mine = score_units(predict_triplet_model(run.model, ctx.units("val"), ctx.token_source(), ctx.text_encoder().encode,
-                                             amp=run.config.amp))
+                                             amp="auto"))  # as evaluate_run
     m0 = json.loads((out / "runs" / "conditionnet" / "seed0" / "metrics.json").read_text())
     for task in ("anomaly", "condition"):
         for key in ("accuracy", "precision", "recall", "f1"):

@@ -90,4 +90,5 @@ def test_image_encoder_is_built_at_the_runs_input_size(run_dir, monkeypatch):
     pred = Predictor.from_run(run_dir, text_encoder=HashTextEncoder(32))
     pred.config.features.image_size = 168
     assert pred.image_encoder == "encoder"
-    assert calls == [{"weights": None, "dtype": "bf16", "image_size": 168}]
+    # the backbone runs in the Predictor's precision (the hardware's choice), not the training machine's
+    assert calls == [{"weights": None, "dtype": pred.amp, "image_size": 168}]

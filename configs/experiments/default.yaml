@@ -6,7 +6,7 @@ train_config: ""            # `conditionnet train --config` for ConditionNET-tra
 train_overrides: []         # e.g. [optim.epochs=20] for a quicker pass
 text_encoder: minilm        # what the triplet rows are trained and scored with
 features: cache             # the dataset's DINOv2 feature cache (built once if missing)
-image_dtype: bf16
+image_dtype: auto           # encoder precision: bf16 only where native, else fp32
 clip_path: ""               # local CLIP directory (else the HF cache; else CLIP+MLP is "not run")
 vqa_path: ""                # local ViLT/BLIP VQA directory (or $CONDITIONNET_VQA_MODEL) for TP-VQA
 paraphrase_holdout: 0.3     # share of each verb's/object's wordings kept for validation only

@@ -49,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from conditionnet.hardware import configure_openmp
+
+    configure_openmp()  # before anything loads torch: idle OpenMP threads sleep instead of spinning
     parser = build_parser()
     args = parser.parse_args(argv)
     logging.basicConfig(

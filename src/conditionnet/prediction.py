@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import json
 import os
-from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -26,7 +25,7 @@ import numpy as np
 import torch
 
 from conditionnet.datasets import CONDITION_CLASSES
-from conditionnet.precision import bf16_autocast_copy
+from conditionnet.precision import autocast, autocast_copy, resolve_precision
 
 
 class RunError(FileNotFoundError):
@@ -80,19 +79,21 @@ class Predictor:
 
     classes = CONDITION_CLASSES
 
-    def __init__(self, model: torch.nn.Module, config, text_encoder=None, image_encoder=None, amp: str | None = None):
+    def __init__(self, model: torch.nn.Module, config, text_encoder=None, image_encoder=None, amp: str = "auto"):
         self.model = model.eval()
         self.config = config
         self._text_encoder = text_encoder
         self._image_encoder = image_encoder
-        self.amp = amp if amp is not None else getattr(config, "amp", "bf16")
+        # Inference precision follows the machine that runs it, not the one that trained the run:
+        # "auto" is bf16 only where the CPU computes bf16 natively (conditionnet.precision).
+        self.amp = resolve_precision(amp, "cpu", what="predictor")
         # what runs: under bf16 a copy with pre-cast matmul weights (same outputs, no per-call casts),
         # taken here: later changes to `model` are not seen, so make a new Predictor after training more
-        self._infer = bf16_autocast_copy(self.model) if self.amp == "bf16" else self.model
+        self._infer = autocast_copy(self.model, self.amp)
         self._text: dict[str, torch.Tensor] = {}
 
     @classmethod
-    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str | None = None) -> "Predictor":
+    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto") -> "Predictor":
         run = load_run(run_dir)
         return cls(run.model, run.config, text_encoder, image_encoder, amp)
 
@@ -110,11 +111,11 @@ class Predictor:
         if self._image_encoder is None:
             from conditionnet.training.loop import load_image_encoder_for
 
-            self._image_encoder = load_image_encoder_for(self.config)
+            self._image_encoder = load_image_encoder_for(self.config, dtype=self.amp)
         return self._image_encoder
 
     def _autocast(self):
-        return torch.autocast("cpu", dtype=torch.bfloat16) if self.amp == "bf16" else nullcontext()
+        return autocast(self.amp)
 
     def embed_actions(self, actions: Sequence[str]) -> torch.Tensor:
         """(A, text_dim) embeddings; each distinct string is encoded once per Predictor."""

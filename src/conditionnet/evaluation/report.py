@@ -80,6 +80,7 @@ def evaluate_run(
     text_encoder=None,
     progress: bool = True,
     paraphrase_bank: str | None = None,
+    precision: str = "auto",
 ) -> dict:
     from tqdm.auto import tqdm
 
@@ -104,7 +105,7 @@ def evaluate_run(
     if len(episode_ids) < len(run.split[split]):
         log.warning("%d %s episode(s) of the run's split are not in %s", len(run.split[split]) - len(episode_ids), split, data_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
-    predictor = Predictor(run.model, cfg, text_encoder=text_encoder)
+    predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision)
     source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds)
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}

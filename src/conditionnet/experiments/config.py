@@ -108,7 +108,7 @@ class LatencySettings:
     runs: int = 20
     warmup: int = 3
     image_size: int = 224
-    threads: int = 0  # 0: torch default
+    threads: int = 0  # 0: one per physical core
     tiny: bool = False  # tests: tiny architectures instead of the real ones
 
 
@@ -123,7 +123,7 @@ class ExperimentConfig:
     text_encoder: str = "minilm"  # for the frame path and paraphrased scoring of triplet rows
     text_path: str = ""
     image_weights: str = ""
-    image_dtype: str = "bf16"
+    image_dtype: str = "auto"  # encoder precision (conditionnet.precision)
     features: str = "cache"  # "cache" (DINOv2 feature cache) or "synthetic" (tests)
     clip_path: str = ""
     vqa_path: str = ""

@@ -1,9 +1,10 @@
 """Size and speed of every row on this CPU: parameters per timestep and ms per monitoring step.
 
-A monitoring step is one camera frame checked against all task actions (6 for bartending, DESIGN §8):
+A monitoring step is one camera frame checked against all task actions (6 for bartending):
 the frozen backbone runs once, then the row's per-frame modules for every action; text embeddings are
 computed once per task and are not part of a step (nor of the parameter count, as in the paper).
-Speed depends on the architecture, not on the weights, so models are built with random weights of the
+bf16 is timed only where this CPU computes it natively (elsewhere it is emulated and never chosen by the
+precision policy, so its time says nothing a user would see). Speed depends on the architecture, not on the weights, so models are built with random weights of the
 real shapes (DINOv2 ViT-S/14, CLIP ViT-B/32, ViLT-B/32); no weights are needed to measure a row.
 """
 
@@ -11,7 +12,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import platform
 import time
 from pathlib import Path
 from typing import Callable
@@ -19,12 +19,15 @@ from typing import Callable
 import numpy as np
 import torch
 
+from conditionnet.hardware import configure_threads, cpu_info
+from conditionnet.precision import autocast
+
 from .config import ExperimentConfig, RowSpec
 
 
-def _timings(step: Callable[[], object], runs: int, warmup: int, bf16: bool) -> dict:
+def _timings(step: Callable[[], object], runs: int, warmup: int, precision: str) -> dict:
     times = []
-    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+    with torch.inference_mode(), autocast(precision):
         for i in range(warmup + runs):
             t0 = time.perf_counter()
             step()
@@ -164,13 +167,13 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
     s = cfg.latency
     rows = list(rows if rows is not None else cfg.rows)
     path = Path(out_dir) / "latency.json"
+    configure_threads(s.threads)
     sig = _signature(cfg, rows)
     if path.exists():
         old = json.loads(path.read_text(encoding="utf-8"))
         if old.get("signature") == sig:
             return old
-    if s.threads > 0:
-        torch.set_num_threads(s.threads)
+    cpu = cpu_info()
     torch.manual_seed(0)
     items = []
     plan = []
@@ -202,13 +205,13 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
         try:
             step, n_params, n_backbone, note = build()
             item = {"label": label, "parameters": int(n_params), "backbone_parameters": int(n_backbone), "note": note,
-                    "runs": runs, "fp32": _timings(step, runs, warmup, bf16=False),
-                    "bf16": _timings(step, runs, warmup, bf16=True)}
+                    "runs": runs, "fp32": _timings(step, runs, warmup, "fp32"),
+                    "bf16": _timings(step, runs, warmup, "bf16") if cpu.native_bf16 else None}
         except Exception as exc:  # noqa: BLE001 - one row's failure must not lose the others
             item = {"label": label, "error": f"{type(exc).__name__}: {exc}"}
         items.append(item)
     out = {"signature": sig, "actions": s.actions, "runs": s.runs, "threads": torch.get_num_threads(),
-           "cpu": platform.processor() or platform.machine(), "tiny": s.tiny, "rows": items}
+           "cpu": cpu.describe(), "cpu_info": cpu.to_dict(), "tiny": s.tiny, "rows": items}
     from conditionnet.fileio import write_json_atomic
 
     write_json_atomic(path, out)

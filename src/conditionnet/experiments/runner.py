@@ -35,6 +35,7 @@ from conditionnet.baselines.frame_train import (
 from conditionnet.baselines.scoring import UnitPrediction, score_units
 from conditionnet.datasets import Dataset
 from conditionnet.fileio import write_json_atomic
+from conditionnet.precision import autocast, resolve_precision
 
 from .config import ExperimentConfig, RowSpec
 from .paraphrase_split import BankSplit, heldout_sentence, split_bank, write_bank
@@ -176,15 +177,16 @@ def _score_both(ctx: Context, row: RowSpec, predict: Callable[[list, Callable | 
 
 
 @torch.inference_mode()
-def predict_triplet_model(model, units, source, encode_text, text_for=None, amp: str = "bf16") -> list[UnitPrediction]:
+def predict_triplet_model(model, units, source, encode_text, text_for=None, amp: str = "auto") -> list[UnitPrediction]:
     """`model.predict_frames(tokens, text)` on every labelled frame of each unit (the registry interface)."""
+    precision = resolve_precision(amp, "cpu")
     out = []
     for unit in units:
         eid, i, cam, seg = unit
         frames = sorted(seg.frame_labels())
         tokens = torch.stack([torch.as_tensor(source.tokens(eid, cam, f)) for f in frames]).float()
         text = encode_text([text_for(unit) if text_for else seg.action]).float()
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp == "bf16"):
+        with autocast(precision):
             logits = model.predict_frames(tokens, text)[:, 0]
         out.append(UnitPrediction(eid, i, cam, seg, dict(zip(frames, logits.float().argmax(-1).tolist()))))
     return out
@@ -214,7 +216,7 @@ def run_triplet(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
                             progress=False, timelines=ctx.cfg.eval_timelines)
     scores = {"canonical": {"anomaly": official["anomaly_detection"], "condition": official["condition_learning"]}}
     if row.paraphrased_eval:
-        preds = predict_triplet_model(run.model, ctx.units("val"), source, txt.encode, ctx.heldout_text, run.config.amp)
+        preds = predict_triplet_model(run.model, ctx.units("val"), source, txt.encode, ctx.heldout_text)
         scores["paraphrased"] = score_units(preds, ctx.cfg.window)
     else:
         scores["paraphrased"] = None

@@ -218,7 +218,9 @@ def render_latency(latency: dict | None) -> str:
             continue
         def ms(k):
             v = item.get(k)
-            return "–" if not v else f"{v['median']:.1f} ({v['p10']:.1f}–{v['p90']:.1f})"
+            if not v:
+                return "emulated, not timed" if k == "bf16" and "bf16" in item else "–"
+            return f"{v['median']:.1f} ({v['p10']:.1f}–{v['p90']:.1f})"
         lines.append(f"| {item['label']} | {_count(item['parameters'])} | {_count(item['backbone_parameters'])} | "
                      f"{ms('fp32')} | {ms('bf16')} | {item.get('note', '')}{_runs_note(item, latency)} |")
     lines += ["", "Paper: ConditionNET ≈30M parameters, 21 ± 18 ms per step with 6 actions on an RTX A4000 GPU."]

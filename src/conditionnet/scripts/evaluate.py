@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -20,6 +22,8 @@ def register(subparsers) -> None:
     p.add_argument("--split", default="val", help="split part to evaluate")
     p.add_argument("--out", default=None, help="output folder (default RUN_DIR/eval or RUN_DIR/eval-paraphrased)")
     p.add_argument("--timelines", type=int, default=4, help="number of episode timeline PNGs")
+    add_threads_argument(p)
+    add_precision_argument(p)
     p.set_defaults(func=run)
 
 
@@ -29,9 +33,11 @@ def run(args) -> int:
     from conditionnet.evaluation.report import _md_table
     from conditionnet.prediction import RunError
 
+    apply_threads(args)
     try:
         metrics = evaluate_run(args.run, args.data, text=args.text, out_dir=args.out, split=args.split,
-                               timelines=args.timelines, paraphrase_bank=args.paraphrase_bank)
+                               timelines=args.timelines, paraphrase_bank=args.paraphrase_bank,
+                               precision=args.precision)
     except RunError as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -15,6 +17,8 @@ def register(subparsers) -> None:
     p.add_argument("--image", action="append", required=True, help="image file (repeatable)")
     p.add_argument("--action", action="append", required=True, help="action sentence (repeatable)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_threads_argument(p)
+    add_precision_argument(p)
     p.set_defaults(func=run)
 
 
@@ -31,8 +35,9 @@ def run(args) -> int:
             images.append(np.asarray(Image.open(path).convert("RGB")))
         except (FileNotFoundError, OSError) as exc:
             raise CLIError(f"{path}: cannot read image ({exc})") from None
+    apply_threads(args)
     try:
-        predictor = Predictor.from_run(args.run)
+        predictor = Predictor.from_run(args.run, amp=args.precision)
     except RunError as exc:
         raise CLIError(str(exc)) from None
     probs = np.concatenate([predictor.predict(im, args.action) for im in images])  # sizes may differ

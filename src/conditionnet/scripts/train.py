@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from conditionnet.precision import PRECISIONS
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -19,6 +21,10 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="run directory to create (or continue with --resume)")
     p.add_argument("--config", default=None, help="YAML config (e.g. configs/train_default.yaml); defaults otherwise")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    p.add_argument("--threads", type=int, default=None,
+                   help="torch intra-op threads (same as num_threads=N; default: the config's, 0 = one per physical core)")
+    p.add_argument("--precision", default=None, choices=PRECISIONS,
+                   help="training precision (same as amp=P; default: the config's, auto = bf16 only where native)")
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
     p.set_defaults(func=run)
 
@@ -29,7 +35,9 @@ def run(args) -> int:
     from conditionnet.training.loop import TrainingError, train
 
     try:
-        cfg = load_config(args.config, args.overrides)
+        extra = ([f"num_threads={args.threads}"] if args.threads is not None else []) + (
+            [f"amp={args.precision}"] if args.precision else [])
+        cfg = load_config(args.config, [*args.overrides, *extra])
         result = train(cfg, args.data, args.out, resume=args.resume)
     except (ConfigError, TrainingError) as exc:
         raise CLIError(str(exc)) from None

@@ -23,6 +23,7 @@ import yaml
 from conditionnet.fileio import write_text_atomic
 
 from conditionnet.models.conditionnet.configuration_conditionnet import ConditionNetConfig
+from conditionnet.precision import PRECISIONS
 
 
 class ConfigError(ValueError):
@@ -66,7 +67,7 @@ class OptimConfig:
 class FeatureConfig:
     source: str = "cache"  # "cache": the dataset's feature cache; "synthetic": label-dependent noise (tests)
     image_weights: str = ""  # image encoder weights path; "" = default search (docs/weights.md)
-    image_dtype: str = "bf16"
+    image_dtype: str = "auto"  # encoder precision (conditionnet.precision): auto = bf16 only where native
     # the backbone's input side in pixels (a multiple of 14): 224 as in the paper; 168 (12 x 12 patches,
     # model.num_patches=144) halves the per-frame cost on a small CPU (docs/results.md, latency)
     image_size: int = 224
@@ -83,8 +84,8 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     features: FeatureConfig = field(default_factory=FeatureConfig)
     seed: int = 0
-    amp: str = "bf16"  # autocast dtype on CPU: "bf16" or "fp32"
-    num_threads: int = 0  # torch intra-op threads; 0 = torch's default
+    amp: str = "auto"  # training precision (conditionnet.precision): auto = bf16 only where native, else fp32
+    num_threads: int = 0  # torch intra-op threads; 0 = one per physical core (conditionnet.hardware)
     checkpoint_every_steps: int = 100  # plus one at the end of every epoch
     keep_checkpoints: int = 2
     log_every_steps: int = 10
@@ -102,7 +103,10 @@ class TrainConfig:
             (len(self.optim.betas) == 2 and all(0 <= b < 1 for b in self.optim.betas),
              "optim.betas must be two numbers in [0, 1)"),
             (self.optim.warmup_epochs >= 0, "optim.warmup_epochs must be >= 0"),
-            (self.amp in ("bf16", "fp32"), "amp must be 'bf16' or 'fp32'"),
+            (self.amp in PRECISIONS, f"amp must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)"),
+            (self.features.image_dtype in PRECISIONS,
+             f"features.image_dtype must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)"),
+            (self.num_threads >= 0, "num_threads must be >= 0 (0: one per physical core)"),
             (self.data.unit in ("segment_camera", "segment"), "data.unit must be 'segment_camera' or 'segment'"),
             (self.features.source in ("cache", "synthetic"), "features.source must be 'cache' or 'synthetic'"),
             (self.features.image_size >= 14 and self.features.image_size % 14 == 0,

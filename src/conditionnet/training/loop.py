@@ -22,7 +22,6 @@ import logging
 import math
 import os
 import time
-from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -31,6 +30,8 @@ import torch.distributed as dist
 
 from conditionnet.datasets import Dataset, make_split
 from conditionnet.fileio import write_json_atomic
+from conditionnet.hardware import configure_threads, cpu_info
+from conditionnet.precision import autocast, choose_precision
 
 from . import checkpoints as ckpt
 from .config import TrainConfig, config_from_dict, config_to_dict, save_config
@@ -105,12 +106,13 @@ def load_text_encoder_for(cfg: TrainConfig):
     return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
 
 
-def load_image_encoder_for(cfg: TrainConfig):
-    """The frozen backbone the run's features come from (weights, dtype, input size of `cfg.features`)."""
+def load_image_encoder_for(cfg: TrainConfig, dtype: str | None = None):
+    """The frozen backbone the run's features come from (weights, input size of `cfg.features`); its precision
+    is `cfg.features.image_dtype` unless ``dtype`` is given (inference passes "auto": the hardware decides)."""
     from conditionnet.encoders import load_image_encoder
 
     f = cfg.features
-    return load_image_encoder(weights=f.image_weights or None, dtype=f.image_dtype, image_size=f.image_size)
+    return load_image_encoder(weights=f.image_weights or None, dtype=dtype or f.image_dtype, image_size=f.image_size)
 
 
 def open_token_source(cfg: TrainConfig, data_dir: Path, ds: Dataset):
@@ -177,8 +179,6 @@ class _CsvLog:
             csv.DictWriter(fh, self.fields).writerow({k: row.get(k, "") for k in self.fields})
 
 
-def _autocast(cfg: TrainConfig):
-    return torch.autocast("cpu", dtype=torch.bfloat16) if cfg.amp == "bf16" else nullcontext()
 
 
 # ---- the loop ----------------------------------------------------------------------------------
@@ -215,8 +215,10 @@ def train(
         cfg = replace(saved, **{k: getattr(cfg, k) for k in RUNTIME_KEYS})
     elif latest is not None or (run_dir / "model.safetensors").exists():
         raise TrainingError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-    if cfg.num_threads > 0:
-        torch.set_num_threads(cfg.num_threads)
+    threads = configure_threads(cfg.num_threads)
+    precision = choose_precision(cfg.amp, "cpu", purpose="training")
+    log.info("training precision: %s (asked %s: %s); %d thread(s); CPU: %s", precision.precision, cfg.amp,
+             precision.reason, threads, cpu_info().describe())
 
     ds = Dataset(data_dir)
     split = _episodes_split(ds, cfg, run_dir, resume)
@@ -329,7 +331,7 @@ def train(
                     group["lr"] = lr
                 # Dropout noise is a function of (seed, step, rank): resuming needs no RNG state.
                 torch.manual_seed(cfg.seed * 1_000_003 + global_step * 101 + rank)
-                with _autocast(cfg):
+                with autocast(precision.precision):
                     out = ddp(batch)
                 l_cond = condition_loss(out["logits"], batch["labels"])
                 aux = {k: v.float() for k, v in out.get("aux_losses", {}).items()}
@@ -389,7 +391,7 @@ def train(
             if interrupted:
                 break
             if is_main and val_specs:
-                vl, va = evaluate_triplets(model, val_specs, source, table, cfg)
+                vl, va = evaluate_triplets(model, val_specs, source, table, precision.precision)
                 val_log.write({"step": global_step, "epoch": epoch, "val_loss": f"{vl:.5f}", "val_accuracy": f"{va:.4f}"})
                 log.info("epoch %d: val loss %.4f, val accuracy %.3f", epoch + 1, vl, va)
             epoch += 1
@@ -421,6 +423,7 @@ def train(
             "per_timestep_parameters": n_params + backbone_params if backbone_params else None,
             "triplets_per_second": tps, "wall_seconds_this_session": wall,
             "loss_weights": weights, "text_sentences": len(table.strings),
+            "precision": precision.to_dict(), "threads": threads, "cpu": cpu_info().to_dict(),
         }
         write_json_atomic(run_dir / "train_summary.json", summary)
         log.info("%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall)
@@ -432,14 +435,14 @@ def train(
 
 
 @torch.no_grad()
-def evaluate_triplets(model, specs, source, table, cfg: TrainConfig, batch_size: int = 64) -> tuple[float, float]:
+def evaluate_triplets(model, specs, source, table, precision: str = "fp32", batch_size: int = 64) -> tuple[float, float]:
     """Mean condition loss and accuracy over fixed triplets (canonical text, no augmentation)."""
     was_training = model.training
     model.eval()
     losses, correct, count = [], 0, 0
     for i in range(0, len(specs), batch_size):
         batch = collate(specs[i : i + batch_size], source, table)
-        with _autocast(cfg):
+        with autocast(precision):
             logits = model(batch)["logits"].float()
         losses.append(condition_loss(logits, batch["labels"]).item() * len(specs[i : i + batch_size]))
         labels = batch["labels"].reshape(-1)
