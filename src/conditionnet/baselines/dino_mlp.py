@@ -2,8 +2,8 @@
 embedding, classified by an MLP into (precondition, effect, unsatisfied).
 
 It has no State or Condition Transformer: the paper uses it to show what a plain classifier on frozen
-features reaches. It implements the model registry interface (docs/dev/model_api.md) so the triplet
-trainer can train it (`conditionnet train ... model.name=dino_mlp`), and `classify` for the per-frame
+features reaches. It implements the model registry interface (docs/architecture.md, "Model") so the
+triplet trainer can train it (`conditionnet train ... model_type=dino_mlp`), and `classify` for the per-frame
 path in `conditionnet.baselines.frame_train`.
 """
 
