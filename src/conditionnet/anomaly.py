@@ -1,4 +1,5 @@
-"""The anomaly rule (DESIGN §7/§8), in one torch-free place shared by evaluation and the monitor.
+"""The anomaly rule (paper: evaluation and execution monitoring), in one torch-free place shared by
+evaluation, the baselines' scoring and the monitor.
 
 An anomaly is a sustained disagreement between the state the behaviour tree expects and the state
 the model predicts: the `pre` phase expects `precondition`, the `post` (effect) phase expects `effect`,

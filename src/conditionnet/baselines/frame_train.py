@@ -127,7 +127,8 @@ class TextTable:
 
 @dataclass
 class FrameTrainConfig:
-    """Paper defaults (DESIGN §6); `max_steps` caps a run for tests and smoke runs."""
+    """Paper defaults (Training details: 40 epochs, AdamW, lr 5e-4, weight decay 0.2); `max_steps` caps a
+    run for tests and smoke runs."""
 
     epochs: int = 40
     batch_segments: int = 32

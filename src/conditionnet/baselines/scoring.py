@@ -1,4 +1,4 @@
-"""Scoring for the baselines' own paths, the paper's way (DESIGN §7).
+"""Scoring for the baselines' own paths, the paper's way (the same metrics and anomaly rule as every row).
 
 Condition learning: frame level, 3 classes, over `pre` and `post` frames. Anomaly detection: one
 verdict per (segment, camera) from the monitor rule (`conditionnet.anomaly`) applied to the predicted

@@ -6,7 +6,7 @@ For a frame and an action, every precondition and effect question is asked to a 
 answer matches its truth value ("yes" for `(holding bottle)`, "no" for `(not (holding bottle))`).
 
 Frame condition: `effect` if all effect literals hold, else `precondition` if all precondition literals
-hold, else `unsatisfied`. Anomaly: the same monitor rule as every other row (DESIGN §7) on those
+hold, else `unsatisfied`. Anomaly: the same monitor rule as every other row (`conditionnet.anomaly`) on those
 frame predictions. The paper used ViLBERT through AllenNLP; that stack does not exist here, so any
 `transformers` VQA model stands in (docs/baselines.md).
 """

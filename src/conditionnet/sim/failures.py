@@ -16,9 +16,9 @@ import numpy as np
 
 #: Failure kinds each task action can be given, with their relative frequency in generated data.
 CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
-    # A kind drawn with weight 0.1-0.15 came out 1-3 times in the 544 paper-preset episodes: too few for
-    # the model to learn it (the monitor then missed a dropped bottle or a vanished cup). The kinds that
-    # leave the pour's world wrong (cup gone, bottle dropped, juice on the table) get more weight.
+    # A model needs more than a handful of examples of a kind: at weight 0.1-0.15 a kind appears only 1-3
+    # times in the 544 paper-preset episodes. The kinds that leave the pour's world wrong (cup gone, bottle
+    # dropped, juice on the table), which the monitoring scenarios test, get more weight.
     "pick up bottle": (("grasp_miss", 0.25), ("drop", 0.25), ("missing_object", 0.2), ("knocked_over", 0.15),
                        ("pushed", 0.15)),
     # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
@@ -33,10 +33,10 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
 }
 
 #: Relative share of the failed single-action demonstrations each action gets (1.0 when absent). The pour
-#: has the most ways to fail, and (Im)PerfectPour is a pouring dataset. With an equal share the paper
-#: preset held 8 pushed and 5 spilled pours (13 of 544 demonstrations with juice on the table). That was
-#: too few: the model took a half-full cup beside a puddle for success. A larger share for the pour keeps
-#: the overall success rate; each other action loses about 3 of its 23 failures.
+#: has the most ways to fail, and (Im)PerfectPour is a pouring dataset. An equal share gives about 13 of
+#: 544 demonstrations with juice on the table, too few for a model to tell a half-full cup beside a puddle
+#: from success. A larger share for the pour keeps the overall success rate; each other action loses
+#: about 3 of its 23 failures.
 FAILURE_SHARE: dict[str, float] = {"pour juice into cup": 2.0}
 
 
@@ -114,8 +114,8 @@ def kinds_for(action: str) -> tuple[str, ...]:
 
 
 #: Every (action, kind) of the catalogue. Whole-task episodes exist to show the world a failure leaves the
-#: later actions; drawn at random, 15 failing ones of 30 missed whole kinds (no missing bottle at all), so
-#: they take these in turn instead.
+#: later actions, so failing ones take these in turn: drawn at random, a few dozen of them can miss a kind
+#: altogether (e.g. no missing bottle, whose aftermath is the monitor's `bottle_removed` world).
 TASK_FAILURES: tuple[tuple[str, str], ...] = tuple((a, k) for a, kinds in CATALOGUE.items() for k, _ in kinds)
 
 
@@ -149,8 +149,8 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
         if action == "pour juice into cup":
             force = _horizontal(rng, float(rng.uniform(35, 45)))
             # A push at core tick 3 leaves ~4 of 36 particles in the cup, at tick 11 ~27 (with ~9 on the
-            # table: still a spill); by tick 15 the pour is over. A fixed tick taught the model one look
-            # of a spill (a near-empty cup) and it took a half-full cup beside a puddle for success.
+            # table: still a spill); by tick 15 the pour is over. A random tick shows every look of a
+            # spill, from a near-empty cup to a half-full one beside a puddle; one fixed tick shows one.
             tick = int(rng.integers(3, 13))
             return FailurePlan(kind, perturbations=(Perturbation("core", tick, "push_arm", {"force": force, "ticks": 10}),))
         # pulled back while reaching in: the fingers close short of the object

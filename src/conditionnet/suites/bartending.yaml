@@ -1,5 +1,5 @@
 # The bartending suite: the paper's (Im)PerfectPour skills, objects and task, plus the pre/post relations
-# used by swap augmentation (DESIGN §3). Read by conditionnet.suites.load_suite (no torch needed).
+# used by swap augmentation (paper, Data augmentation). Read by conditionnet.suites.load_suite (no torch needed).
 name: bartending
 description: Franka Panda bartending task (pick up bottle, pour juice, place bottle, pick up cloth, wipe, place cloth)
 objects: [bottle, juice, cup, table, cloth]

@@ -1,4 +1,4 @@
-# Paraphrase bank for the bartending suite (DESIGN §3; paper, Data augmentation).
+# Paraphrase bank for the bartending suite (paper, Data augmentation).
 #
 # verbs: one entry per action frame. `template` is the canonical wording with object slots {0}, {1};
 #   an action sentence is matched against the templates, its objects are read from the slots, and a
