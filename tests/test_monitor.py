@@ -144,8 +144,9 @@ def test_flicker_with_wrong_class_of_either_kind():
 
 
 def test_no_anomaly_in_core_phases():
-    # the model says "unsatisfied" for the current action through every core phase
-    _, run = _run(_corrupt(lambda obs, a: obs.context.get("phase") == "core"))
+    # the model says "unsatisfied" for the current action through every core phase; core frames are
+    # evaluated here (skip_unread=False) to show the rule itself ignores them (by default they are skipped)
+    _, run = _run(_corrupt(lambda obs, a: obs.context.get("phase") == "core"), skip_unread=False)
     assert run.anomalies == [] and run.task_result == "finished"
     core = [r for r in run.results if r["phase"] == "core"]
     assert core and all(r["predicted"] == "unsatisfied" and r["mismatches"] == 0 for r in core)
@@ -269,8 +270,10 @@ def test_events_record_the_sim_state_so_false_alarms_are_told_from_real_failures
 
 
 def test_slow_inference_drops_frames_deterministically():
-    # 10 fps camera, 250 ms inference: a frame is accepted, the next two are dropped, and so on
-    mon, run = _run(latency_s=0.25)
+    # 10 fps camera, 250 ms inference: a frame is accepted, the next two are dropped, and so on (every
+    # frame submitted; with unread frames skipped the same holds per stretch of submitted frames:
+    # test_monitor_skipping.py)
+    mon, run = _run(latency_s=0.25, skip_unread=False)
     evaluated = [r["frame"] for r in run.results]
     assert evaluated == list(range(0, 3 * len(evaluated), 3))
     assert run.frames_dropped + len(evaluated) == run.frames_captured
@@ -370,7 +373,7 @@ def test_threaded_monitor_run_completes_with_a_slow_source():
     mon = Monitor(world, Slow(world.actions), MonitorConfig(render=False, threaded=True, pace=True))
     run = mon.run()
     assert run.task_result == "finished"
-    assert run.frames_evaluated + run.frames_dropped == run.frames_captured
+    assert run.frames_evaluated + run.frames_dropped + run.frames_skipped == run.frames_captured
 
 
 def test_config_rejects_bad_window():

@@ -60,10 +60,11 @@ def test_sim_scenario_writes_events_timeline_and_video(tmp_path):
 
 
 def test_sim_slow_inference_drops_frames_but_still_detects():
-    # 250 ms per frame at 10 fps: two of three frames dropped; the spill is still found in the effect phase
+    # 250 ms per frame at 10 fps: two of three frames the tree reads are dropped (core frames are
+    # skipped, not evaluated); the spill is still found in the effect phase
     cfg = MonitorConfig(latency_s=0.25)
     res = run_scenario(None, "push_spill", None, oracle=True, seed=0, video=False, config=cfg)
-    assert res.frames_dropped > res.frames // 2
+    assert res.frames_skipped > 0 and res.frames_dropped > (res.frames - res.frames_skipped) // 2
     assert res.passed, res.problems
 
 

@@ -140,6 +140,18 @@ class ExecutionState:
     def all_closed(self) -> bool:
         return all(self.closed(a) for a in self.actions)
 
+    def start_refusal(self, action: str) -> str | None:
+        """Why a top-level `Check precondition` of `action` fails before reading any prediction (None:
+        it reads the action's latest prediction this tick). One rule for the tree and for the monitor,
+        which evaluates a frame with nothing running only when some action's check will read it."""
+        if action in self.blocked:
+            return "halted earlier; waits for progress"
+        if self.closed(action):
+            return "closed"
+        if self.committed not in (None, action):
+            return f"{self.committed!r} is running"
+        return None
+
     def new_attempt(self, action: str, top: str, role: str, tick: int) -> Attempt:
         # only after this action's own effect check failed (re-grasp): the label rules make that attempt's
         # aftermath `unsatisfied`. A redo after a lost effect (a drop during a later action) or after a
@@ -200,16 +212,11 @@ class CheckPrecondition(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         st, a = self.ctx.state, self.slot.action
-        if self.slot.top in st.blocked:
-            self.feedback_message = "halted earlier; waits for progress"
+        refusal = st.start_refusal(a) if self.top_level else (
+            "halted earlier; waits for progress" if self.slot.top in st.blocked else None)
+        if refusal is not None:
+            self.feedback_message = refusal
             return Status.FAILURE
-        if self.top_level:
-            if st.closed(a):
-                self.feedback_message = "closed"
-                return Status.FAILURE
-            if st.committed not in (None, a):
-                self.feedback_message = f"{st.committed!r} is running"
-                return Status.FAILURE
         pred = self.ctx.predicted(a)
         if not self.top_level and a == self.slot.top:
             # A retry of the action whose effect check just failed (re-grasp): the labels call the

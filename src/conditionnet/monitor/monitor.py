@@ -9,6 +9,16 @@ Each control tick (1/fps s of world time):
 4. apply any scenario perturbation due now; capture the camera frame;
 5. hand the frame to the evaluator: if it is still busy with an older frame, the frame is dropped
    (counted) — the monitor always works on the newest frame and a slow model never blocks the tree.
+   A frame whose result no node of the tree would read is skipped instead (counted, with the reason):
+   - `core`: the running attempt is in its core motion, where the anomaly rule is suspended. No node
+     reads a core frame's answer: the effect check counts effect-phase frames only, and the latest
+     prediction is read at the end of an approach, while nothing runs, or when a recovery step
+     starts, each time after newer pre-phase, effect-phase or anomaly-deciding frames;
+   - `idle`: nothing is running and no action's `Check precondition` gets as far as reading a
+     prediction (every open action halted and blocked, or every action closed); that cannot change
+     before some action starts, which needs such a check.
+   The evaluator is then free for the next checked frame: with a slow model the effect phase starts
+   with an evaluation instead of waiting for the last core frame's.
 
 Two evaluators implement step 5:
 - `VirtualLatencyEvaluator` (default): runs the source synchronously but releases its result on the
@@ -30,7 +40,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation
+from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation, expected_class
 from conditionnet.datasets.format import CONDITION_CLASSES, PRECONDITION, UNSATISFIED
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
@@ -54,6 +64,9 @@ class MonitorConfig:
     # measure the world's state at every capture even when a model answers: events then say, per frame,
     # what the sim measured, so a missed failure or a false alarm can be told from a real one
     record_truth: bool = True
+    # evaluate only frames some node reads (see the module docstring); False evaluates every frame, for
+    # comparison: the decisions are the same up to which frames a slow evaluator drops
+    skip_unread: bool = True
 
     def __post_init__(self) -> None:
         if self.window < 1:
@@ -198,7 +211,8 @@ class MonitorRun:
     ticks: int
     frames_captured: int
     frames_evaluated: int
-    frames_dropped: int
+    frames_dropped: int  # needed by the tree but captured while the evaluator was busy
+    frames_skipped: int  # read by no node (core motion, idle with nothing to check): never evaluated
     anomalies: list[AnomalyEvent]
     done: list[str]
     failed: list[str]
@@ -217,6 +231,7 @@ class MonitorRun:
             "done": self.done, "failed": self.failed, "recovered": self.recovered, "halted": self.halted,
             "ticks": self.ticks, "frames_captured": self.frames_captured,
             "frames_evaluated": self.frames_evaluated, "frames_dropped": self.frames_dropped,
+            "frames_skipped": self.frames_skipped,
         }
 
 
@@ -401,6 +416,18 @@ class Monitor:
         self.results.append(rec)
         return rec
 
+    def _skip_reason(self, cur: Attempt | None) -> str | None:
+        """Why no node will read the result of the frame captured now (None: evaluate it)."""
+        if not self.config.skip_unread:
+            return None
+        if cur is not None:
+            # the filter ignores a phase without an expectation (core), and nothing else reads its frames
+            return cur.phase if expected_class(cur.phase) is None else None
+        st = self.state
+        if st.committed is None and all(st.start_refusal(a) is not None for a in self.actions):
+            return "idle"
+        return None
+
     def _check_triggers(self, att: Attempt | None) -> list[str]:
         applied = []
         if att is None or att.phase is None:
@@ -420,7 +447,7 @@ class Monitor:
 
     def run(self) -> MonitorRun:
         cfg, st = self.config, self.state
-        captured = evaluated = dropped = 0
+        captured = evaluated = dropped = skipped = 0
         idle_run = 0
         tick = 0
         task_result = "timeout"
@@ -450,15 +477,23 @@ class Monitor:
                          "phase": cur.phase if cur else None, "attempt": cur.id if cur else None,
                          "role": cur.role if cur else None, "top": st.committed}
                 self.frame_labels.append(label)
-                image = self.world.render() if cfg.render or self.source.needs_image else None
-                oracle = self.world.measure(self.actions) if self.source.needs_oracle or cfg.record_truth else None
-                obs = Observation(tick, tick, tick * period, image, oracle,
-                                  {"attempt": label["attempt"], "action": label["action"], "phase": label["phase"]})
+                skip = self._skip_reason(cur)
+                evaluate = skip is None
+                image = self.world.render() if cfg.render or (evaluate and self.source.needs_image) else None
                 captured += 1
-                # 5. evaluate the newest frame or drop it
-                accepted = self.evaluator.submit(obs, self._now(tick))
-                dropped += 0 if accepted else 1
-                event = {**label, "node": node, "dropped": not accepted, "perturbation": applied or None,
+                # 5. evaluate the newest frame, or drop it (evaluator busy), or skip it (nothing reads it)
+                accepted = False
+                if evaluate:
+                    oracle = (self.world.measure(self.actions)
+                              if self.source.needs_oracle or cfg.record_truth else None)
+                    obs = Observation(tick, tick, tick * period, image, oracle,
+                                      {"attempt": label["attempt"], "action": label["action"], "phase": label["phase"]})
+                    accepted = self.evaluator.submit(obs, self._now(tick))
+                    dropped += 0 if accepted else 1
+                else:
+                    skipped += 1
+                event = {**label, "node": node, "dropped": evaluate and not accepted, "skipped": skip,
+                         "perturbation": applied or None,
                          "results": received, "decisions": [r["anomaly"]["decision"] for r in received if r.get("anomaly")],
                          "tree": [e for e in st.log if e["tick"] == tick]}
                 self._emit(event)
@@ -495,7 +530,7 @@ class Monitor:
             self.evaluator.close()
         return MonitorRun(
             actions=self.actions, fps=self.world.fps, ticks=tick + 1, frames_captured=captured,
-            frames_evaluated=evaluated, frames_dropped=dropped, anomalies=self.anomalies,
+            frames_evaluated=evaluated, frames_dropped=dropped, frames_skipped=skipped, anomalies=self.anomalies,
             done=[a for a in self.actions if a in st.done], failed=[a for a in self.actions if a in st.failed],
             recovered=dict(st.recovered), halted=self.halted, task_result=task_result,
             frame_labels=self.frame_labels, results=self.results, tree_log=list(st.log),

@@ -170,7 +170,8 @@ class ScenarioResult:
     not_done: list[str]
     frames: int
     frames_evaluated: int
-    frames_dropped: int
+    frames_dropped: int  # needed by the tree, captured while the evaluator was busy
+    frames_skipped: int  # read by no node of the tree (core motion, idle with nothing to check)
     latency_ms_median: float | None
     latency_ms_p95: float | None
     wall_s: float
@@ -185,7 +186,7 @@ class ScenarioResult:
         keys = ("scenario", "source", "seed", "passed", "anomaly_frame", "perturbation_frame",
                 "detection_delay_frames", "decision", "next_action", "task_result", "expected_task_result",
                 "false_alarms", "false_alarms_real", "truth_agreement", "frames", "frames_dropped",
-                "latency_ms_median")
+                "frames_skipped", "latency_ms_median")
         return {k: getattr(self, k) for k in keys}
 
 
@@ -309,7 +310,8 @@ def run_scenario(
     if config is None:
         # the oracle answers instantly; the model's latency is its measured inference time
         config = MonitorConfig(latency_s=0.0 if source.name == "oracle" else None)
-    config = MonitorConfig(**{**asdict(config), "render": want_pixels})
+    # pixels for the video; the monitor renders the other frames only when the source evaluates them
+    config = MonitorConfig(**{**asdict(config), "render": bool(video and out is not None)})
 
     events: list[dict] = []
     writer = None
@@ -370,6 +372,7 @@ def run_scenario(
         false_alarms=len(false_alarms), anomalies=anomalies,
         done=run.done, not_done=[a for a in actions if a not in run.done],
         frames=run.frames_captured, frames_evaluated=run.frames_evaluated, frames_dropped=run.frames_dropped,
+        frames_skipped=run.frames_skipped,
         latency_ms_median=_percentile(lat, 50), latency_ms_p95=_percentile(lat, 95), wall_s=round(wall, 2),
         truth_agreement=agreement, false_alarms_real=real,
     )
@@ -410,9 +413,14 @@ def _false_alarms(r: ScenarioResult) -> str:
     return f"{r.false_alarms} ({r.false_alarms_real} real)" if r.false_alarms_real else str(r.false_alarms)
 
 
+_FRAMES_NOTE = ("*skipped*: frames no node of the tree reads (core motion; idle with no precondition to check), "
+                "never evaluated, out of all frames; *dropped*: frames the tree needed that came while the "
+                "evaluator was still busy, out of the frames not skipped.\n")
+
+
 def summary_markdown(results: Sequence[ScenarioResult]) -> str:
     head = ("| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
-            "expected | false alarms | model = sim | dropped | pass |")
+            "expected | false alarms | model = sim | skipped | dropped | pass |")
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         anomaly = "none" if r.anomaly_frame is None else str(r.anomaly_frame)
@@ -420,9 +428,10 @@ def summary_markdown(results: Sequence[ScenarioResult]) -> str:
             f"| {r.scenario} | {r.source} | {anomaly} | {r.perturbation_frame if r.perturbation_frame is not None else '-'} | "
             f"{r.detection_delay_frames if r.detection_delay_frames is not None else '-'} | {r.decision or '-'} | "
             f"{r.next_action or '-'} | {r.task_result} | {r.expected_task_result} | {_false_alarms(r)} | "
-            f"{_share(r.truth_agreement)} | {r.frames_dropped}/{r.frames} | {'yes' if r.passed else 'NO'} |"
+            f"{_share(r.truth_agreement)} | {r.frames_skipped}/{r.frames} | "
+            f"{r.frames_dropped}/{r.frames - r.frames_skipped} | {'yes' if r.passed else 'NO'} |"
         )
-    return "\n".join(lines) + "\n" + _TRUTH_NOTE
+    return "\n".join(lines) + "\n" + _TRUTH_NOTE + "\n" + _FRAMES_NOTE
 
 
 def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:

@@ -29,6 +29,9 @@ def register(subparsers) -> None:
                    help="virtual inference latency per frame in ms (default: 0 for the oracle, measured for the model)")
     p.add_argument("--realtime", action="store_true",
                    help="run inference in a worker thread against the wall clock, pacing ticks at the camera rate")
+    p.add_argument("--evaluate-all", action="store_true",
+                   help="evaluate every frame, also those no tree node reads (core motion, idle with nothing "
+                        "to check; skipped by default), e.g. to compare dropped frames")
     p.add_argument("--image-size", type=int, default=224, help="camera image side in pixels (default 224)")
     p.add_argument("--camera", default="front", choices=("front", "side"), help="sim camera the monitor sees")
     p.add_argument("--renderer", choices=("tiny", "egl", "auto"),
@@ -109,7 +112,7 @@ def _monitor(args: argparse.Namespace) -> int:
     if latency is None and args.oracle:
         latency = 0.0
     cfg = MonitorConfig(window=args.window, max_ticks=args.max_ticks, latency_s=latency,
-                        threaded=args.realtime, pace=args.realtime)
+                        threaded=args.realtime, pace=args.realtime, skip_unread=not args.evaluate_all)
     kwargs = dict(config=cfg, image_size=(args.image_size, args.image_size), camera=args.camera,
                   video=not args.no_video, progress=True, renderer=args.renderer)
     run_dir = None if args.oracle else args.run
