@@ -1,4 +1,4 @@
-"""Feature cache: labelled frames once, keyed by encoder, resumable, stale-safe; the CLI."""
+"""Feature cache: labelled frames once, keyed by encoder and video, resumable, torn-file-safe; the CLI."""
 
 from __future__ import annotations
 
@@ -46,10 +46,11 @@ def test_build_encodes_labelled_frames_once(data):
     assert cache.has("ep0001", "side", 11) and not cache.has("ep0001", "side", 7)
     with pytest.raises(KeyError, match="all-frames"):
         cache.tokens("ep0001", "side", 7)
-    # layout: DIR/features/<hash of key>/index.json + one shard per episode-camera
+    # layout: DIR/features/<hash of key>/index.json + one shard per camera video, named by its content
     index = json.loads((cache.root / "index.json").read_text())
     assert cache.root.parent == data / "features" and index["cache_key"] == enc.cache_key
-    assert len(index["entries"]) == 6 and len(list((cache.root / "shards").glob("*.safetensors"))) == 6
+    assert index["version"] == 2
+    assert len(list((cache.root / "videos").glob("*.safetensors"))) == 6
 
     again = FeatureCache.build(data, enc, progress=False)
     assert again.build_stats.frames_encoded == 0 and again.build_stats.shards_skipped == 6
@@ -69,7 +70,7 @@ def test_other_encoder_never_reads_stale_features(data):
     for other in (_tiny_encoder("bf16"), _tiny_encoder(seed=1)):
         assert other.cache_key != enc.cache_key
         with pytest.raises(FeaturesMissingError, match="conditionnet features") as err:
-            FeatureCache.open(data, other)
+            FeatureCache.open(data, other, accept_other_dtype=False)
         assert enc.cache_key in str(err.value)  # tells the user what *is* there
     other = FeatureCache.build(data, _tiny_encoder(seed=1), progress=False)
     assert other.root != cache_mod.cache_dir_for(data, enc.cache_key)
@@ -103,7 +104,7 @@ def test_resumes_after_interruption(data, monkeypatch):
     resumed = FeatureCache.build(data, enc, progress=False)
     assert resumed.build_stats.shards_skipped == 2 and resumed.build_stats.frames_encoded == 48
     assert len(FeatureCache.open(data, enc)) == 72
-    assert not list((resumed.root / "shards").glob(".*.tmp"))
+    assert not list((resumed.root / "videos").glob(".*.tmp"))
 
 
 def test_old_temp_files_of_a_killed_run_are_removed(data):
@@ -111,8 +112,8 @@ def test_old_temp_files_of_a_killed_run_are_removed(data):
 
     enc = _tiny_encoder()
     cache = FeatureCache.build(data, enc, progress=False)
-    old = cache.root / "shards" / ".ep0000__front.safetensors.abc.tmp"
-    fresh = cache.root / "shards" / ".ep0001__front.safetensors.def.tmp"
+    old = cache.root / "videos" / ".0123.safetensors.abc.tmp"
+    fresh = cache.root / "videos" / ".4567.safetensors.def.tmp"
     old.write_bytes(b"x")
     fresh.write_bytes(b"x")
     os.utime(old, (0, 0))
@@ -131,32 +132,19 @@ def test_all_frames_extends_and_reuses(data):
     FeatureCache.open(data, enc, require="all")
 
 
-def test_changed_episode_is_recomputed(data):
-    enc = _tiny_encoder()
-    FeatureCache.build(data, enc, progress=False)
-    path = data / "episodes" / "ep0002" / "episode.json"
-    meta = json.loads(path.read_text())
-    meta["extra"]["regenerated"] = True  # e.g. the simulator re-wrote this episode
-    path.write_text(json.dumps(meta))
-    with pytest.raises(FeaturesMissingError, match="stale"):
-        FeatureCache.open(data, enc)
-    rebuilt = FeatureCache.build(data, enc, progress=False)
-    assert rebuilt.build_stats.frames_encoded == 24 and rebuilt.build_stats.shards_skipped == 4
-    FeatureCache.open(data, enc)
-
-
-def test_index_is_rebuilt_from_shards(data):
+def test_torn_shard_is_ignored_and_recomputed(data):
     enc = _tiny_encoder()
     cache = FeatureCache.build(data, enc, progress=False)
-    # a crash between a shard's rename and the index update: the shard still counts
-    index = json.loads((cache.root / "index.json").read_text())
-    index["entries"] = index["entries"][:1]
-    (cache.root / "index.json").write_text(json.dumps(index))
-    assert len(FeatureCache.open(data, enc)) == 72
-    # a torn shard (not a valid safetensors file) is ignored and recomputed
-    (cache.root / "shards" / "ep0000__front.safetensors").write_bytes(b"garbage")
+    shard = cache.root / cache._entries[("ep0000", "front")].file
+    shard.write_bytes(shard.read_bytes()[:-100])  # a truncated file (e.g. copied while being written)
+    with pytest.raises(FeaturesMissingError, match="incomplete"):
+        FeatureCache.open(data, enc)
     again = FeatureCache.build(data, enc, progress=False)
     assert again.build_stats.frames_encoded == 12
+    frame = Dataset(data).read_frames("ep0000", "front", [3])[0]
+    assert torch.allclose(again.tokens("ep0000", "front", 3).float(), enc.encode(frame[None])[0], atol=2e-3)
+    shard.write_bytes(b"garbage")  # not a safetensors file at all
+    assert FeatureCache.build(data, enc, progress=False).build_stats.frames_encoded == 12
 
 
 def test_cli_features(tmp_path, monkeypatch, capsys):

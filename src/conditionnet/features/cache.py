@@ -1,23 +1,24 @@
-"""On-disk cache of frozen image-encoder tokens, one safetensors shard per (episode, camera).
+"""On-disk cache of frozen image-encoder tokens, one safetensors shard per camera video.
 
-Layout::
+Layout (details and the concurrency rules in `conditionnet.features.store`)::
 
+    DIR/features/video_hashes.json                   content hash of each video (by size + mtime)
     DIR/features/<sha256(cache_key)[:16]>/
-        index.json                              cache key, encoder description, one entry per shard
-        shards/<episode>__<camera>.safetensors  tokens (N, 257, 384) float16, frames (N,) int64
+        index.json                                   format 2, cache key, encoder description
+        videos/<video id>.safetensors                tokens (N, T, D) float16, frames (N,) int64
+        datasets/<dataset id>.json                   which datasets use this cache, and their videos
 
 The directory name derives from the encoder's ``cache_key`` (name, weights digest, image size, dtype,
-preprocessing version), so a different encoder, weights, size or dtype never reads stale tokens.
-Each shard also records a fingerprint of its episode (episode.json digest + video size): a
-re-generated episode is recomputed. Shards and the index are written atomically (temp file +
-rename); the shards are the truth and the index is rebuilt from their headers, so a build killed at
-any point resumes where it stopped and loses at most the shard in progress.
+preprocessing version), so a different encoder, weights or size never reads stale tokens. Within it
+a shard is named by its video's content hash: tokens depend only on the pixels and the frame index,
+so editing labels, action text, success or phase boundaries reuses every encoded frame, a dataset
+and its relabelled copy share shards, and a re-rendered video is encoded again (that camera only).
+Shards are written atomically under a lock and merged, so concurrent builds never tear or lose each
+other's frames; a build killed at any point resumes where it stopped.
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
 import os
 import time
@@ -26,15 +27,37 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
-import torch
 
-from conditionnet.fileio import atomic_path
+from conditionnet.features.store import (
+    FEATURES_DIRNAME,
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    CacheDir,
+    VideoHashes,
+    cache_dir_for,
+    features_command,
+    features_dir,
+    key_hash,
+    labelled_frames,
+    needed_frames,
+    read_shard,
+    sibling_dtype_key,
+    v1_fingerprint,
+)
 
 log = logging.getLogger(__name__)
 
-FORMAT_NAME = "conditionnet-features"
-FORMAT_VERSION = 1
-FEATURES_DIRNAME = "features"
+__all__ = [
+    "FEATURES_DIRNAME",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "BuildStats",
+    "FeatureCache",
+    "FeaturesMissingError",
+    "cache_dir_for",
+    "key_hash",
+    "labelled_frames",
+]
 
 
 class FeaturesMissingError(FileNotFoundError):
@@ -47,6 +70,11 @@ class BuildStats:
     shards_skipped: int = 0
     frames_encoded: int = 0
     frames_reused: int = 0
+    frames_converted: int = 0  # taken over from a format-1 cache without encoding
+    frames_dropped: int = 0  # no longer needed by any dataset using the cache
+    shards_removed: int = 0
+    videos_hashed: int = 0  # content hashes computed (the others came from video_hashes.json)
+    videos_changed: list[str] = field(default_factory=list)  # "episode/camera" re-rendered since last run
     seconds: float = 0.0
     encode_seconds: float = 0.0
 
@@ -55,82 +83,32 @@ class BuildStats:
         return self.frames_encoded / self.seconds if self.seconds > 0 else 0.0
 
     def summary(self) -> str:
-        return (
+        parts = [
             f"encoded {self.frames_encoded} frames in {self.seconds:.1f} s "
-            f"({self.frames_per_second:.2f} frames/s end to end, decode included); "
-            f"reused {self.frames_reused} cached frames; wrote {self.shards_written} shards, "
-            f"{self.shards_skipped} already complete"
-        )
+            f"({self.frames_per_second:.2f} frames/s end to end, decode included)",
+            f"reused {self.frames_reused} cached frames",
+            f"wrote {self.shards_written} shards, {self.shards_skipped} already complete",
+        ]
+        if self.videos_changed:
+            parts.append(f"{len(self.videos_changed)} camera videos changed since their features were computed")
+        if self.frames_converted:
+            parts.append(f"converted {self.frames_converted} frames from the version-1 cache layout")
+        if self.frames_dropped or self.shards_removed:
+            parts.append(f"dropped {self.frames_dropped} frames no dataset needs ({self.shards_removed} shards removed)")
+        return "; ".join(parts)
 
 
 @dataclass
 class _Entry:
     episode_id: str
     camera: str
-    file: str  # relative to the cache dir
-    fingerprint: str
+    video: str  # content id of the camera's video
+    file: str  # shard, relative to the cache dir (episode-cameras with identical videos share one)
     frames: list[int] = field(default_factory=list)
-
-    def to_json(self) -> dict:
-        return {
-            "episode_id": self.episode_id,
-            "camera": self.camera,
-            "file": self.file,
-            "fingerprint": self.fingerprint,
-            "num_frames": len(self.frames),
-        }
-
-
-def key_hash(cache_key: str) -> str:
-    return hashlib.sha256(cache_key.encode()).hexdigest()[:16]
-
-
-def cache_dir_for(data_dir: str | os.PathLike, cache_key: str) -> Path:
-    return Path(data_dir) / FEATURES_DIRNAME / key_hash(cache_key)
-
-
-def episode_fingerprint(ds, episode_id: str, camera: str) -> str:
-    """Changes when the episode's metadata or this camera's frames file is replaced."""
-    h = hashlib.sha256()
-    h.update((ds.episode_dir(episode_id) / "episode.json").read_bytes())
-    path, encoding = ds.camera_path(episode_id, camera)
-    if path.is_dir():
-        h.update(str(sum(1 for _ in path.glob("*.png"))).encode())
-        h.update(str(sum(p.stat().st_size for p in path.glob("*.png"))).encode())
-    elif path.exists():
-        h.update(str(path.stat().st_size).encode())
-    h.update(camera.encode() + encoding.encode())
-    return h.hexdigest()[:24]
-
-
-def labelled_frames(meta) -> list[int]:
-    """Frames in some segment's pre or post phase (the frames that carry a condition label)."""
-    frames: set[int] = set()
-    for seg in meta.segments:
-        frames.update(seg.frame_labels())
-    return sorted(f for f in frames if 0 <= f < meta.num_frames)
-
-
-def _shard_name(episode_id: str, camera: str) -> str:
-    return f"shards/{episode_id}__{camera}.safetensors"
-
-
-def _atomic_write_bytes(path: Path, write) -> None:
-    with atomic_path(path) as tmp:
-        write(str(tmp))
-
-
-def _atomic_write_json(path: Path, data) -> None:
-    def write(tmp):
-        with open(tmp, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=1)
-            fh.write("\n")
-
-    _atomic_write_bytes(path, write)
 
 
 class FeatureCache:
-    """Read access to cached tokens; `build` computes what is missing."""
+    """Read access to the cached tokens of one dataset; `build` computes what is missing."""
 
     def __init__(self, root: Path, cache_key: str, entries: dict[tuple[str, str], _Entry], encoder_info: dict):
         self.root = Path(root)
@@ -140,90 +118,113 @@ class FeatureCache:
         self._rows: dict[tuple[str, str], dict[int, int]] = {
             k: {f: i for i, f in enumerate(e.frames)} for k, e in entries.items()
         }
-        self._handles: dict[tuple[str, str], object] = {}
+        self._handles: dict[str, object] = {}
         self.build_stats: BuildStats | None = None
 
-    # -- construction ---------------------------------------------------------------------
-    @staticmethod
-    def _scan(root: Path, cache_key: str) -> dict[tuple[str, str], _Entry]:
-        """Read every shard header (cheap: no tensor data) into entries."""
-        from safetensors import safe_open
-
-        entries: dict[tuple[str, str], _Entry] = {}
-        shard_dir = root / "shards"
-        if not shard_dir.is_dir():
-            return entries
-        for path in sorted(shard_dir.glob("*.safetensors")):
-            try:
-                with safe_open(str(path), framework="pt") as f:
-                    meta = f.metadata() or {}
-                    frames = f.get_tensor("frames").tolist()
-                if meta.get("cache_key") != cache_key:
-                    log.warning("ignoring shard %s written for another encoder (%s)", path, meta.get("cache_key"))
-                    continue
-                e = _Entry(meta["episode_id"], meta["camera"], str(path.relative_to(root)), meta["fingerprint"], frames)
-            except Exception as exc:  # noqa: BLE001 - a torn/foreign file is recomputed, not fatal
-                log.warning("ignoring unreadable feature shard %s (%s)", path, exc)
-                continue
-            entries[(e.episode_id, e.camera)] = e
-        return entries
-
-    @staticmethod
-    def _write_index(root: Path, cache_key: str, encoder_info: dict, entries: dict[tuple[str, str], _Entry]) -> None:
-        _atomic_write_json(
-            root / "index.json",
-            {
-                "format": FORMAT_NAME,
-                "version": FORMAT_VERSION,
-                "cache_key": cache_key,
-                "encoder": encoder_info,
-                "tokens_shape": [encoder_info.get("num_tokens"), encoder_info.get("dim")],
-                "dtype": "float16",
-                "entries": [e.to_json() for _, e in sorted(entries.items())],
-            },
-        )
-
+    # -- opening -----------------------------------------------------------------------------
     @classmethod
-    def open(cls, data_dir: str | os.PathLike, encoder, require: str | None = "labelled") -> "FeatureCache":
+    def open(
+        cls,
+        data_dir: str | os.PathLike,
+        encoder,
+        require: str | None = "labelled",
+        accept_other_dtype: bool = True,
+    ) -> "FeatureCache":
         """Open the features of ``encoder`` (an ImageEncoder or its cache_key) under ``data_dir``.
 
         ``require``: "labelled" (default) / "all" check that every labelled / every frame of every
         episode is present and current; None opens whatever is there.
+
+        ``accept_other_dtype``: when this key has no usable cache but the same encoder's cache with
+        the other compute dtype (fp32 / bf16) has, serve that one and log it (tokens agree to cosine
+        > 0.999, docs/weights.md). False: only this exact key.
         """
         cache_key = encoder if isinstance(encoder, str) else encoder.cache_key
         data_dir = Path(data_dir)
-        root = cache_dir_for(data_dir, cache_key)
-        flag = " --all-frames" if require == "all" else ""
-        hint = f"run `conditionnet features {data_dir}{flag}` with the same encoder settings (--dtype, --weights)"
-        index = root / "index.json"
-        if not index.exists():
-            others = sorted(
-                json.loads((p / "index.json").read_text()).get("cache_key", "?")
-                for p in (data_dir / FEATURES_DIRNAME).glob("*")
-                if (p / "index.json").exists()
-            ) if (data_dir / FEATURES_DIRNAME).is_dir() else []
+        try:
+            return cls._open_key(data_dir, cache_key, require)
+        except FeaturesMissingError as exc:
+            sibling = sibling_dtype_key(cache_key) if accept_other_dtype else None
+            if sibling is None or not (cache_dir_for(data_dir, sibling) / "index.json").exists():
+                raise
+            try:
+                cache = cls._open_key(data_dir, sibling, require)
+            except FeaturesMissingError:
+                raise exc from None
+            log.warning("no usable features for %s in %s; serving the cache of the other dtype (%s)",
+                        cache_key, data_dir, sibling)
+            return cache
+
+    @classmethod
+    def _open_key(cls, data_dir: Path, cache_key: str, require: str | None) -> "FeatureCache":
+        from conditionnet.datasets import Dataset
+
+        store = CacheDir(cache_dir_for(data_dir, cache_key), cache_key)
+        root = store.root
+        hint = f"run `{features_command(data_dir, cache_key, require == 'all')}` (with the same --weights)"
+        index = store.read_index()
+        if index is None:
+            fdir = features_dir(data_dir)
+            others = []
+            for p in sorted(fdir.glob("*/index.json")) if fdir.is_dir() else []:
+                other = CacheDir(p.parent, "").read_index() or {}
+                others.append(str(other.get("cache_key", "?")))
             found = f"; found features only for: {', '.join(others)}" if others else ""
             raise FeaturesMissingError(f"no cached features for encoder {cache_key} in {root}{found}; {hint}")
-        data = json.loads(index.read_text())
-        if data.get("format") != FORMAT_NAME or data.get("version") != FORMAT_VERSION:
-            raise FeaturesMissingError(f"{index}: not a version-{FORMAT_VERSION} feature index; {hint}")
-        if data.get("cache_key") != cache_key:
-            raise FeaturesMissingError(f"{index}: written for {data.get('cache_key')}, not {cache_key}; {hint}")
-        entries = cls._scan(root, cache_key)
-        cache = cls(root, cache_key, entries, data.get("encoder", {}))
-        if require is not None:
-            from conditionnet.datasets import Dataset
+        path = store.index_path
+        if index.get("format") != FORMAT_NAME:
+            raise FeaturesMissingError(f"{path}: not a feature index ({index.get('error', 'wrong format')}); {hint}")
+        if index.get("version") == 1:
+            raise FeaturesMissingError(
+                f"{path}: cache format version 1 (shards keyed by episode.json), which this conditionnet no "
+                f"longer reads; {hint} once to convert it: tokens of unchanged episodes are kept, not encoded again"
+            )
+        if index.get("version") != FORMAT_VERSION:
+            raise FeaturesMissingError(
+                f"{path}: cache format version {index.get('version')}, this conditionnet reads {FORMAT_VERSION}; "
+                f"delete {root} and {hint}"
+            )
+        if index.get("cache_key") != cache_key:
+            raise FeaturesMissingError(f"{path}: written for {index.get('cache_key')}, not {cache_key}; {hint}")
 
-            missing = cache.missing(Dataset(data_dir), all_frames=(require == "all"))
+        ds = Dataset(data_dir)
+        hashes = VideoHashes(features_dir(data_dir))
+        entries: dict[tuple[str, str], _Entry] = {}
+        videos: dict[str, str] = {}
+        for eid in ds.episode_ids:
+            for camera in ds.meta(eid).cameras:
+                try:
+                    vid = hashes.video_id(ds.camera_path(eid, camera)[0])
+                except FileNotFoundError:
+                    continue  # reported by missing() below
+                videos[f"{eid}/{camera}"] = vid
+                frames = store.frames(vid)
+                if frames:
+                    entries[(eid, camera)] = _Entry(eid, camera, vid, store.shard_file(vid), sorted(frames))
+        hashes.save()
+        # Recorded so that a `features` run of a dataset sharing this cache keeps our frames. A camera
+        # whose new video has no tokens yet keeps its previous id: what it was encoded for, so that
+        # `--check` and the next build can say the video changed.
+        previous = (store.read_user(data_dir) or {}).get("videos", {})
+        store.register(data_dir, {
+            k: previous[k] if previous.get(k, vid) != vid and not store.frames(vid) else vid for k, vid in videos.items()
+        })
+        cache = cls(root, cache_key, entries, index.get("encoder", {}))
+        if require is not None:
+            missing = cache.missing(ds, all_frames=(require == "all"), hashes=hashes)
             if missing:
                 n = sum(len(v) for v in missing.values())
                 eids = sorted({eid for eid, _ in missing})
+                old = len(store.old_shards())
+                note = (f"; {old} shards in the version-1 layout wait in {root / 'shards'} to be converted"
+                        if old else "")
                 raise FeaturesMissingError(
                     f"features in {root} are incomplete or stale: {n} frames of {len(eids)} episodes missing "
-                    f"(e.g. {', '.join(eids[:3])}); {hint}"
+                    f"(e.g. {', '.join(eids[:3])}){note}; {hint}"
                 )
         return cache
 
+    # -- building ------------------------------------------------------------------------------
     @classmethod
     def build(
         cls,
@@ -233,79 +234,128 @@ class FeatureCache:
         progress: bool = True,
         all_frames: bool = False,
         episode_ids: Iterable[str] | None = None,
+        prune: bool = True,
     ) -> "FeatureCache":
-        """Compute the tokens of every labelled frame (or every frame) not cached yet; resumable."""
+        """Compute the tokens of every labelled frame (or every frame) not cached yet; resumable.
+
+        Frames are looked up by the video's content, so only frames never encoded for that video are
+        encoded. ``prune``: afterwards drop the frames and shards that no dataset using this cache
+        needs any more (each dataset's needs are read from its episodes as they are now).
+        """
         from conditionnet.datasets import Dataset
 
         t0 = time.perf_counter()
+        data_dir = Path(data_dir)
         ds = Dataset(data_dir)
         cache_key = encoder.cache_key
-        root = cache_dir_for(data_dir, cache_key)
-        root.mkdir(parents=True, exist_ok=True)
-        info = encoder.describe()
-        cls._remove_stale_temp_files(root)
-        entries = cls._scan(root, cache_key)
-        cls._write_index(root, cache_key, info, entries)  # marks the dir as ours before any long work
+        store = CacheDir(cache_dir_for(data_dir, cache_key), cache_key)
+        store.root.mkdir(parents=True, exist_ok=True)
+        store.remove_stale_temp_files()
+        if (store.read_index() or {}).get("version") == 1:
+            log.info("features %s: converting the version-1 cache layout (tokens of unchanged episodes are kept)",
+                     store.root)
+        store.write_index(encoder.describe())  # marks the dir as ours before any long work
 
-        # Plan first (metadata only) so the progress bar knows the total.
-        plan = []
         stats = BuildStats()
-        for eid in episode_ids if episode_ids is not None else ds.episode_ids:
+        hashes = VideoHashes(features_dir(data_dir))
+        eids = list(episode_ids) if episode_ids is not None else ds.episode_ids
+        previous = (store.read_user(data_dir) or {}).get("videos", {})
+        videos: dict[str, str] = {}  # "episode/camera" -> video id
+        source: dict[str, tuple[str, str]] = {}  # video id -> an episode-camera to decode it from
+        needs: dict[str, set[int]] = {}
+        for eid in eids:
             meta = ds.meta(eid)
-            needed = list(range(meta.num_frames)) if all_frames else labelled_frames(meta)
+            want = needed_frames(meta, all_frames)
             for camera in meta.cameras:
-                fp = episode_fingerprint(ds, eid, camera)
-                old = entries.get((eid, camera))
-                have = set(old.frames) if old is not None and old.fingerprint == fp else set()
-                todo = sorted(set(needed) - have)
-                if todo:
-                    plan.append((eid, camera, fp, todo, old if have else None))
-                else:
-                    stats.shards_skipped += 1
+                vid = hashes.video_id(ds.camera_path(eid, camera)[0])
+                k = f"{eid}/{camera}"
+                videos[k] = vid
+                source.setdefault(vid, (eid, camera))
+                needs.setdefault(vid, set()).update(want)
+                if previous.get(k) not in (None, vid):
+                    stats.videos_changed.append(k)
+                    log.info("episode %s camera %s: video changed since its features were computed (%s -> %s); "
+                             "encoding this camera again", eid, camera, previous[k][:12], vid[:12])
+        stats.videos_hashed = hashes.computed
+        hashes.save(forget_missing=True)
+        # Recorded before encoding, so a concurrent build pruning this cache keeps what we need.
+        store.register(data_dir, videos, all_frames=all_frames,
+                       replaced_episodes=eids if episode_ids is not None else None, existing_episodes=ds.episode_ids)
+        cls._convert_v1(store, ds, videos, stats)
+
+        plan = []
+        for vid, want in needs.items():
+            have = store.frames(vid)
+            stats.frames_reused += len(want & have)
+            todo = sorted(want - have)
+            if todo:
+                plan.append((vid, todo))
+            else:
+                stats.shards_skipped += 1
 
         from tqdm.auto import tqdm
 
-        bar = tqdm(total=sum(len(p[3]) for p in plan), unit="frame", desc="features", disable=not progress)
+        bar = tqdm(total=sum(len(p[1]) for p in plan), unit="frame", desc="features", disable=not progress)
         try:
-            for eid, camera, fp, todo, old in plan:
-                new_frames, new_tokens = cls._encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats)
-                frames, tokens = new_frames, new_tokens
-                if old is not None:  # keep what is cached (e.g. labelled frames when adding --all-frames)
-                    from safetensors.torch import load_file
-
-                    prev = load_file(str(root / old.file))
-                    frames = torch.cat([prev["frames"], new_frames])
-                    tokens = torch.cat([prev["tokens"], new_tokens])
-                    stats.frames_reused += len(prev["frames"])
-                    order = torch.argsort(frames)
-                    frames, tokens = frames[order], tokens[order]
-                entry = _Entry(eid, camera, _shard_name(eid, camera), fp, frames.tolist())
-                cls._write_shard(root / entry.file, frames, tokens, cache_key, entry)
-                entries[(eid, camera)] = entry
-                cls._write_index(root, cache_key, info, entries)
+            for vid, todo in plan:
+                eid, camera = source[vid]
+                for _ in range(3):
+                    frames, tokens = cls._encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats)
+                    held = store.merge(vid, frames.numpy(), tokens.numpy())
+                    todo = sorted(needs[vid] - held)
+                    if not todo:
+                        break
+                    log.info("video %s: %d frames were pruned by a concurrent build meanwhile; encoding them again",
+                             vid[:12], len(todo))
                 stats.shards_written += 1
         finally:
             bar.close()
+
+        if prune:
+            snapshot = store.clock_ns()
+            stats.frames_dropped, stats.shards_removed = store.prune(store.keep_sets(data_dir, ds), snapshot)
+        cache = cls._open_key(data_dir, cache_key, require=None)
         stats.seconds = time.perf_counter() - t0
-        cache = cls(root, cache_key, entries, info)
         cache.build_stats = stats
         log.info("features %s: %s", cache_key, stats.summary())
         return cache
 
     @staticmethod
-    def _remove_stale_temp_files(root: Path, older_than_s: float = 600.0) -> None:
-        """Temp files of a killed run; recent ones may belong to a concurrent build and are kept."""
-        now = time.time()
-        for tmp in list(root.glob(".*.tmp")) + list((root / "shards").glob(".*.tmp")):
+    def _convert_v1(store: CacheDir, ds, videos: dict[str, str], stats: BuildStats) -> None:
+        """Move format-1 shards whose episode is unchanged into the video-keyed layout (no encoding)."""
+        old = store.old_shards()
+        if not old:
+            return
+        left = 0
+        for s in old:
+            vid = videos.get(f"{s.episode_id}/{s.camera}")
             try:
-                if now - tmp.stat().st_mtime > older_than_s:
-                    tmp.unlink()
-            except FileNotFoundError:
+                same = vid is not None and s.fingerprint == v1_fingerprint(ds, s.episode_id, s.camera)
+            except (OSError, KeyError):
+                same = False
+            if not same:
+                left += 1  # edited since, or another dataset's shard in a shared cache
+                continue
+            _, frames, tokens = read_shard(s.path)
+            before = store.frames(vid)
+            store.merge(vid, frames, tokens)
+            stats.frames_converted += len(set(frames.tolist()) - before)
+            s.path.unlink(missing_ok=True)
+        if left:
+            log.info("features %s: %d version-1 shards do not match an unchanged episode of %s (edited since, or "
+                     "another dataset's); `conditionnet features` on their dataset converts them, or delete %s",
+                     store.root, left, ds.root, store.root / "shards")
+        else:
+            try:
+                (store.root / "shards").rmdir()
+            except OSError:
                 pass
 
     @staticmethod
-    def _encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats) -> tuple[torch.Tensor, torch.Tensor]:
+    def _encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats):
         """Stream the camera's frames once (video decode is sequential) and encode the wanted ones."""
+        import torch
+
         wanted = set(todo)
         last = todo[-1]
         out_frames: list[int] = []
@@ -341,57 +391,61 @@ class FeatureCache:
             )
         return torch.tensor(out_frames, dtype=torch.int64), torch.cat(out_tokens)
 
-    @staticmethod
-    def _write_shard(path: Path, frames: torch.Tensor, tokens: torch.Tensor, cache_key: str, entry: _Entry) -> None:
-        from safetensors.torch import save_file
-
-        meta = {
-            "format": FORMAT_NAME,
-            "cache_key": cache_key,
-            "episode_id": entry.episode_id,
-            "camera": entry.camera,
-            "fingerprint": entry.fingerprint,
-        }
-        tensors = {"frames": frames.contiguous(), "tokens": tokens.to(torch.float16).contiguous()}
-        _atomic_write_bytes(path, lambda tmp: save_file(tensors, tmp, metadata=meta))
-
     # -- reading ----------------------------------------------------------------------------
     def _handle(self, key: tuple[str, str]):
-        h = self._handles.get(key)
+        e = self._entries[key]
+        h = self._handles.get(e.file)
         if h is None:
             from safetensors import safe_open
 
-            h = safe_open(str(self.root / self._entries[key].file), framework="pt")  # memory-mapped
-            self._handles[key] = h
+            try:
+                h = safe_open(str(self.root / e.file), framework="pt")  # memory-mapped
+            except FileNotFoundError:
+                raise FeaturesMissingError(
+                    f"{self.root / e.file}: removed since this cache was opened (a concurrent `conditionnet "
+                    "features` run dropped it); open the cache again"
+                ) from None
+            frames = h.get_tensor("frames").tolist()
+            if frames != e.frames:  # rewritten by a build since open: row numbers follow the file
+                for k, other in self._entries.items():
+                    if other.file == e.file:
+                        other.frames = list(frames)
+                        self._rows[k] = {f: i for i, f in enumerate(frames)}
+            self._handles[e.file] = h
         return h
 
-    def _row(self, episode_id: str, camera: str, frame: int) -> int:
-        rows = self._rows.get((episode_id, camera))
-        if rows is None or frame not in rows:
+    def _locate(self, episode_id: str, camera: str, frames: list[int]) -> tuple[object, list[int]]:
+        key = (episode_id, camera)
+        h = self._handle(key) if key in self._entries else None
+        rows = self._rows.get(key, {})
+        absent = [f for f in frames if f not in rows]
+        if h is None or absent:
             raise KeyError(
-                f"no cached tokens for episode {episode_id!r} camera {camera!r} frame {frame} in {self.root}; "
-                "run `conditionnet features DIR` (add --all-frames for unlabelled frames)"
+                f"no cached tokens for episode {episode_id!r} camera {camera!r} frame {absent[0] if absent else frames[0]}"
+                f" in {self.root}; run `conditionnet features DIR` (add --all-frames for unlabelled frames)"
             )
-        return rows[frame]
+        return h, [rows[f] for f in frames]
 
     def has(self, episode_id: str, camera: str, frame: int) -> bool:
         rows = self._rows.get((episode_id, camera))
         return rows is not None and frame in rows
 
-    def tokens(self, episode_id: str, camera: str, frame: int) -> torch.Tensor:
+    def tokens(self, episode_id: str, camera: str, frame: int):
         """float16 (257, 384) tokens of one frame; token 0 is cls."""
-        row = self._row(episode_id, camera, frame)
-        return self._handle((episode_id, camera)).get_slice("tokens")[row]
+        h, (row,) = self._locate(episode_id, camera, [frame])
+        return h.get_slice("tokens")[row]
 
-    def tokens_many(self, episode_id: str, camera: str, frames: Iterable[int]) -> torch.Tensor:
+    def tokens_many(self, episode_id: str, camera: str, frames: Iterable[int]):
         """float16 (N, 257, 384) for several frames of one episode-camera, in the given order."""
+        import torch
+
         frames = list(frames)
-        rows = [self._row(episode_id, camera, f) for f in frames]
-        if not rows:
+        if not frames:
             n, d = self.encoder_info.get("num_tokens", 257), self.encoder_info.get("dim", 384)
             return torch.empty(0, n, d, dtype=torch.float16)
+        h, rows = self._locate(episode_id, camera, frames)
         lo, hi = min(rows), max(rows) + 1
-        block = self._handle((episode_id, camera)).get_slice("tokens")[lo:hi]
+        block = h.get_slice("tokens")[lo:hi]
         return block[torch.tensor(rows) - lo]
 
     def frames(self, episode_id: str, camera: str) -> list[int]:
@@ -407,17 +461,24 @@ class FeatureCache:
     def __len__(self) -> int:
         return sum(len(e.frames) for e in self._entries.values())
 
-    def missing(self, ds, all_frames: bool = False) -> dict[tuple[str, str], list[int]]:
-        """(episode, camera) -> frames that are absent or stale for dataset ``ds``."""
+    def missing(self, ds, all_frames: bool = False, hashes: VideoHashes | None = None) -> dict[tuple[str, str], list[int]]:
+        """(episode, camera) -> frames of dataset ``ds`` not cached for the camera's current video."""
+        store = CacheDir(self.root, self.cache_key)
+        hashes = hashes if hashes is not None else VideoHashes(features_dir(ds.root))
         out = {}
         for eid in ds.episode_ids:
             meta = ds.meta(eid)
-            needed = set(range(meta.num_frames)) if all_frames else set(labelled_frames(meta))
+            needed = set(needed_frames(meta, all_frames))
             for camera in meta.cameras:
+                try:
+                    vid = hashes.video_id(ds.camera_path(eid, camera)[0])
+                except FileNotFoundError:
+                    vid = None
                 e = self._entries.get((eid, camera))
-                have = set(e.frames) if e is not None and e.fingerprint == episode_fingerprint(ds, eid, camera) else set()
+                have = set() if vid is None else set(e.frames) if e is not None and e.video == vid else store.frames(vid)
                 if needed - have:
                     out[(eid, camera)] = sorted(needed - have)
+        hashes.save()
         return out
 
     def __getstate__(self) -> dict:

@@ -29,6 +29,9 @@ def register(subparsers) -> None:
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--episodes", nargs="*", default=None, metavar="ID", help="only these episode ids")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--check", action="store_true",
+                   help="encode nothing: report per episode which needed frames are cached, stale (video changed "
+                        "since) or missing, and totals; exit 1 unless all are cached")
     p.set_defaults(func=_features)
 
 
@@ -58,6 +61,8 @@ def _features(args: argparse.Namespace) -> int:
     except WeightsNotFoundError as exc:
         raise CLIError(str(exc)) from None
     print(f"encoder: {enc.cache_key}  ({enc.source}, {enc.num_parameters / 1e6:.1f}M parameters)")
+    if args.check:
+        return _check(args, enc)
     cache = FeatureCache.build(
         args.dir,
         enc,
@@ -72,3 +77,13 @@ def _features(args: argparse.Namespace) -> int:
     enc_fps = s.frames_encoded / s.encode_seconds if s.encode_seconds > 0 else 0.0
     print(f"frames/s: {s.frames_per_second:.2f} end to end, {enc_fps:.2f} encoder only ({args.dtype})")
     return 0
+
+
+def _check(args: argparse.Namespace, enc) -> int:
+    from conditionnet.features import check_cache, format_status
+
+    status = check_cache(args.dir, enc.cache_key, all_frames=args.all_frames, episode_ids=args.episodes)
+    print(f"features: {status.root}")
+    for line in format_status(status):
+        print(line)
+    return 0 if status.complete else 1
