@@ -500,7 +500,8 @@ class CacheDir:
         for path, rec in self.users():
             root = Path(rec["dataset"])
             if not (root / "dataset.json").exists() or not self.reaches_us(root):
-                log.info("features %s: forgetting %s (no dataset there uses this cache any more)", self.root, root)
+                log.info("features %s: dropping the record of %s (no dataset there, or its features/ is another "
+                         "directory, e.g. this one was copied)", self.root, root)
                 path.unlink(missing_ok=True)
                 continue
             try:
@@ -694,20 +695,21 @@ def format_status(status: CacheStatus, per_episode: bool = True) -> list[str]:
                      f"{FORMAT_VERSION}); `conditionnet features` converts it")
     show_old = status.total("old_format") > 0
     if per_episode:
-        head = "episode  cameras  needed  cached  stale  missing" + ("  old-format" if show_old else "")
-        lines.append(head)
+        w = max([len("episode")] + [len(e.episode_id) for e in status.episodes])
+        lines.append(f"{'episode':<{w}}  cameras  needed  cached  stale  missing" + ("  old-format" if show_old else ""))
         for e in status.episodes:
             if e.error:
-                lines.append(f"{e.episode_id}  error: {e.error}")
+                lines.append(f"{e.episode_id:<{w}}  error: {e.error}")
                 continue
-            row = (f"{e.episode_id}  {len(e.cameras)}  {e.total('needed')}  {e.total('cached')}  {e.total('stale')}"
-                   f"  {e.total('missing')}")
+            row = (f"{e.episode_id:<{w}}  {len(e.cameras):>7}  {e.total('needed'):>6}  {e.total('cached'):>6}  "
+                   f"{e.total('stale'):>5}  {e.total('missing'):>7}")
             errs = [f"{c.camera}: {c.error}" for c in e.cameras if c.error]
-            lines.append(row + (f"  {e.total('old_format')}" if show_old else "") + (f"  ({'; '.join(errs)})" if errs else ""))
+            lines.append(row + (f"  {e.total('old_format'):>10}" if show_old else "")
+                         + (f"  ({'; '.join(errs)})" if errs else ""))
     n_inc = len(status.incomplete_episodes())
     lines.append(
         f"total: {len(status.episodes)} episodes ({n_inc} incomplete), {status.total('needed')} {what} needed "
-        f"(per camera): {status.total('cached')} cached, {status.total('stale')} stale (video changed since), "
+        f"(frames x cameras): {status.total('cached')} cached, {status.total('stale')} stale (video changed since), "
         f"{status.total('missing')} missing"
         + (f", {status.total('old_format')} in the old cache layout (converted without encoding)" if show_old else "")
         + f"; {status.total('extra')} more cached frames this dataset does not need"
