@@ -46,6 +46,7 @@ optim:
   warmup_epochs: 2.0
   min_lr_ratio: 0.0
   grad_clip: 1.0
+  fused: true                # fused AdamW kernel (same update, one pass over memory)
 features:
   source: cache
   image_weights: ''

@@ -10,6 +10,7 @@ import torch
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.synthetic import make_synthetic_dataset
 from conditionnet.encoders import ImageEncoder, ViTConfig, VisionTransformer
+from conditionnet.precision import resolve_precision
 from conditionnet.features import FeatureCache, FeaturesMissingError, labelled_frames
 from conditionnet.features import cache as cache_mod
 
@@ -160,7 +161,8 @@ def test_cli_features(tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("CONDITIONNET_IMAGE_WEIGHTS", raising=False)
     assert main(["features", str(data), "--batch-size", "4", "--no-progress"]) == 0
     out = capsys.readouterr().out
-    assert "frames/s" in out and "dinov2_vits14" in out and "bf16" in out
+    native = resolve_precision("auto")  # the command's default precision: the hardware's choice
+    assert "frames/s" in out and "dinov2_vits14" in out and f"-{native}-" in out and "(asked auto)" in out
     cache = FeatureCache.open(data, json.loads(next((data / "features").glob("*/index.json")).read_text())["cache_key"])
     assert len(cache) == 6 and cache.tokens("ep0000", "front", 0).shape == (257, 384)
     # another input size: its own cache beside the first, a 12 x 12 patch grid

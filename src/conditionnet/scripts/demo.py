@@ -23,6 +23,8 @@ def register(subparsers) -> None:
     p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
     p.add_argument("--scenarios", default=",".join(DEMO_SCENARIOS),
                    help=f"monitoring scenarios (default {','.join(DEMO_SCENARIOS)})")
+    p.add_argument("--threads", type=int, default=0,
+                   help="torch intra-op threads for every stage (default 0: one per physical core)")
     p.add_argument("train_overrides", nargs="*", metavar="key=value",
                    help="training config overrides, e.g. optim.epochs=10")
     p.set_defaults(func=_demo)
@@ -46,6 +48,10 @@ def _demo(args: argparse.Namespace) -> int:
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     stages: list[tuple[str, float, str]] = []
 
+    if args.threads < 0:
+        raise CLIError(f"--threads must be >= 0 (0: one per physical core), got {args.threads}")
+    threads = ["--threads", str(args.threads)]
+
     def call(argv: list[str]) -> None:
         rc = main(argv)
         if rc:
@@ -62,22 +68,22 @@ def _demo(args: argparse.Namespace) -> int:
         call(["data", "validate", "--no-frames", str(data)])
 
     def features():
-        call(["features", str(data)])
+        call(["features", str(data), *threads])
 
     def train():
         if (run / "model.safetensors").exists() and not args.train_overrides:
             return "(already trained: skipped)"
         resume = ["--resume"] if (run / "checkpoints").exists() else []
-        call(["train", "--data", str(data), "--out", str(run), *resume, *args.train_overrides])
+        call(["train", "--data", str(data), "--out", str(run), *resume, *threads, *args.train_overrides])
         return ""
 
     def evaluate():
-        call(["evaluate", "--run", str(run)])
+        call(["evaluate", "--run", str(run), *threads])
 
     def monitor():
         # Exit 1 means a scenario ended differently from its expected outcome: a result for the report
         # (a small demo model does miss anomalies), not a failure of the demo. Errors exit 2.
-        argv = ["monitor", "--run", str(run), "--scenario", ",".join(scenarios), "--out", str(monitor_dir)]
+        argv = ["monitor", "--run", str(run), "--scenario", ",".join(scenarios), "--out", str(monitor_dir), *threads]
         rc = main(argv)
         if rc not in (0, 1):
             raise CLIError(f"demo stage `conditionnet {' '.join(argv)}` failed (exit {rc})")
@@ -103,7 +109,13 @@ def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios,
     def rel(p: Path) -> str:
         return str(Path(p).relative_to(out))
 
-    lines = ["# conditionnet demo report", ""]
+    from conditionnet.hardware import cpu_info
+    from conditionnet.precision import choose_precision
+
+    cpu = cpu_info()
+    choice = choose_precision("auto", "cpu", cpu=cpu)
+    lines = ["# conditionnet demo report", "",
+             f"Machine: {cpu.describe()}. Precision policy: auto -> {choice.precision} ({choice.reason}).", ""]
     lines += ["## Stages", "", "| stage | seconds | note |", "|---|---:|---|"]
     lines += [f"| {n} | {s:.1f} | {note} |" for n, s, note in stages]
     lines += [f"| **total** | **{total:.1f}** | |", ""]

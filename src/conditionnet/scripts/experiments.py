@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from conditionnet.scripts import add_threads_argument, apply_threads
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
@@ -23,6 +25,7 @@ def register(subparsers) -> None:
     p.add_argument("--clip-path", default=None, help="local CLIP directory for CLIP+MLP")
     p.add_argument("--vqa-path", default=None, help="local transformers VQA directory (ViLT/BLIP) for TP-VQA")
     p.add_argument("--no-latency", action="store_true", help="skip the size/latency measurement")
+    add_threads_argument(p)
     p.add_argument("--tables-only", action="store_true", help="only rewrite tables.md / f1.png from finished runs")
     p.add_argument("--train-override", action="append", default=[], metavar="KEY=VALUE",
                    help="`conditionnet train` override for every ConditionNET-trainer row (repeatable)")
@@ -50,6 +53,10 @@ def handle(args: argparse.Namespace) -> int:
         cfg.train_overrides = [*cfg.train_overrides, *args.train_override]
     if args.no_latency:
         cfg.latency.enabled = False
+    threads = apply_threads(args)
+    cfg.latency.threads = threads
+    # every trained row uses the same threads (0 in the experiment's own overrides keeps the rule)
+    cfg.train_overrides = [*cfg.train_overrides, f"num_threads={args.threads}"] if args.threads else cfg.train_overrides
     if not (Path(args.data) / "dataset.json").exists():
         raise CLIError(f"--data {args.data}: no dataset.json; create one with `conditionnet sim generate` "
                        "or `conditionnet data import`")

@@ -14,6 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
+from conditionnet.scripts import add_threads_argument, apply_threads
+
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("monitor", help="execution monitoring on the simulated robot (behaviour tree + ConditionNET)")
@@ -37,8 +39,7 @@ def register(subparsers) -> None:
     p.add_argument("--renderer", choices=("tiny", "egl", "auto"),
                    help="sim camera renderer (default: the one the run's training data was generated with, else tiny)")
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch intra-op threads for the model (default 0: torch's choice; 1 helps on a busy CPU)")
+    add_threads_argument(p)
     p.add_argument("--max-ticks", type=int, default=3000, help="stop after this many ticks (default 3000)")
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
     p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
@@ -104,10 +105,8 @@ def _monitor(args: argparse.Namespace) -> int:
         raise CLIError(f"--window must be >= 1, got {args.window}")
     names = _scenario_list(args.scenario)
     seeds = _seed_list(args.seed)
-    if args.threads and not args.oracle:
-        import torch
-
-        torch.set_num_threads(args.threads)
+    if not args.oracle:
+        apply_threads(args)
     latency = None if args.latency_ms is None else args.latency_ms / 1e3
     if latency is None and args.oracle:
         latency = 0.0

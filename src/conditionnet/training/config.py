@@ -61,6 +61,9 @@ class OptimConfig:
     warmup_epochs: float = 2.0
     min_lr_ratio: float = 0.0  # cosine decays to lr * min_lr_ratio
     grad_clip: float = 1.0  # 0: off
+    # AdamW's fused kernel: the same update as the per-parameter loop in one pass over memory (2x faster
+    # optimiser step on a CPU); false selects torch's default implementation
+    fused: bool = True
 
 
 @dataclass

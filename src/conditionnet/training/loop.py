@@ -262,9 +262,7 @@ def train(
     # -- model, optimiser, schedule --------------------------------------------------------------
     torch.manual_seed(cfg.seed)  # identical initial weights on every rank
     model = build_model(cfg.model)
-    optimizer = torch.optim.AdamW(
-        param_groups(model, cfg.optim.weight_decay), lr=cfg.optim.lr, betas=tuple(cfg.optim.betas), eps=cfg.optim.eps
-    )
+    optimizer = make_optimizer(model, cfg)
     steps_per_epoch = sampler.batches_per_epoch
     total_steps = steps_per_epoch * cfg.optim.epochs
     warmup_steps = int(round(cfg.optim.warmup_epochs * steps_per_epoch))
@@ -432,6 +430,17 @@ def train(
     if world > 1:
         dist.barrier()
     return TrainResult(run_dir, global_step, total_steps, epoch, finished, tps, wall)
+
+
+def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
+    """AdamW over the decay / no-decay groups; the fused kernel where torch has one for these parameters."""
+    kwargs = dict(lr=cfg.optim.lr, betas=tuple(cfg.optim.betas), eps=cfg.optim.eps)
+    if cfg.optim.fused:
+        try:
+            return torch.optim.AdamW(param_groups(model, cfg.optim.weight_decay), fused=True, **kwargs)
+        except (RuntimeError, TypeError) as exc:  # a device or dtype without the fused kernel
+            log.info("fused AdamW unavailable here (%s); using the default implementation", exc)
+    return torch.optim.AdamW(param_groups(model, cfg.optim.weight_decay), **kwargs)
 
 
 @torch.no_grad()
