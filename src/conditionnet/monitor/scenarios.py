@@ -279,6 +279,7 @@ def run_scenario(
     source=None,
     progress: bool = False,
     renderer: str | None = None,
+    precision: str = "auto",
 ) -> ScenarioResult:
     """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
 
@@ -286,6 +287,7 @@ def run_scenario(
     `world`/`source` may be given to reuse objects (tests use the symbolic world); by default a fresh
     `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`. `renderer` (tiny/egl/auto) draws
     the sim camera; None uses the renderer the run's training data was generated with (`training_renderer`).
+    `precision`: the model's compute precision (conditionnet.precision; auto: the hardware decides).
     """
     spec = get_scenario(scenario) if isinstance(scenario, str) else scenario
     if run_dir is None and not oracle and source is None:
@@ -297,7 +299,7 @@ def run_scenario(
     if source is None:
         from .sources import ModelSource, OracleSource
 
-        source = OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions)
+        source = OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions, precision)
     want_pixels = source.needs_image or (video and out is not None)
     own_world = world is None
     if world is None:
@@ -440,7 +442,7 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
     if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
         from .sources import ModelSource
 
-        kwargs["source"] = ModelSource.from_run(run_dir, task_actions())
+        kwargs["source"] = ModelSource.from_run(run_dir, task_actions(), kwargs.get("precision", "auto"))
 
 
 def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0,

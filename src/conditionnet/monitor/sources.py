@@ -94,14 +94,14 @@ class ScriptedSource:
         return np.stack(rows)
 
 
-def load_predictor(run_dir: str | Path):
-    """The training helper's `conditionnet.prediction.Predictor` for a run dir (model.safetensors + config.yaml)."""
+def load_predictor(run_dir: str | Path, precision: str = "auto"):
+    """The `conditionnet.prediction.Predictor` of a run dir (model.safetensors + config.yaml)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist; pass --run a trained run dir or --oracle")
     from conditionnet.prediction import Predictor
 
-    return Predictor.from_run(run_dir)
+    return Predictor.from_run(run_dir, amp=precision)
 
 
 class ModelSource:
@@ -123,8 +123,8 @@ class ModelSource:
             self.predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), list(self.actions))
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, actions: Sequence[str]) -> "ModelSource":
-        return cls(load_predictor(run_dir), actions, warmup=True)
+    def from_run(cls, run_dir: str | Path, actions: Sequence[str], precision: str = "auto") -> "ModelSource":
+        return cls(load_predictor(run_dir, precision), actions, warmup=True)
 
     def predict(self, obs: Observation) -> np.ndarray:
         if obs.image is None:

@@ -14,7 +14,7 @@ import argparse
 import json
 from pathlib import Path
 
-from conditionnet.scripts import add_threads_argument, apply_threads
+from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
 
 
 def register(subparsers) -> None:
@@ -40,6 +40,7 @@ def register(subparsers) -> None:
                    help="sim camera renderer (default: the one the run's training data was generated with, else tiny)")
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
     add_threads_argument(p)
+    add_precision_argument(p)
     p.add_argument("--max-ticks", type=int, default=3000, help="stop after this many ticks (default 3000)")
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
     p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
@@ -113,7 +114,7 @@ def _monitor(args: argparse.Namespace) -> int:
     cfg = MonitorConfig(window=args.window, max_ticks=args.max_ticks, latency_s=latency,
                         threaded=args.realtime, pace=args.realtime, skip_unread=not args.evaluate_all)
     kwargs = dict(config=cfg, image_size=(args.image_size, args.image_size), camera=args.camera,
-                  video=not args.no_video, progress=True, renderer=args.renderer)
+                  video=not args.no_video, progress=True, renderer=args.renderer, precision=args.precision)
     run_dir = None if args.oracle else args.run
     if len(seeds) > 1:
         results = run_seeds(run_dir, names, Path(args.out), seeds, oracle=args.oracle, **kwargs)
