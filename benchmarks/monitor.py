@@ -83,7 +83,7 @@ def main(argv=None) -> int:
     auto = choose_precision("auto", "cpu", cpu=cpu)
     actions = list(task_actions())
     if args.run:
-        from conditionnet.prediction import load_run
+        from conditionnet.runs import load_run
 
         run = load_run(args.run)
         size = run.config.features.image_size

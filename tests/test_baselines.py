@@ -49,7 +49,7 @@ def _pixels(images: list[np.ndarray]) -> torch.Tensor:
 
 
 def _word_hash_encode(texts):
-    from conditionnet.training.data import HashTextEncoder
+    from conditionnet.testing import HashTextEncoder
 
     return HashTextEncoder(16).encode(list(texts))
 

@@ -6,9 +6,9 @@ import pytest
 import torch
 
 from conditionnet.evaluation.metrics import classification_metrics
-from conditionnet.training.config import load_config
+from conditionnet.runs.config import load_config
 from conditionnet.training.loop import train
-from conditionnet.training.toy import write_toy_dataset
+from conditionnet.testing import write_toy_dataset
 
 torch.set_num_threads(1)
 

@@ -140,7 +140,7 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
     # `conditionnet evaluate` exactly on canonical text.
     from conditionnet.baselines.scoring import score_units
     from conditionnet.experiments.runner import Context, predict_triplet_model
-    from conditionnet.prediction import load_run
+    from conditionnet.runs import load_run
 
     ctx = Context(tiny_data, tmp_path / "ctx", cfg)
     run = load_run(out / "runs" / "conditionnet" / "seed0")

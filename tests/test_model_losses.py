@@ -5,12 +5,8 @@ import math
 import pytest
 import torch
 
-from conditionnet.training.losses import (
-    IGNORE_INDEX,
-    condition_loss,
-    loss_weights_from_first_batch,
-    symmetric_info_nce,
-)
+from conditionnet.models.losses import IGNORE_INDEX, condition_loss, symmetric_info_nce
+from conditionnet.training.losses import loss_weights_from_first_batch
 
 
 def test_info_nce_hand_computed_two_by_two():

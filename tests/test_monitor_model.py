@@ -41,7 +41,7 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
 
     from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
     from conditionnet.monitor.scenarios import run_scenario
-    from conditionnet.training.config import TrainConfig, save_config
+    from conditionnet.runs.config import TrainConfig, save_config
 
     cfg = TrainConfig()
     cfg.features.text_encoder = "hash"  # no sentence-transformers load: this test is about the plumbing

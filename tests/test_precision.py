@@ -11,7 +11,7 @@ from conditionnet.hardware import CpuInfo, _read_cpuinfo, configure_openmp, conf
 from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
 from conditionnet.precision import PrecisionError, autocast, autocast_copy, choose_precision, resolve_precision
 from conditionnet.prediction import Predictor
-from conditionnet.training.config import ConfigError, load_config
+from conditionnet.runs.config import ConfigError, load_config
 
 torch.set_num_threads(1)
 

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from conditionnet.prediction import Predictor, RunError, load_run
-from conditionnet.training.config import load_config
-from conditionnet.training.data import HashTextEncoder
+from conditionnet.prediction import Predictor
+from conditionnet.runs import RunError, load_run
+from conditionnet.runs.config import load_config
+from conditionnet.testing import HashTextEncoder
 from conditionnet.training.loop import train
-from conditionnet.training.toy import PatchColorEncoder, write_toy_dataset
+from conditionnet.testing import PatchColorEncoder, write_toy_dataset
 
 torch.set_num_threads(1)
 

@@ -10,9 +10,9 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from conditionnet.training.config import load_config
+from conditionnet.runs.config import load_config
 from conditionnet.training.loop import TrainingError, lr_at, train
-from conditionnet.training.toy import PatchColorEncoder, write_toy_dataset
+from conditionnet.testing import PatchColorEncoder, write_toy_dataset
 
 torch.set_num_threads(1)
 
@@ -114,7 +114,7 @@ def test_loading_never_unpickles(toy, tmp_path, monkeypatch):
         raise AssertionError("torch.load called")
 
     monkeypatch.setattr(torch, "load", forbidden)
-    from conditionnet.prediction import load_run
+    from conditionnet.runs import load_run
 
     loaded = load_run(run)
     assert sum(p.numel() for p in loaded.model.parameters()) > 0

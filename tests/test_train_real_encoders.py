@@ -11,7 +11,7 @@ def test_real_encoders_train_evaluate_predict(tmp_path):
     import numpy as np
 
     from conditionnet.cli import main
-    from conditionnet.training.toy import write_toy_dataset
+    from conditionnet.testing import write_toy_dataset
 
     data = write_toy_dataset(tmp_path / "toy", episodes=6, size=64)
     run = tmp_path / "run"

@@ -26,52 +26,7 @@ import torch
 
 from conditionnet.datasets import CONDITION_CLASSES
 from conditionnet.precision import autocast, autocast_copy, resolve_precision
-
-
-class RunError(FileNotFoundError):
-    """A run directory is missing a file or does not match the code; the message names it."""
-
-
-@dataclass
-class LoadedRun:
-    run_dir: Path
-    config: object  # TrainConfig
-    model: torch.nn.Module
-    split: dict | None
-
-
-def load_run(run_dir: str | os.PathLike, weights: str = "model.safetensors") -> LoadedRun:
-    """Config + weights of a run (safetensors only); falls back to the latest checkpoint's weights."""
-    import yaml
-    from safetensors.torch import load_file
-
-    from conditionnet.models import build_model
-    from conditionnet.training.checkpoints import latest_checkpoint
-    from conditionnet.training.config import config_from_dict
-
-    run_dir = Path(run_dir)
-    cfg_path = run_dir / "config.yaml"
-    if not cfg_path.exists():
-        raise RunError(f"{cfg_path}: not found; {run_dir} is not a training run (train one with `conditionnet train`)")
-    cfg = config_from_dict(yaml.safe_load(cfg_path.read_text(encoding="utf-8")), str(cfg_path))
-    path = run_dir / weights
-    if not path.exists():
-        latest = latest_checkpoint(run_dir)
-        if latest is None:
-            raise RunError(f"{path}: not found and no checkpoint in {run_dir / 'checkpoints'}; has training started?")
-        path = latest / "model.safetensors"
-    model = build_model(cfg.model)
-    state = load_file(str(path))
-    missing, unexpected = model.load_state_dict(state, strict=False)
-    if missing or unexpected:
-        raise RunError(
-            f"{path}: weights do not match the architecture in {cfg_path} "
-            f"(missing {missing[:3]}, unexpected {unexpected[:3]})"
-        )
-    model.eval()
-    split_path = run_dir / "split.json"
-    split = json.loads(split_path.read_text()) if split_path.exists() else None
-    return LoadedRun(run_dir, cfg, model, split)
+from conditionnet.runs import load_run
 
 
 class Predictor:
@@ -101,7 +56,7 @@ class Predictor:
     @property
     def text_encoder(self):
         if self._text_encoder is None:
-            from conditionnet.training.loop import load_text_encoder_for
+            from conditionnet.features.loading import load_text_encoder_for
 
             self._text_encoder = load_text_encoder_for(self.config)
         return self._text_encoder
@@ -109,7 +64,7 @@ class Predictor:
     @property
     def image_encoder(self):
         if self._image_encoder is None:
-            from conditionnet.training.loop import load_image_encoder_for
+            from conditionnet.features.loading import load_image_encoder_for
 
             self._image_encoder = load_image_encoder_for(self.config, dtype=self.amp)
         return self._image_encoder

@@ -128,7 +128,7 @@ class Context:
         YAML with that model (the trainer's overrides cannot swap the model section's class)."""
         import yaml
 
-        from conditionnet.training.config import load_config
+        from conditionnet.runs.config import load_config
 
         model_type = "conditionnet"
         rest = []
@@ -154,14 +154,14 @@ class Context:
         if self.text_encoder_override is not None:
             return self.text_encoder_override
         if self._text_encoder is None:
-            from conditionnet.training.loop import load_text_encoder_for
+            from conditionnet.features.loading import load_text_encoder_for
 
             self._text_encoder = load_text_encoder_for(self.train_config([]))
         return self._text_encoder
 
     def token_source(self):
         if self._token_source is None:
-            from conditionnet.training.loop import open_token_source
+            from conditionnet.features.loading import open_token_source
 
             self._token_source = open_token_source(self.train_config([]), self.data_dir, self.ds)
         return self._token_source
@@ -205,7 +205,7 @@ def run_triplet(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
         train(cfg, ctx.data_dir, run_dir, resume=resume, token_source=ctx.token_source(),
               text_encoder=ctx.text_encoder_override)
     from conditionnet.evaluation import evaluate_run
-    from conditionnet.prediction import load_run
+    from conditionnet.runs import load_run
 
     run = load_run(run_dir)
     txt = ctx.text_encoder()

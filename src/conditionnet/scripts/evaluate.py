@@ -31,7 +31,7 @@ def run(args) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.evaluation import evaluate_run
     from conditionnet.evaluation.report import _md_table
-    from conditionnet.prediction import RunError
+    from conditionnet.runs import RunError
 
     apply_threads(args)
     try:

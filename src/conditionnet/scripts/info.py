@@ -30,8 +30,8 @@ def backbone_parameters() -> int:
 
 
 def run_info(run_dir: Path) -> dict:
-    from conditionnet.prediction import load_run
-    from conditionnet.training.checkpoints import latest_checkpoint
+    from conditionnet.runs import load_run
+    from conditionnet.runs import latest_checkpoint
 
     run = load_run(run_dir)
     cfg = run.config

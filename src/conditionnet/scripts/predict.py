@@ -27,7 +27,8 @@ def run(args) -> int:
     from PIL import Image
 
     from conditionnet.cli import CLIError
-    from conditionnet.prediction import Predictor, RunError
+    from conditionnet.prediction import Predictor
+    from conditionnet.runs import RunError
 
     images = []
     for path in args.image:

@@ -31,7 +31,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from conditionnet.cli import CLIError
-    from conditionnet.training.config import ConfigError, load_config
+    from conditionnet.runs.config import ConfigError, load_config
     from conditionnet.training.loop import TrainingError, train
 
     try:

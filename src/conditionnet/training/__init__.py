@@ -1,6 +1,7 @@
-"""Training ConditionNET: typed config, triplet data pipeline, losses, checkpoints and the loop.
+"""Training ConditionNET: triplet data pipeline, losses, checkpoints and the loop (the typed config is
+`conditionnet.runs.config`, shared with everything that reads a run).
 
-    from conditionnet.training.config import load_config
+    from conditionnet.runs.config import load_config
     from conditionnet.training.loop import train
     train(load_config("configs/train_default.yaml", ["optim.lr=1e-3"]), "data/sim", "runs/full")
 

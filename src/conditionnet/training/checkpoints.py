@@ -19,9 +19,8 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from conditionnet.fileio import atomic_path, write_json_atomic
+from conditionnet.runs.loading import CHECKPOINTS, LATEST, latest_checkpoint
 
-CHECKPOINTS = "checkpoints"
-LATEST = "latest.json"
 
 
 def save_safetensors_atomic(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str] | None = None) -> None:
@@ -84,15 +83,6 @@ def save_checkpoint(
         if old.name != name:
             shutil.rmtree(old, ignore_errors=True)
     return final
-
-
-def latest_checkpoint(run_dir: Path) -> Path | None:
-    pointer = Path(run_dir) / CHECKPOINTS / LATEST
-    if not pointer.exists():
-        return None
-    with open(pointer, encoding="utf-8") as fh:
-        folder = Path(run_dir) / CHECKPOINTS / json.load(fh)["dir"]
-    return folder if (folder / "state.json").exists() else None
 
 
 def load_checkpoint(folder: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer | None) -> dict:

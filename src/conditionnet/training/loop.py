@@ -34,10 +34,9 @@ from conditionnet.hardware import configure_threads, cpu_info
 from conditionnet.precision import autocast, choose_precision
 
 from . import checkpoints as ckpt
-from .config import TrainConfig, config_from_dict, config_to_dict, save_config
+from conditionnet.features.loading import load_text_encoder_for, open_token_source
+from conditionnet.runs.config import TrainConfig, config_from_dict, config_to_dict, save_config
 from .data import (
-    HashTextEncoder,
-    SyntheticTokens,
     TextTable,
     TripletSampler,
     collate,
@@ -45,7 +44,9 @@ from .data import (
     make_units,
     repeat_failures,
 )
-from .losses import condition_loss, loss_weights_from_first_batch
+from conditionnet.models.losses import condition_loss
+
+from .losses import loss_weights_from_first_batch
 
 log = logging.getLogger(__name__)
 
@@ -96,47 +97,6 @@ def dist_info() -> tuple[int, int]:
     if dist.is_initialized():
         return dist.get_rank(), dist.get_world_size()
     return 0, 1
-
-
-def load_text_encoder_for(cfg: TrainConfig):
-    if cfg.features.text_encoder == "hash":
-        return HashTextEncoder(cfg.model.text_dim)
-    from conditionnet.encoders import load_text_encoder
-
-    return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
-
-
-def load_image_encoder_for(cfg: TrainConfig, dtype: str | None = None):
-    """The frozen backbone the run's features come from (weights, input size of `cfg.features`); its precision
-    is `cfg.features.image_dtype` unless ``dtype`` is given (inference passes "auto": the hardware decides)."""
-    from conditionnet.encoders import load_image_encoder
-
-    f = cfg.features
-    return load_image_encoder(weights=f.image_weights or None, dtype=dtype or f.image_dtype, image_size=f.image_size)
-
-
-def open_token_source(cfg: TrainConfig, data_dir: Path, ds: Dataset):
-    """The dataset's feature cache for the configured image encoder (built once if missing and allowed)."""
-    if cfg.features.source == "synthetic":
-        return SyntheticTokens(ds, cfg.model.num_tokens, cfg.model.token_dim, seed=cfg.seed)
-    from conditionnet.features import FeatureCache, FeaturesMissingError
-
-    enc = load_image_encoder_for(cfg)
-    patches = getattr(cfg.model, "num_patches", None)
-    if patches is not None and patches != enc.num_tokens - 1:
-        side = enc.image_size // enc.config.patch_size
-        raise TrainingError(
-            f"model.num_patches={patches} does not match features.image_size={enc.image_size} ({side} x {side} = "
-            f"{enc.num_tokens - 1} patches); set model.num_patches={enc.num_tokens - 1}, or features.image_size "
-            "to the size the model was built for"
-        )
-    try:
-        return FeatureCache.open(data_dir, enc)
-    except FeaturesMissingError as exc:
-        if not cfg.features.build_if_missing:
-            raise TrainingError(f"{exc} (or set features.build_if_missing=true)") from None
-        log.info("feature cache missing or incomplete; computing it once (%s)", exc)
-        return FeatureCache.build(data_dir, enc, progress=cfg.progress)
 
 
 def _episodes_split(ds: Dataset, cfg: TrainConfig, run_dir: Path, resume: bool) -> dict:

@@ -1,0 +1,63 @@
+"""The encoders and token source a run's config names: one place that turns `features.*` settings into objects.
+
+Training, evaluation and the Predictor all call these, so a run is always read with the encoders it was
+trained with. The config is read by attribute (`cfg.features`, `cfg.model`, `cfg.seed`, `cfg.progress`):
+this module sits below the run configuration and does not import it.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+class FeatureSettingsError(ValueError):
+    """A run's feature settings do not fit its model or its dataset; the message says which setting to change."""
+
+
+def load_text_encoder_for(cfg):
+    """The text encoder of `cfg.features` (``hash``: the weight-free test double)."""
+    if cfg.features.text_encoder == "hash":
+        from conditionnet.testing import HashTextEncoder
+
+        return HashTextEncoder(cfg.model.text_dim)
+    from conditionnet.encoders import load_text_encoder
+
+    return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
+
+
+def load_image_encoder_for(cfg, dtype: str | None = None):
+    """The frozen backbone the run's features come from (weights, input size of `cfg.features`); its precision
+    is `cfg.features.image_dtype` unless ``dtype`` is given (inference passes "auto": the hardware decides)."""
+    from conditionnet.encoders import load_image_encoder
+
+    f = cfg.features
+    return load_image_encoder(weights=f.image_weights or None, dtype=dtype or f.image_dtype, image_size=f.image_size)
+
+
+def open_token_source(cfg, data_dir: str | Path, ds):
+    """The dataset's feature cache for the configured image encoder (built once if missing and allowed)."""
+    if cfg.features.source == "synthetic":
+        from conditionnet.testing import SyntheticTokens
+
+        return SyntheticTokens(ds, cfg.model.num_tokens, cfg.model.token_dim, seed=cfg.seed)
+    from conditionnet.features.cache import FeatureCache, FeaturesMissingError
+
+    enc = load_image_encoder_for(cfg)
+    patches = getattr(cfg.model, "num_patches", None)
+    if patches is not None and patches != enc.num_tokens - 1:
+        side = enc.image_size // enc.config.patch_size
+        raise FeatureSettingsError(
+            f"model.num_patches={patches} does not match features.image_size={enc.image_size} ({side} x {side} = "
+            f"{enc.num_tokens - 1} patches); set model.num_patches={enc.num_tokens - 1}, or features.image_size "
+            "to the size the model was built for"
+        )
+    try:
+        return FeatureCache.open(data_dir, enc)
+    except FeaturesMissingError as exc:
+        if not cfg.features.build_if_missing:
+            raise FeaturesMissingError(f"{exc} (or set features.build_if_missing=true)") from None
+        log.info("feature cache missing or incomplete; computing it once (%s)", exc)
+        return FeatureCache.build(data_dir, enc, progress=cfg.progress)

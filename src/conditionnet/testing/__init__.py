@@ -1,0 +1,9 @@
+"""Test doubles and tiny data for tests, benchmarks and examples; nothing here is for real training.
+
+    from conditionnet.testing import HashTextEncoder, SyntheticTokens, write_toy_dataset
+"""
+
+from .doubles import HashTextEncoder, SyntheticTokens
+from .toy import PatchColorEncoder, write_toy_dataset
+
+__all__ = ["HashTextEncoder", "PatchColorEncoder", "SyntheticTokens", "write_toy_dataset"]
