@@ -223,9 +223,9 @@ def test_version_1_cache_is_converted_never_misread(data, enc, caplog):
     _edit_segment(data, "ep0002", action="lift the bottle")  # its v1 fingerprint no longer matches
     with pytest.raises(FeaturesMissingError, match="version 1.*convert"):
         FeatureCache.open(data, enc)
-    from conditionnet.datasets.validate import validate_dataset
+    from conditionnet.features.store import cache_problems  # what `conditionnet data validate` adds
 
-    warnings = [p for p in validate_dataset(data, check_frames=False) if p.field.startswith("features/")]
+    warnings = [p for p in cache_problems(data) if p.field.startswith("features/")]
     assert len(warnings) == 1 and "format version 1" in warnings[0].message and warnings[0].severity == "warning"
     with caplog.at_level(logging.INFO, logger="conditionnet.features.cache"):
         s = _build(data, enc)
@@ -297,17 +297,20 @@ def test_cli_check_reports_cached_stale_missing(data, monkeypatch, capsys):
 
 
 def test_validate_warns_about_a_stale_cache(data, enc):
-    from conditionnet.datasets.validate import validate_dataset
+    from conditionnet.features.store import cache_problems  # what `conditionnet data validate` adds
 
     _build(data, enc)
-    assert not [p for p in validate_dataset(data, check_frames=False) if p.field.startswith("features/")]
+    assert not [p for p in cache_problems(data) if p.field.startswith("features/")]
     _edit_segment(data, "ep0002", core=[6, 9], post=[9, 16])
-    problems = validate_dataset(data, check_frames=False)
+    problems = cache_problems(data)
     (warning,) = [p for p in problems if p.field.startswith("features/")]
     assert warning.severity == "warning"
     assert "lacks 2 of 74 labelled frames" in warning.message and "ep0002" in warning.message
     assert "conditionnet features" in warning.fix and "--dtype fp32" in warning.fix
     assert not [p for p in problems if p.severity == "error"]
+    from conditionnet.cli import main
+
+    assert main(["data", "validate", "--no-frames", str(data)]) == 0  # a warning, not an error
 
 
 def test_reader_follows_a_shard_rewritten_after_open(data, enc):

@@ -103,44 +103,7 @@ def validate_dataset(
         problems.append(
             Problem("-", SPLIT_FILE, "no train/val split", f"run `conditionnet data split {root}`", "warning")
         )
-    problems.extend(_check_feature_caches(root))
     return problems
-
-
-def _check_feature_caches(root: Path) -> list[Problem]:
-    """A warning per encoder cache under DIR/features/ that lacks labelled frames (stale or never encoded)."""
-    fdir = root / "features"
-    if not fdir.is_dir():
-        return []
-    from conditionnet.features.store import FORMAT_VERSION, check_cache, features_command
-
-    out: list[Problem] = []
-    for index in sorted(fdir.glob("*/index.json")):
-        field = f"features/{index.parent.name}"
-        try:
-            header = read_json(index)
-            key, version = header.get("cache_key", ""), header.get("version")
-            if version != FORMAT_VERSION:
-                out.append(Problem("-", field, f"feature cache for {key} is in format version {version}; training "
-                                   f"will not read it", f"run `{features_command(root, key)}` once to convert it",
-                                   "warning"))
-                continue
-            status = check_cache(root, key)
-        except Exception as exc:  # noqa: BLE001 - the cache is optional; a broken one is worth a warning only
-            out.append(Problem("-", field, f"could not check the feature cache: {exc}",
-                               f"delete {index.parent} or re-run `conditionnet features`", "warning"))
-            continue
-        stale, missing = status.total("stale") + status.total("old_format"), status.total("missing")
-        if stale or missing:
-            eids = status.incomplete_episodes()
-            out.append(Problem(
-                "-", field,
-                f"feature cache for {key} lacks {stale + missing} of {status.total('needed')} labelled frames "
-                f"(per camera; {stale} stale: video changed or old layout, {missing} never encoded) in "
-                f"{len(eids)} episodes, e.g. {', '.join(eids[:3])}",
-                f"run `{features_command(root, key)}` (with the weights it was built with)", "warning",
-            ))
-    return out
 
 
 def _validate_episode(root: Path, info: DatasetInfo, eid: str, check_frames: bool) -> list[Problem]:

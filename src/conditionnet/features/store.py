@@ -715,3 +715,42 @@ def format_status(status: CacheStatus, per_episode: bool = True) -> list[str]:
         + f"; {status.total('extra')} more cached frames this dataset does not need"
     )
     return lines
+
+
+def cache_problems(root: str | Path) -> list:
+    """A warning (`datasets.validate.Problem`) per encoder cache under DIR/features/ that lacks labelled
+    frames (stale or never encoded) or is in an older format; `conditionnet data validate` prints them."""
+    from conditionnet.datasets.format import read_json
+    from conditionnet.datasets.validate import Problem
+
+    root = Path(root)
+    fdir = root / "features"
+    if not fdir.is_dir():
+        return []
+    out: list[Problem] = []
+    for index in sorted(fdir.glob("*/index.json")):
+        field = f"features/{index.parent.name}"
+        try:
+            header = read_json(index)
+            key, version = header.get("cache_key", ""), header.get("version")
+            if version != FORMAT_VERSION:
+                out.append(Problem("-", field, f"feature cache for {key} is in format version {version}; training "
+                                   f"will not read it", f"run `{features_command(root, key)}` once to convert it",
+                                   "warning"))
+                continue
+            status = check_cache(root, key)
+        except Exception as exc:  # noqa: BLE001 - the cache is optional; a broken one is worth a warning only
+            out.append(Problem("-", field, f"could not check the feature cache: {exc}",
+                               f"delete {index.parent} or re-run `conditionnet features`", "warning"))
+            continue
+        stale, missing = status.total("stale") + status.total("old_format"), status.total("missing")
+        if stale or missing:
+            eids = status.incomplete_episodes()
+            out.append(Problem(
+                "-", field,
+                f"feature cache for {key} lacks {stale + missing} of {status.total('needed')} labelled frames "
+                f"(per camera; {stale} stale: video changed or old layout, {missing} never encoded) in "
+                f"{len(eids)} episodes, e.g. {', '.join(eids[:3])}",
+                f"run `{features_command(root, key)}` (with the weights it was built with)", "warning",
+            ))
+    return out
