@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from conditionnet.training.losses import symmetric_info_nce
+from conditionnet.models.losses import symmetric_info_nce
 
 from .configuration_conditionnet import ConditionNetConfig
 
@@ -73,6 +73,58 @@ class SelfAttention(nn.Module):
         y = F.scaled_dot_product_attention(q, k, v, dropout_p=self.attn_dropout if self.training else 0.0)
         return self.resid_dropout(self.proj(y.transpose(1, 2).reshape(b, q.shape[2], c)))
 
+    def forward_prefixed(self, qkv_prefix: torch.Tensor, qkv_shared: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Attention outputs of the N*A sequences [prefix[n, a], shared[n, 0], ...] without building them.
+
+        qkv_prefix: (N, A, 3W) projections of one token per (frame, action); qkv_shared: (N, L, 3W) of the L
+        tokens every action of a frame shares. Returns (prefix outputs (N, A, W), shared outputs (N, A, L, W)).
+
+        A shared token's query sees the L shared keys, the same for every action, plus one key per action.
+        Its softmax over the 1+L keys is the shared softmax merged with that one score t by log-sum-exp:
+        with lse the shared scores' log-sum-exp and O the shared softmax's output, the output is
+        sigmoid(lse - t) * O + sigmoid(t - lse) * v_a, per head. So the L x L scores, O and its output
+        projection are computed once per frame, and per action only the L scores against the action's
+        key. The projection is split per head (P = [P_1 ... P_H]): proj(concat_h z_h) = sum_h P_h z_h + b,
+        and the merge weights differ per head, so P_h O_h (L x W per head, once per frame) and P_h v_a
+        (once per action) are combined with the weights: L*H*W multiply-adds per action instead of the
+        L*W*W of projecting every action's outputs.
+
+        Runs in fp32, also under autocast: the per-frame part costs one sequence's attention and the
+        per-action part is small, so full precision is cheap here, and scores rounded to bf16 before the
+        exponential would lose more than the plain path's fused kernel, which keeps them in fp32. Under
+        autocast the projection's parameters are first rounded to the autocast dtype, as autocast rounds
+        them for a `linear`: the outputs then do not depend on whether they are stored in fp32 or were
+        pre-cast (`conditionnet.precision.autocast_copy`).
+        Attention dropout is not supported here (`Encoder.forward_prefixed` takes the plain path then).
+        """
+        n, a = qkv_prefix.shape[:2]
+        c = self.proj.in_features
+        heads, d = self.num_heads, c // self.num_heads
+        scale = d ** -0.5
+        device = qkv_prefix.device.type
+        low = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
+        weight, bias = ((p if low is None else p.to(low)).float() for p in (self.proj.weight, self.proj.bias))
+        with torch.autocast(device, enabled=False):
+            qp, kp, vp = self.heads(qkv_prefix.float())  # (N, H, A, d)
+            qs, ks, vs = self.heads(qkv_shared.float())  # (N, H, L, d)
+            per_head = weight.view(-1, heads, d).permute(1, 2, 0)  # P_h^T: (H, d, W)
+            # shared tokens' queries: the shared part once per frame
+            scores = (qs @ ks.transpose(-1, -2)) * scale  # (N, H, L, L)
+            lse = torch.logsumexp(scores, dim=-1, keepdim=True)  # (N, H, L, 1)
+            shared_out = torch.exp(scores - lse) @ vs  # (N, H, L, d)
+            shared_proj = shared_out @ per_head  # (N, H, L, W): P_h O_h
+            # ... merged with each action's key
+            t = (qs @ kp.transpose(-1, -2)) * scale  # (N, H, L, A)
+            w_shared, w_action = torch.sigmoid(lse - t), torch.sigmoid(t - lse)
+            action_proj = vp @ per_head  # (N, H, A, W): P_h v_a
+            y_shared = (torch.einsum("nhla,nhlw->nalw", w_shared, shared_proj)
+                        + torch.einsum("nhla,nhaw->nalw", w_action, action_proj) + bias)
+            # the prefix token's own query attends over itself and the shared tokens
+            own = torch.cat([(qp * kp).sum(-1, keepdim=True), qp @ ks.transpose(-1, -2)], dim=-1) * scale
+            p = torch.softmax(own, dim=-1)  # (N, H, A, 1+L)
+            y_prefix = F.linear((p[..., :1] * vp + p[..., 1:] @ vs).transpose(1, 2).reshape(n, a, c), weight, bias)
+        return self.resid_dropout(y_prefix), self.resid_dropout(y_shared)
+
 
 class MLP(nn.Module):
     def __init__(self, cfg: ConditionNetConfig):
@@ -101,6 +153,20 @@ class Block(nn.Module):
         x = (x[:, :1] if first_token_only else x) + a
         return x + self.mlp(self.ln_2(x))
 
+    def forward_prefixed(self, prefix: torch.Tensor, shared: torch.Tensor) -> torch.Tensor:
+        """This block over the N*A sequences [prefix[n, a], shared[n, 0], ...]: (N*A, 1+L, W).
+
+        prefix (N, A, W), shared (N, L, W). The norm and q/k/v act token by token and the shared tokens'
+        attention over each other is the same for every action, so both run once per frame
+        (`SelfAttention.forward_prefixed`); the residual and the MLP run per sequence, as in `forward`.
+        """
+        n, a, c = prefix.shape
+        y_prefix, y_shared = self.attn.forward_prefixed(self.attn.qkv(self.ln_1(prefix)),
+                                                        self.attn.qkv(self.ln_1(shared)))
+        x = torch.cat([(prefix + y_prefix.to(prefix.dtype)).unsqueeze(2),
+                       shared.unsqueeze(1) + y_shared.to(shared.dtype)], dim=2).view(n * a, -1, c)
+        return x + self.mlp(self.ln_2(x))
+
 
 class Encoder(nn.Module):
     """A stack of blocks with a final LayerNorm (one "multi-head self-attention transformer" of the paper)."""
@@ -127,10 +193,20 @@ class Encoder(nn.Module):
         """Token 0's output (N*A, 1, W) for the N*A sequences [prefix[n, a], shared[n, 0], ...].
 
         prefix: (N, A, W), one token per (frame, action); shared: (N, L, W), the same L tokens for every
-        action of a frame. The first block's norm and q/k/v projections act token by token, so the shared
-        tokens' are computed once per frame rather than once per action; the rest is `forward`.
+        action of a frame. With several actions and more than one block, the first block computes the
+        shared tokens' norm, q/k/v and attention among themselves once per frame (`Block.forward_prefixed`);
+        the later blocks are `forward`'s. Otherwise (one action: nothing to share; one block: only token 0
+        is needed, whose query is per action anyway; attention dropout in training) the first block's norm
+        and q/k/v of the shared tokens are still computed once per frame, and the rest is `forward`.
         """
         n, a = prefix.shape[:2]
+        first = self.blocks[0]
+        if a > 1 and len(self.blocks) > 1 and not (self.training and first.attn.attn_dropout > 0):
+            x = first.forward_prefixed(prefix, shared)
+            last = len(self.blocks) - 1
+            for i in range(1, last + 1):
+                x = self.blocks[i](x, i == last)
+            return self.ln_f(x)
 
         def sequences(p: torch.Tensor, s: torch.Tensor) -> torch.Tensor:  # (N, A, C), (N, L, C) -> (N*A, 1+L, C)
             s = s.unsqueeze(1).expand(-1, a, -1, -1).reshape(n * a, s.shape[1], -1)
