@@ -22,7 +22,7 @@ import logging
 import math
 import os
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -143,6 +143,46 @@ class _CsvLog:
 
 # ---- the loop ----------------------------------------------------------------------------------
 
+@dataclass
+class _Session:
+    """Everything one `train` call works with, built by the steps below and read by the loop."""
+
+    cfg: TrainConfig
+    data_dir: Path
+    run_dir: Path
+    rank: int
+    world: int
+    resume: bool
+    latest: Path | None = None
+    precision: object = None  # PrecisionChoice
+    threads: int = 0
+    train_units: list = field(default_factory=list)
+    val_units: list = field(default_factory=list)
+    split: dict = field(default_factory=dict)
+    table: TextTable | None = None
+    sampler: TripletSampler | None = None
+    val_specs: list = field(default_factory=list)
+    source: object = None
+    model: torch.nn.Module | None = None
+    optimizer: torch.optim.Optimizer | None = None
+    state: dict = field(default_factory=dict)
+    train_log: _CsvLog | None = None
+    val_log: _CsvLog | None = None
+    log_handler: logging.Handler | None = None
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @property
+    def steps_per_epoch(self) -> int:
+        return self.sampler.batches_per_epoch
+
+    @property
+    def total_steps(self) -> int:
+        return self.steps_per_epoch * self.cfg.optim.epochs
+
+
 def train(
     cfg: TrainConfig,
     data_dir: str | os.PathLike,
@@ -151,245 +191,315 @@ def train(
     token_source=None,
     text_encoder=None,
 ) -> TrainResult:
-    from tqdm.auto import tqdm
-
-    from conditionnet.models import build_model
-
+    """Train `cfg` on `data_dir` into `run_dir` (or continue it with `resume`); see the module docstring."""
     t_start = time.perf_counter()
-    data_dir, run_dir = Path(data_dir), Path(run_dir)
     rank, world = dist_info()
-    is_main = rank == 0
+    run = _Session(cfg, Path(data_dir), Path(run_dir), rank, world, resume)
+    _reconcile_config(run)
+    _set_compute(run)
+    ds = _load_units(run)
+    _build_text(run, ds, text_encoder)
+    run.source = token_source if token_source is not None else open_token_source(run.cfg, run.data_dir, ds)
+    _build_model(run)
+    _open_run_dir(run)
+    global_step, epoch, interrupted, tps = _run_epochs(run)
+    _check_replicas(run)
+    wall = time.perf_counter() - t_start
+    if run.is_main:
+        _finish(run, global_step, not interrupted, tps, wall)
+    if world > 1:
+        dist.barrier()
+    return TrainResult(run.run_dir, global_step, run.total_steps, epoch, not interrupted, tps, wall)
 
-    # -- run directory and config --------------------------------------------------------------
-    latest = ckpt.latest_checkpoint(run_dir)
-    if resume:
-        if not (run_dir / "config.yaml").exists():
-            raise TrainingError(f"{run_dir}: nothing to resume (no config.yaml); start it without --resume")
+
+def _reconcile_config(run: _Session) -> None:
+    """On resume, the saved config wins (except `RUNTIME_KEYS`); a new run refuses a directory that holds one."""
+    run.latest = ckpt.latest_checkpoint(run.run_dir)
+    if run.resume:
+        if not (run.run_dir / "config.yaml").exists():
+            raise TrainingError(f"{run.run_dir}: nothing to resume (no config.yaml); start it without --resume")
         import yaml
 
-        saved = config_from_dict(yaml.safe_load((run_dir / "config.yaml").read_text()), str(run_dir / "config.yaml"))
-        new, old = config_to_dict(cfg), config_to_dict(saved)
+        path = run.run_dir / "config.yaml"
+        saved = config_from_dict(yaml.safe_load(path.read_text()), str(path))
+        new, old = config_to_dict(run.cfg), config_to_dict(saved)
         changed = [k for k in old if k not in RUNTIME_KEYS and old[k] != new[k]]
         if changed and new != config_to_dict(TrainConfig()):  # default cfg = "use the saved one"
             log.warning("resume uses the run's saved config; ignoring changes to: %s", ", ".join(changed))
-        cfg = replace(saved, **{k: getattr(cfg, k) for k in RUNTIME_KEYS})
-    elif latest is not None or (run_dir / "model.safetensors").exists():
-        raise TrainingError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-    threads = configure_threads(cfg.num_threads)
-    precision = choose_precision(cfg.amp, "cpu", purpose="training")
-    log.info("training precision: %s (asked %s: %s); %d thread(s); CPU: %s", precision.precision, cfg.amp,
-             precision.reason, threads, cpu_info().describe())
+        run.cfg = replace(saved, **{k: getattr(run.cfg, k) for k in RUNTIME_KEYS})
+    elif run.latest is not None or (run.run_dir / "model.safetensors").exists():
+        raise TrainingError(f"{run.run_dir} already holds a run; pass --resume to continue it or choose another --out")
 
-    ds = Dataset(data_dir)
-    split = _episodes_split(ds, cfg, run_dir, resume)
-    train_units = make_units(ds, split["train"], cfg.data.cameras or None, per_camera=cfg.data.unit == "segment_camera")
-    val_units = make_units(ds, split["val"], cfg.data.cameras or None)
 
-    # -- text --------------------------------------------------------------------------------------
+def _set_compute(run: _Session) -> None:
+    run.threads = configure_threads(run.cfg.num_threads)
+    run.precision = choose_precision(run.cfg.amp, "cpu", purpose="training")
+    log.info("training precision: %s (asked %s: %s); %d thread(s); CPU: %s", run.precision.precision,
+             run.cfg.amp, run.precision.reason, run.threads, cpu_info().describe())
+
+
+def _load_units(run: _Session) -> Dataset:
+    ds = Dataset(run.data_dir)
+    run.split = _episodes_split(ds, run.cfg, run.run_dir, run.resume)
+    data = run.cfg.data
+    run.train_units = make_units(ds, run.split["train"], data.cameras or None, per_camera=data.unit == "segment_camera")
+    run.val_units = make_units(ds, run.split["val"], data.cameras or None)
+    return ds
+
+
+def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
+    """Embed every sentence the sampler can draw (actions, relations, paraphrases) once; build the sampler."""
+    cfg = run.cfg
     txt = text_encoder if text_encoder is not None else load_text_encoder_for(cfg)
     if hasattr(cfg.model, "text_dim") and txt.dim != cfg.model.text_dim:
-        if resume:
+        if run.resume:
             raise TrainingError(f"text encoder gives {txt.dim}-d embeddings, the run was trained with {cfg.model.text_dim}")
         log.info("model.text_dim set to %d to match text encoder %s", txt.dim, getattr(txt, "name", "?"))
         cfg.model = replace(cfg.model, text_dim=txt.dim)
-    actions = {u.segment.action for u in train_units + val_units}
+    actions = {u.segment.action for u in run.train_units + run.val_units}
     if cfg.data.other_action_prob > 0:
-        actions |= {a for u in train_units for a in u.conditions}
+        actions |= {a for u in run.train_units for a in u.conditions}
     suite = ds.info.suite
     relations = load_relations(cfg.data.relations or suite) if cfg.data.swap_prob > 0 else load_relations(None)
     relations_actions = relations.actions() if any(a in actions for a in relations.actions()) else set()
-    bank = None
-    if cfg.data.paraphrase:
-        from conditionnet.text import load_paraphrase_bank
-
-        bank = load_paraphrase_bank(cfg.data.paraphrase_bank or suite)
-        if bank is not None:
-            bank = bank.checked(txt, sorted(actions | relations_actions), cfg.data.min_cosine_verb, cfg.data.min_cosine_object)
-            bank.warn_uncovered(sorted(actions))
-    table = TextTable(actions | relations_actions, bank, cfg.data.max_paraphrases_per_action, seed=cfg.seed)
-    table.embed(txt)
-    log.info("text: %d actions, %d unique sentences embedded (%s)", len(table.actions), len(table.strings),
+    bank = _paraphrase_bank(cfg, suite, txt, actions, relations_actions)
+    run.table = TextTable(actions | relations_actions, bank, cfg.data.max_paraphrases_per_action, seed=cfg.seed)
+    run.table.embed(txt)
+    log.info("text: %d actions, %d unique sentences embedded (%s)", len(run.table.actions), len(run.table.strings),
              getattr(txt, "source", "?"))
-
-    sampler = TripletSampler(
-        repeat_failures(train_units, cfg.data.failure_repeat), table, cfg.data.batch_size, cfg.seed,
+    run.sampler = TripletSampler(
+        repeat_failures(run.train_units, cfg.data.failure_repeat), run.table, cfg.data.batch_size, cfg.seed,
         cfg.data.swap_prob, relations,
-        cfg.data.paraphrase and bank is not None, rank, world, cfg.data.other_action_prob,
+        cfg.data.paraphrase and bank is not None, run.rank, run.world, cfg.data.other_action_prob,
     )
-    val_specs = sampler.fixed_triplets(val_units, cfg.data.val_triplets, cfg.seed)
-    source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds)
+    run.val_specs = run.sampler.fixed_triplets(run.val_units, cfg.data.val_triplets, cfg.seed)
 
-    # -- model, optimiser, schedule --------------------------------------------------------------
-    torch.manual_seed(cfg.seed)  # identical initial weights on every rank
-    model = build_model(cfg.model)
-    optimizer = make_optimizer(model, cfg)
-    steps_per_epoch = sampler.batches_per_epoch
-    total_steps = steps_per_epoch * cfg.optim.epochs
-    warmup_steps = int(round(cfg.optim.warmup_epochs * steps_per_epoch))
 
-    state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "loss_weights": None, "world_size": world}
-    if resume and latest is not None:
-        state = ckpt.load_checkpoint(latest, model, optimizer)
-        if state.get("world_size", 1) != world:
+def _paraphrase_bank(cfg: TrainConfig, suite: str, txt, actions: set, relations_actions: set):
+    """The suite's paraphrase bank with the meaning check applied, or None without paraphrasing."""
+    if not cfg.data.paraphrase:
+        return None
+    from conditionnet.text import load_paraphrase_bank
+
+    bank = load_paraphrase_bank(cfg.data.paraphrase_bank or suite)
+    if bank is not None:
+        bank = bank.checked(txt, sorted(actions | relations_actions), cfg.data.min_cosine_verb, cfg.data.min_cosine_object)
+        bank.warn_uncovered(sorted(actions))
+    return bank
+
+
+def _build_model(run: _Session) -> None:
+    """Model (identical initial weights on every rank), optimiser, and the checkpoint's state on resume."""
+    from conditionnet.models import build_model
+
+    torch.manual_seed(run.cfg.seed)
+    run.model = build_model(run.cfg.model)
+    run.optimizer = make_optimizer(run.model, run.cfg)
+    run.state = {"epoch": 0, "step_in_epoch": 0, "global_step": 0, "loss_weights": None, "world_size": run.world}
+    if run.resume and run.latest is not None:
+        run.state = ckpt.load_checkpoint(run.latest, run.model, run.optimizer)
+        if run.state.get("world_size", 1) != run.world:
             raise TrainingError(
-                f"{latest}: saved with {state.get('world_size')} process(es), resuming with {world}; "
+                f"{run.latest}: saved with {run.state.get('world_size')} process(es), resuming with {run.world}; "
                 "resume with the same number of processes for an exact continuation"
             )
-        log.info("resuming from %s (epoch %d, step %d)", latest, state["epoch"], state["global_step"])
-    elif resume:
-        log.warning("%s: no checkpoint yet; starting from scratch", run_dir)
+        log.info("resuming from %s (epoch %d, step %d)", run.latest, run.state["epoch"], run.state["global_step"])
+    elif run.resume:
+        log.warning("%s: no checkpoint yet; starting from scratch", run.run_dir)
 
-    if is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        save_config(cfg, run_dir / "config.yaml")
-        write_json_atomic(run_dir / "split.json", split)
-        (run_dir / "logs").mkdir(exist_ok=True)
-        handler = logging.FileHandler(run_dir / "logs" / "train.log")
-        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
-        logging.getLogger("conditionnet").addHandler(handler)
-    backbone_params = getattr(source, "encoder_info", {}).get("num_parameters") if hasattr(source, "encoder_info") else None
-    n_params = model.num_parameters()
+
+def _open_run_dir(run: _Session) -> None:
+    """Rank 0 writes config.yaml, split.json and the logs (CSV rows past a resumed checkpoint are dropped)."""
+    cfg, resumed_at = run.cfg, (run.state["global_step"] if run.resume else None)
+    if run.is_main:
+        run.run_dir.mkdir(parents=True, exist_ok=True)
+        save_config(cfg, run.run_dir / "config.yaml")
+        write_json_atomic(run.run_dir / "split.json", run.split)
+        (run.run_dir / "logs").mkdir(exist_ok=True)
+        run.log_handler = logging.FileHandler(run.run_dir / "logs" / "train.log")
+        run.log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
+        logging.getLogger("conditionnet").addHandler(run.log_handler)
+        run.train_log = _CsvLog(run.run_dir / "logs" / "train.csv", TRAIN_LOG_FIELDS, resumed_at)
+        run.val_log = _CsvLog(run.run_dir / "logs" / "val.csv", ["step", "epoch", "val_loss", "val_accuracy"], resumed_at)
+    n_params = run.model.num_parameters()
+    backbone = _backbone_parameters(run.source)
     log.info(
         "model %s: %s trainable parameters%s; %d train units (%d val), %d steps/epoch x %d epochs, %d process(es)",
         cfg.model_type, f"{n_params:,}",
-        f", {n_params + backbone_params:,} per timestep with the backbone" if backbone_params else "",
-        len(train_units), len(val_units), steps_per_epoch, cfg.optim.epochs, world,
+        f", {n_params + backbone:,} per timestep with the backbone" if backbone else "",
+        len(run.train_units), len(run.val_units), run.steps_per_epoch, cfg.optim.epochs, run.world,
     )
 
-    ddp = torch.nn.parallel.DistributedDataParallel(model) if world > 1 else model
-    fields = ["step", "epoch", "lr", "loss", "loss_condition", "loss_consistency", "accuracy", "logit_scale", "triplets_per_s"]
-    train_log = _CsvLog(run_dir / "logs" / "train.csv", fields, state["global_step"] if resume else None) if is_main else None
-    val_log = _CsvLog(run_dir / "logs" / "val.csv", ["step", "epoch", "val_loss", "val_accuracy"],
-                      state["global_step"] if resume else None) if is_main else None
 
-    def save(epoch: int, step_in_epoch: int, global_step: int) -> None:
-        state.update(epoch=epoch, step_in_epoch=step_in_epoch, global_step=global_step, world_size=world)
-        if is_main:
-            ckpt.save_checkpoint(run_dir, model, optimizer, {k: v for k, v in state.items() if k != "optimizer"},
-                                 keep=cfg.keep_checkpoints)
-        if world > 1:
-            dist.barrier()
+TRAIN_LOG_FIELDS = ["step", "epoch", "lr", "loss", "loss_condition", "loss_consistency", "accuracy", "logit_scale",
+                    "triplets_per_s"]
 
-    global_step = int(state["global_step"])
-    weights = state.get("loss_weights")
-    bar = tqdm(total=total_steps, initial=global_step, desc="train", unit="step", disable=not (cfg.progress and is_main))
-    timed_triplets, timed_seconds = 0, 0.0
+
+def _backbone_parameters(source) -> int | None:
+    return getattr(source, "encoder_info", {}).get("num_parameters") if hasattr(source, "encoder_info") else None
+
+
+def _save(run: _Session, epoch: int, step_in_epoch: int, global_step: int) -> None:
+    run.state.update(epoch=epoch, step_in_epoch=step_in_epoch, global_step=global_step, world_size=run.world)
+    if run.is_main:
+        ckpt.save_checkpoint(run.run_dir, run.model, run.optimizer,
+                             {k: v for k, v in run.state.items() if k != "optimizer"}, keep=run.cfg.keep_checkpoints)
+    if run.world > 1:
+        dist.barrier()
+
+
+def _run_epochs(run: _Session) -> tuple[int, int, bool, float]:
+    """The epochs from the saved position: (global step, epoch reached, interrupted by stop_after_steps, triplets/s)."""
+    from tqdm.auto import tqdm
+
+    cfg = run.cfg
+    ddp = torch.nn.parallel.DistributedDataParallel(run.model) if run.world > 1 else run.model
+    global_step = int(run.state["global_step"])
+    bar = tqdm(total=run.total_steps, initial=global_step, desc="train", unit="step",
+               disable=not (cfg.progress and run.is_main))
+    timer = [0, 0.0]  # triplets, seconds (steady-state throughput of this call)
     interrupted = False
-    epoch = int(state["epoch"])
+    epoch = int(run.state["epoch"])
     try:
-        while epoch < cfg.optim.epochs:
+        while epoch < cfg.optim.epochs and not interrupted:
             ddp.train()
-            first_step = int(state["step_in_epoch"]) if epoch == int(state["epoch"]) else 0
-            for step in range(first_step, steps_per_epoch):
-                t0 = time.perf_counter()
-                specs = sampler.batch(epoch, step)
-                batch = collate(specs, source, table)
-                lr = lr_at(global_step, total_steps, warmup_steps, cfg.optim.lr, cfg.optim.min_lr_ratio)
-                for group in optimizer.param_groups:
-                    group["lr"] = lr
-                # Dropout noise is a function of (seed, step, rank): resuming needs no RNG state.
-                torch.manual_seed(cfg.seed * 1_000_003 + global_step * 101 + rank)
-                with autocast(precision.precision):
-                    out = ddp(batch)
-                l_cond = condition_loss(out["logits"], batch["labels"])
-                aux = {k: v.float() for k, v in out.get("aux_losses", {}).items()}
-                names = ["condition", *aux]
-                if weights is None or any(n not in weights for n in names):
-                    # α, β: each loss equals 1 on the first batch where it is non-zero (averaged over ranks);
-                    # e.g. a first batch with < 2 successful triplets has a zero consistency loss.
-                    values = torch.tensor([l_cond.item()] + [v.item() for v in aux.values()])
-                    if world > 1:
-                        dist.all_reduce(values)
-                        values /= world
-                    weights = dict(weights or {})
-                    observed = dict(zip(names, values.tolist()))
-                    computed = loss_weights_from_first_batch(observed)
-                    fresh = {n: computed[n] for n, v in observed.items() if n not in weights and v > 1e-8}
-                    if fresh:
-                        weights.update(fresh)
-                        log.info("loss weights fixed: %s", fresh)
-                    state["loss_weights"] = weights
-                loss = weights.get("condition", 1.0) * l_cond
-                for k, v in aux.items():
-                    loss = loss + weights.get(k, 1.0) * v
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                if cfg.optim.grad_clip > 0:
-                    torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.optim.grad_clip)
-                optimizer.step()
-                global_step += 1
-                dt = time.perf_counter() - t0
-                timed_triplets += len(specs) * world
-                timed_seconds += dt
-                bar.update(1)
-                if is_main and (global_step % cfg.log_every_steps == 0 or global_step == 1):
-                    labels = batch["labels"].reshape(-1)
-                    pred = out["logits"].detach().reshape(-1, out["logits"].shape[-1]).argmax(-1)
-                    valid = labels >= 0
-                    acc = float((pred[valid] == labels[valid]).float().mean()) if valid.any() else float("nan")
-                    row = {
-                        "step": global_step, "epoch": epoch, "lr": f"{lr:.6g}", "loss": f"{loss.item():.5f}",
-                        "loss_condition": f"{l_cond.item():.5f}",
-                        "loss_consistency": f"{aux['consistency'].item():.5f}" if "consistency" in aux else "",
-                        "accuracy": f"{acc:.4f}",
-                        "logit_scale": f"{float(out['logit_scale']):.3f}" if "logit_scale" in out else "",
-                        "triplets_per_s": f"{timed_triplets / max(timed_seconds, 1e-9):.2f}",
-                    }
-                    train_log.write(row)
-                    bar.set_postfix(loss=row["loss"], acc=row["accuracy"], tps=row["triplets_per_s"])
-                if global_step % max(1, cfg.checkpoint_every_steps) == 0 and step + 1 < steps_per_epoch:
-                    save(epoch, step + 1, global_step)
-                if cfg.stop_after_steps and global_step >= cfg.stop_after_steps and global_step < total_steps:
-                    if step + 1 < steps_per_epoch:
-                        save(epoch, step + 1, global_step)
-                    else:
-                        save(epoch + 1, 0, global_step)
+            first = int(run.state["step_in_epoch"]) if epoch == int(run.state["epoch"]) else 0
+            for step in range(first, run.steps_per_epoch):
+                global_step = _train_step(run, ddp, epoch, step, global_step, timer, bar)
+                if global_step % max(1, cfg.checkpoint_every_steps) == 0 and step + 1 < run.steps_per_epoch:
+                    _save(run, epoch, step + 1, global_step)
+                if cfg.stop_after_steps and cfg.stop_after_steps <= global_step < run.total_steps:
+                    last = step + 1 >= run.steps_per_epoch
+                    _save(run, epoch + 1 if last else epoch, 0 if last else step + 1, global_step)
                     interrupted = True
                     break
             if interrupted:
                 break
-            if is_main and val_specs:
-                vl, va = evaluate_triplets(model, val_specs, source, table, precision.precision)
-                val_log.write({"step": global_step, "epoch": epoch, "val_loss": f"{vl:.5f}", "val_accuracy": f"{va:.4f}"})
-                log.info("epoch %d: val loss %.4f, val accuracy %.3f", epoch + 1, vl, va)
+            _validate(run, epoch, global_step)
             epoch += 1
-            save(epoch, 0, global_step)
+            _save(run, epoch, 0, global_step)
     finally:
         bar.close()
+    return global_step, epoch, interrupted, timer[0] / timer[1] if timer[1] > 0 else 0.0
 
-    if world > 1:
-        # Data-parallel replicas must hold identical weights; record every rank's checksum to prove it.
-        checksum = torch.tensor([float(sum(p.detach().double().sum() for p in model.parameters()))], dtype=torch.float64)
-        gathered = [torch.zeros_like(checksum) for _ in range(world)]
-        dist.all_gather(gathered, checksum)
-        sums = [float(g.item()) for g in gathered]
-        if is_main:
-            write_json_atomic(run_dir / "ddp_sync.json", {"world_size": world, "param_checksums": sums})
-        if len(set(sums)) != 1:
-            raise TrainingError(f"data-parallel replicas diverged: parameter checksums {sums}")
-    tps = timed_triplets / timed_seconds if timed_seconds > 0 else 0.0
-    wall = time.perf_counter() - t_start
-    finished = not interrupted
-    if is_main:
-        if finished:
-            save_final_model(model, cfg, run_dir / "model.safetensors")
-        summary = {
-            "finished": finished, "data_dir": str(data_dir.resolve()), "global_step": global_step, "total_steps": total_steps,
-            "steps_per_epoch": steps_per_epoch, "epochs": cfg.optim.epochs, "world_size": world,
-            "train_units": len(train_units), "val_units": len(val_units),
-            "trainable_parameters": n_params, "backbone_parameters": backbone_params,
-            "per_timestep_parameters": n_params + backbone_params if backbone_params else None,
-            "triplets_per_second": tps, "wall_seconds_this_session": wall,
-            "loss_weights": weights, "text_sentences": len(table.strings),
-            "precision": precision.to_dict(), "threads": threads, "cpu": cpu_info().to_dict(),
-        }
-        write_json_atomic(run_dir / "train_summary.json", summary)
-        log.info("%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall)
-        logging.getLogger("conditionnet").removeHandler(handler)
-        handler.close()
-    if world > 1:
-        dist.barrier()
-    return TrainResult(run_dir, global_step, total_steps, epoch, finished, tps, wall)
+
+def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, timer: list, bar) -> int:
+    """One optimiser step on the sampler's batch (epoch, step); returns the new global step."""
+    cfg = run.cfg
+    t0 = time.perf_counter()
+    specs = run.sampler.batch(epoch, step)
+    batch = collate(specs, run.source, run.table)
+    lr = lr_at(global_step, run.total_steps, int(round(cfg.optim.warmup_epochs * run.steps_per_epoch)),
+               cfg.optim.lr, cfg.optim.min_lr_ratio)
+    for group in run.optimizer.param_groups:
+        group["lr"] = lr
+    # Dropout noise is a function of (seed, step, rank): resuming needs no RNG state.
+    torch.manual_seed(cfg.seed * 1_000_003 + global_step * 101 + run.rank)
+    with autocast(run.precision.precision):
+        out = ddp(batch)
+    l_cond = condition_loss(out["logits"], batch["labels"])
+    aux = {k: v.float() for k, v in out.get("aux_losses", {}).items()}
+    weights = _loss_weights(run, l_cond, aux)
+    loss = weights.get("condition", 1.0) * l_cond
+    for k, v in aux.items():
+        loss = loss + weights.get(k, 1.0) * v
+    run.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    if cfg.optim.grad_clip > 0:
+        torch.nn.utils.clip_grad_norm_(run.model.parameters(), cfg.optim.grad_clip)
+    run.optimizer.step()
+    global_step += 1
+    timer[0] += len(specs) * run.world
+    timer[1] += time.perf_counter() - t0
+    bar.update(1)
+    if run.is_main and (global_step % cfg.log_every_steps == 0 or global_step == 1):
+        row = _log_row(global_step, epoch, lr, loss, l_cond, aux, out, batch, timer)
+        run.train_log.write(row)
+        bar.set_postfix(loss=row["loss"], acc=row["accuracy"], tps=row["triplets_per_s"])
+    return global_step
+
+
+def _loss_weights(run: _Session, l_cond: torch.Tensor, aux: dict) -> dict:
+    """α, β: each loss equals 1 on the first batch where it is non-zero (averaged over ranks), then fixed.
+
+    E.g. a first batch with < 2 successful triplets has a zero consistency loss; its weight is fixed later.
+    """
+    weights = run.state.get("loss_weights")
+    names = ["condition", *aux]
+    if weights is not None and all(n in weights for n in names):
+        return weights
+    values = torch.tensor([l_cond.item()] + [v.item() for v in aux.values()])
+    if run.world > 1:
+        dist.all_reduce(values)
+        values /= run.world
+    weights = dict(weights or {})
+    observed = dict(zip(names, values.tolist()))
+    computed = loss_weights_from_first_batch(observed)
+    fresh = {n: computed[n] for n, v in observed.items() if n not in weights and v > 1e-8}
+    if fresh:
+        weights.update(fresh)
+        log.info("loss weights fixed: %s", fresh)
+    run.state["loss_weights"] = weights
+    return weights
+
+
+def _log_row(global_step, epoch, lr, loss, l_cond, aux, out, batch, timer) -> dict:
+    labels = batch["labels"].reshape(-1)
+    pred = out["logits"].detach().reshape(-1, out["logits"].shape[-1]).argmax(-1)
+    valid = labels >= 0
+    acc = float((pred[valid] == labels[valid]).float().mean()) if valid.any() else float("nan")
+    return {
+        "step": global_step, "epoch": epoch, "lr": f"{lr:.6g}", "loss": f"{loss.item():.5f}",
+        "loss_condition": f"{l_cond.item():.5f}",
+        "loss_consistency": f"{aux['consistency'].item():.5f}" if "consistency" in aux else "",
+        "accuracy": f"{acc:.4f}",
+        "logit_scale": f"{float(out['logit_scale']):.3f}" if "logit_scale" in out else "",
+        "triplets_per_s": f"{timer[0] / max(timer[1], 1e-9):.2f}",
+    }
+
+
+def _validate(run: _Session, epoch: int, global_step: int) -> None:
+    if run.is_main and run.val_specs:
+        vl, va = evaluate_triplets(run.model, run.val_specs, run.source, run.table, run.precision.precision)
+        run.val_log.write({"step": global_step, "epoch": epoch, "val_loss": f"{vl:.5f}", "val_accuracy": f"{va:.4f}"})
+        log.info("epoch %d: val loss %.4f, val accuracy %.3f", epoch + 1, vl, va)
+
+
+def _check_replicas(run: _Session) -> None:
+    """Data-parallel replicas must hold identical weights; record every rank's checksum to prove it."""
+    if run.world <= 1:
+        return
+    checksum = torch.tensor([float(sum(p.detach().double().sum() for p in run.model.parameters()))],
+                            dtype=torch.float64)
+    gathered = [torch.zeros_like(checksum) for _ in range(run.world)]
+    dist.all_gather(gathered, checksum)
+    sums = [float(g.item()) for g in gathered]
+    if run.is_main:
+        write_json_atomic(run.run_dir / "ddp_sync.json", {"world_size": run.world, "param_checksums": sums})
+    if len(set(sums)) != 1:
+        raise TrainingError(f"data-parallel replicas diverged: parameter checksums {sums}")
+
+
+def _finish(run: _Session, global_step: int, finished: bool, tps: float, wall: float) -> None:
+    """model.safetensors (when finished) and train_summary.json; detach the run's log file."""
+    if finished:
+        save_final_model(run.model, run.cfg, run.run_dir / "model.safetensors")
+    n_params = run.model.num_parameters()
+    backbone = _backbone_parameters(run.source)
+    summary = {
+        "finished": finished, "data_dir": str(run.data_dir.resolve()), "global_step": global_step,
+        "total_steps": run.total_steps, "steps_per_epoch": run.steps_per_epoch, "epochs": run.cfg.optim.epochs,
+        "world_size": run.world, "train_units": len(run.train_units), "val_units": len(run.val_units),
+        "trainable_parameters": n_params, "backbone_parameters": backbone,
+        "per_timestep_parameters": n_params + backbone if backbone else None,
+        "triplets_per_second": tps, "wall_seconds_this_session": wall,
+        "loss_weights": run.state.get("loss_weights"), "text_sentences": len(run.table.strings),
+        "precision": run.precision.to_dict(), "threads": run.threads, "cpu": cpu_info().to_dict(),
+    }
+    write_json_atomic(run.run_dir / "train_summary.json", summary)
+    log.info("%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall)
+    logging.getLogger("conditionnet").removeHandler(run.log_handler)
+    run.log_handler.close()
 
 
 def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Optimizer:
