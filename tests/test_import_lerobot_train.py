@@ -1,22 +1,13 @@
 """Must-show: a LeRobot-layout dataset (parquet + MP4, written as LeRobot writes it) is imported and its
 episodes train for a few steps with `conditionnet train` (real frozen image features, tiny model)."""
 
-import importlib.util
 import json
 from pathlib import Path
 
-import pytest
 from fixtures_import import make_lerobot_v30
 
 from conditionnet.cli import main
 
-needs_train = pytest.mark.skipif(
-    importlib.util.find_spec("conditionnet.scripts.train") is None,
-    reason="`conditionnet train` (conditionnet.scripts.train) is not part of this build yet",
-)
-
-
-@needs_train
 def test_imported_lerobot_episodes_train(tmp_path, capsys):
     src = make_lerobot_v30(tmp_path / "src", lengths=(6, 6, 6, 6))  # 16 labelled frames to encode
     data, run = tmp_path / "data", tmp_path / "run"

@@ -38,13 +38,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SCRIPT_MODULES:
-        try:
-            module = importlib.import_module(f"conditionnet.scripts.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"conditionnet.scripts.{name}":
-                continue  # subcommand not part of this build
-            raise
-        module.register(sub)
+        importlib.import_module(f"conditionnet.scripts.{name}").register(sub)
     return parser
 
 

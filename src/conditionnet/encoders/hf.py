@@ -60,18 +60,6 @@ def _to_legacy_names(sd: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return out
 
 
-def _to_module_names(sd: dict[str, torch.Tensor], module_keys) -> dict[str, torch.Tensor]:
-    """Rename legacy names to whatever the installed transformers' module uses."""
-    if any(".attention.q_proj." in k for k in module_keys):
-        out = {}
-        for k, v in sd.items():
-            for old, new in _RENAMES:
-                k = k.replace(old, new)
-            out[k] = v
-        return out
-    return sd
-
-
 def hf_to_ours(sd: dict[str, torch.Tensor], depth: int) -> dict[str, torch.Tensor]:
     sd = _to_legacy_names({k.removeprefix("dinov2."): v for k, v in sd.items()})
     out = {

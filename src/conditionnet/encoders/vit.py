@@ -97,11 +97,6 @@ class VisionTransformer(nn.Module):
         return self.norm(tokens)
 
 
-def expected_state_keys(config: ViTConfig) -> dict[str, tuple[int, ...]]:
-    """Parameter name -> shape, used to validate converted or user-supplied weights."""
-    return {k: tuple(v.shape) for k, v in VisionTransformer(config).state_dict().items()}
-
-
 def grid_from_num_positions(num_positions: int) -> int:
     """Side of a square patch-position grid from the pos_embed length (cls included)."""
     g = math.isqrt(num_positions - 1)
