@@ -277,3 +277,13 @@ def test_patch_count_must_match_the_backbones_grid(tmp_path):
     cfg = config_from_dict({"features": {"image_size": 168}}).validate()  # model.num_patches left at 256
     with pytest.raises(FeatureSettingsError, match=r"num_patches=256 does not match features.image_size=168 .*num_patches=144"):
         open_token_source(cfg, tmp_path, ds=None)
+
+
+def test_a_model_type_override_selects_that_models_config():
+    cfg = load_config(None, ["model_type=dino_mlp", "optim.lr=1e-3"])
+    assert cfg.model_type == "dino_mlp" and type(cfg.model).__name__ == "DinoMLPConfig"
+    assert cfg.model.model_type == "dino_mlp" and cfg.optim.lr == 1e-3
+    # the same type as the base keeps the base's model fields
+    assert load_config(None, ["model_type=conditionnet", "model.width=96"]).model.width == 96
+    with pytest.raises(ConfigError, match="model_type"):
+        load_config(None, ["model_type=nope"])

@@ -49,27 +49,17 @@ def _backbone(tiny: bool, image_size: int):
     return VisionTransformer(cfg).eval(), cfg
 
 
-def _override_model_fields(overrides: list[str]) -> tuple[str, dict]:
-    """model_type and model.* values from a row's trainer overrides (e.g. model.use_state_transformer=false)."""
-    import yaml
-
-    model_type, fields = "conditionnet", {}
-    for item in overrides:
-        key, _, raw = item.partition("=")
-        value = yaml.safe_load(raw) if raw else raw
-        if key.strip() == "model_type":
-            model_type = str(value)
-        elif key.startswith("model."):
-            fields[key[len("model."):]] = value
-    return model_type, fields
-
-
 def _triplet_step(row: RowSpec, s, actions: int):
-    from conditionnet.models import build_model, get_model_classes
+    from dataclasses import asdict
+
+    from conditionnet.models import build_model
+    from conditionnet.runs.config import load_config
 
     backbone, vcfg = _backbone(s.tiny, s.image_size)
-    model_type, fields = _override_model_fields(row.overrides)
-    config_cls, _ = get_model_classes(model_type)
+    model = load_config(None, row.overrides).model  # the row's model config: its class and model.* fields
+    config_cls = type(model)
+    given = {o.partition("=")[0].strip() for o in row.overrides}
+    fields = {k: v for k, v in asdict(model).items() if f"model.{k}" in given}
     base = {"token_dim": vcfg.dim}
     if "num_patches" in {f for f in config_cls.__dataclass_fields__}:
         base["num_patches"] = vcfg.grid ** 2
@@ -88,7 +78,7 @@ def _triplet_step(row: RowSpec, s, actions: int):
 
 
 def _dino_frame_step(row: RowSpec, s, actions: int):
-    from conditionnet.baselines.dino_mlp import DinoMLP, DinoMLPConfig
+    from conditionnet.models.dino_mlp import DinoMLP, DinoMLPConfig
 
     backbone, vcfg = _backbone(s.tiny, s.image_size)
     model = DinoMLP(DinoMLPConfig(token_dim=vcfg.dim, num_tokens=vcfg.num_tokens)).eval()
@@ -100,7 +90,7 @@ def _dino_frame_step(row: RowSpec, s, actions: int):
 def _clip_step(row: RowSpec, s, actions: int):
     from transformers import CLIPVisionConfig, CLIPVisionModelWithProjection
 
-    from conditionnet.baselines.clip_mlp import ClipMLP, ClipMLPConfig
+    from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
 
     vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
                           image_size=32, patch_size=8, projection_dim=16) if s.tiny else CLIPVisionConfig(projection_dim=512)
@@ -117,7 +107,7 @@ def _clip_step(row: RowSpec, s, actions: int):
 
 
 def _fino_step(row: RowSpec, s, actions: int, cfg: ExperimentConfig, paper: bool = False):
-    from conditionnet.baselines.fino_net import FinoNet, FinoNetConfig
+    from conditionnet.models.fino_net import FinoNet, FinoNetConfig
 
     f = cfg.fino
     if paper:
@@ -137,7 +127,7 @@ def _fino_step(row: RowSpec, s, actions: int, cfg: ExperimentConfig, paper: bool
 def _vqa_step(row: RowSpec, s, actions: int):
     from transformers import ViltConfig, ViltForQuestionAnswering
 
-    from conditionnet.baselines.tp_vqa import ground
+    from conditionnet.models.tp_vqa import ground
 
     task = ["pick up bottle", "pour juice into cup", "place bottle on table", "pick up cloth", "wipe table",
             "place cloth on table"]

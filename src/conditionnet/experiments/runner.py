@@ -8,7 +8,7 @@
 
 A run counts as done when its metrics.json exists (written atomically, after scoring); re-running
 skips it. A triplet run interrupted during training resumes from its last checkpoint. Every row is
-scored by the same code (`conditionnet.baselines.scoring`): frame-level condition metrics over pre and
+scored by the same code (`conditionnet.evaluation.scoring`): frame-level condition metrics over pre and
 post frames, the 8-frame anomaly rule per (segment, camera), weighted averages.
 """
 
@@ -24,18 +24,11 @@ from typing import Callable, Sequence
 import numpy as np
 import torch
 
-from conditionnet.baselines.frame_train import (
-    FrameFeatures,
-    FrameTrainConfig,
-    TextTable,
-    dataset_units,
-    predict_frame_model,
-    train_frame_model,
-)
-from conditionnet.baselines.scoring import UnitPrediction, score_units
 from conditionnet.datasets import Dataset
+from conditionnet.evaluation.scoring import UnitPrediction, predict_frame_model, score_units
 from conditionnet.fileio import write_json_atomic
 from conditionnet.precision import autocast, resolve_precision
+from conditionnet.training.frame import FrameFeatures, FrameTrainConfig, TextTable, dataset_units, train_frame_model
 
 from .config import ExperimentConfig, RowSpec
 from .paraphrase_split import BankSplit, heldout_sentence, split_bank, write_bank
@@ -122,33 +115,15 @@ class Context:
             out.append(f"data.cameras=[{','.join(c.cameras)}]")
         return out
 
-    def train_config(self, overrides: Sequence[str], base_dir: Path | None = None):
+    def train_config(self, overrides: Sequence[str]):
         """The trainer's config for a row: experiment train_config, feature settings, shared and
-        per-model overrides, then the row's own. A row that switches `model_type` starts from a base
-        YAML with that model (the trainer's overrides cannot swap the model section's class)."""
-        import yaml
+        per-model overrides, then the row's own (a row's `model_type=` selects that model's config)."""
+        from conditionnet.runs.config import load_config, override_value
 
-        from conditionnet.runs.config import load_config
-
-        model_type = "conditionnet"
-        rest = []
-        for item in overrides:
-            key, _, value = item.partition("=")
-            if key.strip() == "model_type":
-                model_type = value.strip()
-            else:
-                rest.append(item)
-        path = self.cfg.train_config or None
-        if model_type != "conditionnet":
-            data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) if path else {}
-            data = dict(data or {})
-            data["model_type"] = model_type
-            data["model"] = {}
-            path = (base_dir or self.out_dir / "configs") / f"train_base_{model_type}.yaml"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(yaml.safe_dump(data, sort_keys=False), encoding="utf-8")
+        model_type = str(override_value(overrides, "model_type", "conditionnet"))
         per_model = list(self.cfg.model_overrides.get(model_type, []))
-        return load_config(path, [*self.feature_overrides(), *self.cfg.train_overrides, *per_model, *rest])
+        return load_config(self.cfg.train_config or None,
+                           [*self.feature_overrides(), *self.cfg.train_overrides, *per_model, *overrides])
 
     def text_encoder(self):
         if self.text_encoder_override is not None:
@@ -247,7 +222,7 @@ def _frame_row(ctx: Context, row: RowSpec, seed: int, run_dir: Path, model, feat
 
 
 def run_dino_frame(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
-    from conditionnet.baselines.dino_mlp import DinoMLP, DinoMLPConfig
+    from conditionnet.models.dino_mlp import DinoMLP, DinoMLPConfig
 
     source = ctx.token_source()
     units = ctx.units("train") + ctx.units("val")
@@ -262,7 +237,8 @@ def run_dino_frame(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict
 
 
 def run_clip_mlp(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
-    from conditionnet.baselines.clip_mlp import ClipFeatures, ClipMLP, ClipMLPConfig, find_clip
+    from conditionnet.encoders.clip import ClipFeatures, find_clip
+    from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
 
     path, reason = find_clip(ctx.cfg.clip_path or None)
     if path is None:
@@ -281,15 +257,10 @@ def run_clip_mlp(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
 def run_fino_net(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
     import random
 
-    from conditionnet.baselines.fino_net import (
-        FinoNet,
-        FinoNetConfig,
-        FinoTrainConfig,
-        load_windows,
-        predict_fino_net,
-        train_fino_net,
-    )
+    from conditionnet.evaluation.scoring import predict_fino_net
+    from conditionnet.models.fino_net import FinoNet, FinoNetConfig
     from conditionnet.training.checkpoints import save_safetensors_atomic
+    from conditionnet.training.fino_net import FinoTrainConfig, load_windows, train_fino_net
 
     f = ctx.cfg.fino
     mcfg = FinoNetConfig(image_size=f.image_size, filters=tuple(f.filters), head_hidden=f.head_hidden,
@@ -315,7 +286,9 @@ def run_fino_net(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
 
 
 def run_tp_vqa(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
-    from conditionnet.baselines.tp_vqa import VQAAnswerer, find_vqa, ground, predict_tp_vqa
+    from conditionnet.encoders.vqa import find_vqa
+    from conditionnet.evaluation.scoring import predict_tp_vqa
+    from conditionnet.models.tp_vqa import VQAAnswerer, ground
 
     path, reason = find_vqa(ctx.cfg.vqa_path or None)
     if path is None:

@@ -267,8 +267,22 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
             raise ConfigError(f"{path}: invalid YAML: {exc}") from None
         where = str(path)
     base = config_from_dict(data, where)  # report file errors against the file
-    merged = apply_overrides(config_to_dict(base), overrides or [])
+    merged = config_to_dict(base)
+    new_type = override_value(overrides or [], "model_type")
+    if new_type is not None and str(new_type) != merged.get("model_type"):
+        # another model: its own config class, from its defaults (the old model's fields do not apply)
+        merged["model_type"], merged["model"] = str(new_type), {}
+    merged = apply_overrides(merged, overrides or [])
     return config_from_dict(merged, "command line" if overrides else where)
+
+
+def override_value(overrides: list[str], key: str, default: Any = None) -> Any:
+    """The (YAML-parsed) value the last ``key=value`` override gives ``key``, else ``default``."""
+    for item in reversed(list(overrides)):
+        k, sep, raw = item.partition("=")
+        if sep and k.strip() == key:
+            return yaml.safe_load(raw) if raw else raw
+    return default
 
 
 def save_config(cfg: TrainConfig, path: str | os.PathLike) -> Path:
