@@ -8,29 +8,14 @@ import numpy as np
 import pytest
 import torch
 
-from conditionnet.baselines.dino_mlp import DinoMLP, DinoMLPConfig
-from conditionnet.baselines.fino_net import (
-    ConvLSTM,
-    FinoNet,
-    FinoNetConfig,
-    FinoTrainConfig,
-    load_windows,
-    predict_fino_net,
-    train_fino_net,
-    window_indices,
-)
-from conditionnet.baselines.frame_train import (
-    FrameFeatures,
-    FrameTrainConfig,
-    TextTable,
-    dataset_units,
-    predict_frame_model,
-    train_frame_model,
-)
-from conditionnet.baselines.scoring import UnitPrediction, score_units
-from conditionnet.baselines.tp_vqa import SKILLS, frame_condition, ground, question
 from conditionnet.datasets import EFFECT, PRECONDITION, UNSATISFIED, Dataset, Segment
 from conditionnet.datasets.synthetic import make_synthetic_dataset
+from conditionnet.evaluation.scoring import UnitPrediction, predict_fino_net, predict_frame_model, score_units
+from conditionnet.models.dino_mlp import DinoMLP, DinoMLPConfig
+from conditionnet.models.fino_net import ConvLSTM, FinoNet, FinoNetConfig
+from conditionnet.models.tp_vqa import SKILLS, frame_condition, ground, question
+from conditionnet.training.fino_net import FinoTrainConfig, load_windows, train_fino_net, window_indices
+from conditionnet.training.frame import FrameFeatures, FrameTrainConfig, TextTable, dataset_units, train_frame_model
 
 from test_baselines_fixtures import make_tiny_clip, make_tiny_vilt
 
@@ -132,7 +117,8 @@ def test_score_units_perfect_and_rule():
 # ---- CLIP+MLP --------------------------------------------------------------------------------------
 
 def test_clip_mlp_with_tiny_random_clip(tiny_ds, tmp_path):
-    from conditionnet.baselines.clip_mlp import ClipFeatures, ClipMLP, ClipMLPConfig, find_clip
+    from conditionnet.encoders.clip import ClipFeatures, find_clip
+    from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
 
     assert find_clip(tmp_path / "none")[0] is None and "looked in" in find_clip(tmp_path / "none")[1]
     path = make_tiny_clip(tmp_path / "clip")
@@ -226,7 +212,9 @@ def test_tp_vqa_predicates_are_grounded():
 
 
 def test_tp_vqa_with_tiny_random_vilt(tiny_ds, tmp_path):
-    from conditionnet.baselines.tp_vqa import VQAAnswerer, find_vqa, predict_tp_vqa
+    from conditionnet.encoders.vqa import find_vqa
+    from conditionnet.evaluation.scoring import predict_tp_vqa
+    from conditionnet.models.tp_vqa import VQAAnswerer
 
     path = make_tiny_vilt(tmp_path / "vilt")
     assert find_vqa(path)[0] == path and find_vqa(tmp_path / "none")[0] is None

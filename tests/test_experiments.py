@@ -138,7 +138,7 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
 
     # The runner's own scoring (used for held-out paraphrases and the baselines) reproduces
     # `conditionnet evaluate` exactly on canonical text.
-    from conditionnet.baselines.scoring import score_units
+    from conditionnet.evaluation.scoring import score_units
     from conditionnet.experiments.runner import Context, predict_triplet_model
     from conditionnet.runs import load_run
 

@@ -4,9 +4,9 @@ A row is one model or variant, trained and evaluated once per seed. `kind` picks
 
 - `triplet`: the ConditionNET trainer (`conditionnet train`) with `overrides` (ablation switches,
   `model_type=dino_mlp`, `data.paraphrase=false`), then scored on the validation split;
-- `dino_frame` / `clip_mlp`: the per-frame MLP path in `conditionnet.baselines.frame_train`;
-- `fino_net`: 8-frame windows, binary success/failure (`conditionnet.baselines.fino_net`);
-- `tp_vqa`: zero-shot VQA on predicate questions (`conditionnet.baselines.tp_vqa`), one run.
+- `dino_frame` / `clip_mlp`: the per-frame MLP path in `conditionnet.training.frame`;
+- `fino_net`: 8-frame windows, binary success/failure (`conditionnet.training.fino_net`);
+- `tp_vqa`: zero-shot VQA on predicate questions (`conditionnet.models.tp_vqa`), one run.
 
 `tables` says where a row appears: `quantitative` (Table I, canonical validation text), `ablation`
 (Table II) and `robustness` (Table III), both validated on held-out paraphrases as in the paper.

@@ -16,15 +16,15 @@ Baselines add one line each to MODELS.
 from __future__ import annotations
 
 from .conditionnet import ConditionNet, ConditionNetConfig
+from .dino_mlp import DinoMLP, DinoMLPConfig
 
 MODELS: dict[str, tuple[type, type]] = {
     "conditionnet": (ConditionNetConfig, ConditionNet),
+    "dino_mlp": (DinoMLPConfig, DinoMLP),
 }
-
-# Baselines (conditionnet.baselines, owned by the experiments helper) that fit the triplet trainer.
-from conditionnet.baselines.dino_mlp import DinoMLP, DinoMLPConfig  # noqa: E402
-
-MODELS["dino_mlp"] = (DinoMLPConfig, DinoMLP)
+# The other models read other inputs (CLIP embeddings, 8-frame windows, raw frames and questions), so
+# no trainer picks them by name: clip_mlp, fino_net and tp_vqa (models/<name>/) are each built by their
+# experiment row kind (experiments/config.py:KINDS, experiments/runner.py:EXECUTORS).
 
 
 def get_model_classes(name: str) -> tuple[type, type]:

@@ -1,10 +1,11 @@
-"""Per-frame train/eval path for the feature+MLP baselines (DINO+MLP, CLIP+MLP).
+"""Per-frame training path for the feature+MLP baselines (DINO+MLP, CLIP+MLP).
 
 The paper trains them like ConditionNET: batches of 32 segments, each giving one `pre` and one `post`
 frame of the same camera, the action text paraphrased during training and canonical at evaluation,
 cross-entropy on both frames, AdamW with a warm-up + cosine schedule. Image features are frozen, so they
 are computed once per labelled frame (`FrameFeatures`) and stored as safetensors, keyed by
 (episode, camera, frame): effect frames of action k are the pre frames of action k+1 and are shared.
+Prediction and scoring on the validation units are in `conditionnet.evaluation.scoring`.
 """
 
 from __future__ import annotations
@@ -13,9 +14,9 @@ import json
 import math
 import os
 import random
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import torch
@@ -23,8 +24,6 @@ import torch.nn.functional as F
 
 from conditionnet.datasets import Dataset, Segment
 from conditionnet.fileio import atomic_path
-
-from .scoring import UnitPrediction
 
 Unit = tuple[str, int, str, Segment]  # (episode_id, segment_index, camera, segment)
 
@@ -61,7 +60,7 @@ class FrameFeatures:
 
     @classmethod
     def build(cls, ds: Dataset, units: Sequence[Unit], encode: Callable[[list[np.ndarray]], torch.Tensor],
-              name: str, batch_size: int = 32, cache: str | os.PathLike | None = None) -> "FrameFeatures":
+              name: str, batch_size: int = 32, cache: str | os.PathLike | None = None) -> FrameFeatures:
         """Encode each needed frame once; reuse `cache` (a .safetensors file) when it holds them all."""
         need: dict[tuple[str, str], set[int]] = {}
         for eid, _, cam, seg in units:
@@ -99,7 +98,7 @@ class FrameFeatures:
             save_file({"features": self.features.contiguous()}, str(tmp), metadata=meta)
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> "FrameFeatures":
+    def load(cls, path: str | os.PathLike) -> FrameFeatures:
         from safetensors import safe_open
 
         with safe_open(str(path), framework="pt") as fh:
@@ -210,22 +209,3 @@ def train_frame_model(model, units: Sequence[Unit], features: FrameFeatures, tex
             log(entry)
     model.eval()
     return history
-
-
-@torch.inference_mode()
-def predict_frame_model(model, units: Sequence[Unit], features: FrameFeatures, texts: TextTable,
-                        text_for: Callable[[Unit], str] | None = None, batch_size: int = 512) -> list[UnitPrediction]:
-    """Predicted class for each labelled frame of each unit; text defaults to the canonical action."""
-    model.eval()
-    out = []
-    for unit in units:
-        eid, i, cam, seg = unit
-        frames = sorted(seg.frame_labels())
-        sentence = text_for(unit) if text_for is not None else seg.action
-        preds: dict[int, int] = {}
-        for s in range(0, len(frames), batch_size):
-            chunk = frames[s : s + batch_size]
-            logits = model.classify(features.get([(eid, cam, f) for f in chunk]), texts([sentence]))[:, 0]
-            preds.update(zip(chunk, logits.argmax(-1).tolist()))
-        out.append(UnitPrediction(eid, i, cam, seg, preds))
-    return out

@@ -1,59 +1,19 @@
-"""CLIP+MLP baseline (paper, Baselines): frozen CLIP image and text embeddings, concatenated, MLP -> 3 classes.
+"""Frozen CLIP (`transformers.CLIPModel`) from disk: unit-norm image and text embeddings for CLIP+MLP.
 
-Only the MLP is trained. CLIP comes from `transformers.CLIPModel` on disk (a local directory or the
-Hugging Face cache, never downloaded); `find_clip` says where it looked when there is none, and the
-experiment runner records the row as not run with that reason.
+CLIP comes from a local directory or the Hugging Face cache, never downloaded; `find_clip` says where
+it looked when there is none.
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
 
 import numpy as np
 import torch
-from torch import nn
-
-from .dino_mlp import FeatureMLP, _from_dict
 
 CLIP_REPO = "openai/clip-vit-base-patch32"
-
-
-@dataclass
-class ClipMLPConfig:
-    model_type: str = "clip_mlp"
-    image_dim: int = 512  # CLIP ViT-B/32 projection width
-    text_dim: int = 512
-    hidden: int = 512
-    depth: int = 2
-    dropout: float = 0.1
-    num_classes: int = 3
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "ClipMLPConfig":
-        return _from_dict(cls, data)
-
-
-class ClipMLP(nn.Module):
-    config_class = ClipMLPConfig
-    feature_kind = "clip_embeds"  # per-frame CLIP image embeddings, computed by ClipFeatures
-
-    def __init__(self, config: ClipMLPConfig):
-        super().__init__()
-        self.config = c = config
-        self.mlp = FeatureMLP(c.image_dim, c.text_dim, c.hidden, c.depth, c.dropout, c.num_classes)
-
-    def num_parameters(self, trainable_only: bool = True) -> int:
-        return sum(p.numel() for p in self.parameters() if p.requires_grad or not trainable_only)
-
-    def classify(self, image: torch.Tensor, text: torch.Tensor) -> torch.Tensor:
-        """image (N, image_dim) CLIP embeddings, text (A, text_dim) or (N, A, text_dim) -> (N, A, C)."""
-        return self.mlp(image, text)
 
 
 def find_clip(path: str | os.PathLike | None = None) -> tuple[Path | None, str]:

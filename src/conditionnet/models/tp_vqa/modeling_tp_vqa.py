@@ -2,8 +2,9 @@
 
 Each skill has PDDL-style preconditions and effects; each predicate has a yes/no question template.
 For a frame and an action, every precondition and effect question is asked to a VQA model
-(`transformers`, e.g. ViLT `ViltForQuestionAnswering`, loaded from disk only). A literal holds when the
-answer matches its truth value ("yes" for `(holding bottle)`, "no" for `(not (holding bottle))`).
+(`transformers`, e.g. ViLT `ViltForQuestionAnswering`, loaded from disk only; `conditionnet.encoders.vqa`
+finds one). A literal holds when the answer matches its truth value ("yes" for `(holding bottle)`,
+"no" for `(not (holding bottle))`).
 
 Frame condition: `effect` if all effect literals hold, else `precondition` if all precondition literals
 hold, else `unsatisfied`. Anomaly: the same monitor rule as every other row (`conditionnet.anomaly`) on those
@@ -15,9 +16,8 @@ from __future__ import annotations
 
 import os
 import re
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 import torch
@@ -97,42 +97,6 @@ def frame_condition(pre_ok: bool, eff_ok: bool) -> int:
     return UNSATISFIED
 
 
-@dataclass
-class TPVQAConfig:
-    model_type: str = "tp_vqa"
-    model_path: str | None = None  # a transformers VQA directory (ViLT or BLIP); none -> row not run
-    batch_size: int = 16
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-
-def find_vqa(path: str | os.PathLike | None) -> tuple[Path | None, str]:
-    looked = []
-    candidates = [path] if path else []
-    candidates.append(os.environ.get("CONDITIONNET_VQA_MODEL"))
-    for c in candidates:
-        if not c:
-            continue
-        p = Path(c).expanduser()
-        if (p / "config.json").exists():
-            return p, ""
-        looked.append(f"{p} (no config.json)")
-    for repo in ("dandelin/vilt-b32-finetuned-vqa", "Salesforce/blip-vqa-base"):
-        try:
-            from huggingface_hub import snapshot_download
-
-            p = Path(snapshot_download(repo, local_files_only=True))
-            if (p / "config.json").exists():
-                return p, ""
-        except Exception:  # noqa: BLE001 - not cached is the normal offline case
-            pass
-        looked.append(f"{repo} in the Hugging Face cache (not found)")
-    if not path:
-        looked.insert(0, "vqa_path / CONDITIONNET_VQA_MODEL (not set)")
-    return None, "no VQA model on disk; looked in " + "; ".join(looked)
-
-
 class VQAAnswerer:
     """Yes/no answers from a transformers VQA model: ViLT-style classifiers read the "yes" vs "no"
     logits; generative models (BLIP) decode an answer and compare it to "yes"."""
@@ -178,30 +142,3 @@ class VQAAnswerer:
         ids = self.model.generate(**batch, max_new_tokens=3)
         texts = self.processor.batch_decode(ids, skip_special_tokens=True)
         return [t.strip().lower().startswith("yes") for t in texts]
-
-
-def predict_tp_vqa(ds, units, answerer: VQAAnswerer, batch_size: int = 16):
-    """Frame predictions for every labelled frame of each (segment, camera) unit."""
-    from tqdm import tqdm
-
-    from .scoring import UnitPrediction
-
-    out = []
-    for eid, i, cam, seg in tqdm(list(units), desc="TP-VQA", unit="segment", leave=False):
-        pre, eff = ground(seg.action)
-        literals = pre + eff
-        frames = sorted(seg.frame_labels())
-        images = ds.read_frames(eid, cam, frames)
-        asks = [(k, lit) for k in range(len(frames)) for lit in literals]
-        answers: list[bool] = []
-        for s in range(0, len(asks), batch_size):
-            chunk = asks[s : s + batch_size]
-            answers += answerer.answer_yes([images[k] for k, _ in chunk], [question(lit) for _, lit in chunk])
-        holds = [ans == lit[2] for (_, lit), ans in zip(asks, answers)]
-        n = len(literals)
-        preds = {}
-        for k, f in enumerate(frames):
-            row = holds[k * n : (k + 1) * n]
-            preds[f] = frame_condition(all(row[: len(pre)]), all(row[len(pre) :]))
-        out.append(UnitPrediction(eid, i, cam, seg, preds))
-    return out

@@ -4,48 +4,15 @@ embedding, classified by an MLP into (precondition, effect, unsatisfied).
 It has no State or Condition Transformer: the paper uses it to show what a plain classifier on frozen
 features reaches. It implements the model registry interface (docs/architecture.md, "Model") so the
 triplet trainer can train it (`conditionnet train ... model_type=dino_mlp`), and `classify` for the per-frame
-path in `conditionnet.baselines.frame_train`.
+path in `conditionnet.training.frame`.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
-
 import torch
 from torch import nn
 
-
-def _from_dict(cls, data: dict[str, Any]):
-    known = {f.name for f in fields(cls)}
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
-    return cls(**data)
-
-
-@dataclass
-class DinoMLPConfig:
-    model_type: str = "dino_mlp"
-    token_dim: int = 384  # DINOv2 ViT-S/14 width; the cls token is token 0 of the cached sequence
-    num_tokens: int = 257  # tokens per cached frame (cls + 16 x 16 patches); only the cls is read
-    text_dim: int = 384  # MiniLM
-    hidden: int = 512
-    depth: int = 2  # hidden layers
-    dropout: float = 0.1
-    num_classes: int = 3
-
-    def __post_init__(self) -> None:
-        for name in ("token_dim", "num_tokens", "text_dim", "hidden", "depth", "num_classes"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "DinoMLPConfig":
-        return _from_dict(cls, data)
+from .configuration_dino_mlp import DinoMLPConfig
 
 
 class FeatureMLP(nn.Module):
