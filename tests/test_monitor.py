@@ -154,7 +154,7 @@ def test_no_anomaly_in_core_phases():
 
 def test_effect_phase_mismatch_triggers_recovery_then_succeeds():
     # the first bottle grasp misses: the effect frames show the precondition; the re-grasp succeeds
-    _, run = _run(triggers=[Trigger(Perturbation("grasp_miss"), "pick up bottle", "pre", 0)])
+    _, run = _run(triggers=[Trigger(Perturbation("offset_next_grasp"), "pick up bottle", "pre", 0)])
     assert [(x.action, x.phase) for x in run.anomalies] == [("pick up bottle", "post")]
     assert "re-grasp bottle" in run.anomalies[0].decision
     assert run.task_result == "finished_with_recovery" and run.done == list(BARTENDING_ACTIONS)
@@ -164,7 +164,7 @@ def test_effect_phase_mismatch_triggers_recovery_then_succeeds():
 
 def test_a_persistent_effect_failure_exhausts_the_recovery_and_closes_the_action():
     # every cloth grasp misses: nominal + 2 re-grasp tries fail, the action is closed as failed
-    misses = [Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0, nth=k) for k in (1, 2, 3)]
+    misses = [Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0, nth=k) for k in (1, 2, 3)]
     _, run = _run(triggers=misses)
     assert [(x.action, x.phase) for x in run.anomalies] == [("pick up cloth", "post")] * 3
     assert run.failed == ["pick up cloth"] and "wipe table" not in run.done and run.task_result == "idle"
@@ -182,7 +182,7 @@ def test_symbolic_scenarios_reach_their_expected_outcome(name):
 
 
 def test_pre_phase_anomaly_moves_to_next_feasible_action_by_priority():
-    _, run = _run(triggers=[Trigger(Perturbation("remove_bottle"), "pick up bottle", "pre", 3)])
+    _, run = _run(triggers=[Trigger(Perturbation("remove_object", {"name": "bottle"}), "pick up bottle", "pre", 3)])
     assert run.halted == ["pick up bottle"]
     starts = [e["action"] for e in run.tree_log if e["event"] == "start"]
     assert starts == ["pick up bottle", "pick up cloth", "wipe table", "place cloth on table"]
@@ -282,7 +282,7 @@ def test_slow_inference_drops_frames_deterministically():
 
 def test_slow_inference_still_detects_and_waits_for_enough_effect_frames():
     # with every third frame evaluated, 8 evaluated effect frames need 24 ticks: the effect check waits
-    mon, run = _run(latency_s=0.25, triggers=[Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)])
+    mon, run = _run(latency_s=0.25, triggers=[Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
     assert run.task_result == "finished_with_recovery"
 
@@ -292,7 +292,7 @@ def test_open_pre_streak_holds_the_approach_until_the_rule_decides():
     # cup removed at its first tick, so only ~7 mismatches fit in the approach. The robot holds at the
     # end of the approach while the streak is open, and the 8th mismatch halts it before the core motion.
     mon, run = _run(latency_s=0.15, world=SymbolicBartending(timing=SkillTiming(pre=16)),
-                    triggers=[Trigger(Perturbation("remove_cup"), "pour juice into cup", "pre", 0)])
+                    triggers=[Trigger(Perturbation("remove_object", {"name": "cup"}), "pour juice into cup", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pour juice into cup", "pre")]
     att = run.anomalies[0].attempt
     phases = [l["phase"] for l in run.frame_labels if l["attempt"] == att]
@@ -437,7 +437,7 @@ def test_retry_runs_although_the_model_calls_the_failed_pre_state_unsatisfied():
             return UNSATISFIED
         return label
 
-    mon, run = _run(model_like, triggers=[Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)])
+    mon, run = _run(model_like, triggers=[Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
     attempts = [a for a in mon.state.attempts if a.action == "pick up cloth"]
     assert len(attempts) == 2 and attempts[1].role.startswith("re-grasp") and attempts[1].outcome == "success"
@@ -461,7 +461,7 @@ def test_a_retry_approach_the_model_calls_unsatisfied_throughout_is_not_halted()
             return UNSATISFIED
         return label
 
-    mon, run = _run(model_like, triggers=[Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)])
+    mon, run = _run(model_like, triggers=[Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
     retry = [a for a in mon.state.attempts if a.action == "pick up cloth"][1]
     assert retry.repeat and retry.outcome == "success"

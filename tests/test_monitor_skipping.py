@@ -73,7 +73,8 @@ def test_idle_frames_are_skipped_only_when_no_precondition_will_be_read():
     # a one-action task whose bottle is taken away: after the halt the only action is blocked, so no
     # `Check precondition` reads a prediction until something else succeeds, which nothing can
     world = SymbolicBartending(actions=("pick up bottle",))
-    run, events, src = _run(world, triggers=[Trigger(Perturbation("remove_bottle"), "pick up bottle", "pre", 3)])
+    remove = Trigger(Perturbation("remove_object", {"name": "bottle"}), "pick up bottle", "pre", 3)
+    run, events, src = _run(world, triggers=[remove])
     assert run.halted == ["pick up bottle"] and run.task_result == "idle"
     halt_tick = run.anomalies[0].tick
     after = [e for e in events if e["tick"] >= halt_tick]
@@ -157,7 +158,7 @@ def test_a_slow_evaluator_drops_deterministically_within_each_stretch_of_read_fr
 
 
 def test_a_slow_evaluator_detects_an_effect_failure_no_later_when_core_frames_are_skipped():
-    grasp_miss = [Trigger(Perturbation("grasp_miss"), "pick up cloth", "pre", 0)]
+    grasp_miss = [Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0)]
     frames = {}
     for skip in (True, False):
         run, _, _ = _run(SymbolicBartending(timing=SkillTiming(core=16)), triggers=grasp_miss, latency_s=0.45,

@@ -66,19 +66,19 @@ SCENARIOS: dict[str, ScenarioSpec] = {s.name: s for s in (
     ),
     ScenarioSpec(
         "bottle_removed", "a person takes the bottle away while the arm approaches it",
-        (Trigger(Perturbation("remove_bottle"), PICK_BOTTLE, "pre", 4),),
+        (Trigger(Perturbation("remove_object", {"name": "bottle"}), PICK_BOTTLE, "pre", 4),),
         ExpectedOutcome(((PICK_BOTTLE, "pre"),), decision="halt pick up bottle", next_action=PICK_CLOTH,
                         next_action_if_done="Idle", task_result="idle", not_done=(PICK_BOTTLE, POUR, "place bottle on table")),
     ),
     ScenarioSpec(
         "cloth_grasp_fail", "the first cloth grasp closes above the cloth (the paper's example): re-pick",
-        (Trigger(Perturbation("grasp_miss", {"offset": (0.0, 0.0, 0.05)}), PICK_CLOTH, "pre", 0),),
+        (Trigger(Perturbation("offset_next_grasp", {"offset": (0.0, 0.0, 0.05)}), PICK_CLOTH, "pre", 0),),
         ExpectedOutcome(((PICK_CLOTH, "post"),), decision="re-grasp cloth", next_action=PICK_CLOTH,
                         task_result="finished_with_recovery"),
     ),
     ScenarioSpec(
         "cup_missing", "a person takes the cup away while the bottle is carried to it",
-        (Trigger(Perturbation("remove_cup"), POUR, "pre", 3),),
+        (Trigger(Perturbation("remove_object", {"name": "cup"}), POUR, "pre", 3),),
         ExpectedOutcome(((POUR, "pre"),), decision="halt pour", next_action="place bottle on table",
                         task_result="idle", not_done=(POUR,)),
     ),

@@ -107,19 +107,7 @@ class SimWorld:
         return {a: CONDITION_CLASSES.index(measure.condition(self.scene, a)) for a in actions}
 
     def apply(self, perturbation: Perturbation) -> None:
-        kind, prm, s = perturbation.kind, perturbation.params, self.scene
-        if kind == "remove_bottle":
-            s.remove_object("bottle")
-        elif kind == "remove_cup":
-            s.remove_cup()
-        elif kind == "push_arm":
-            s.push_arm(prm.get("force", (0.0, 40.0, 0.0)), int(prm.get("ticks", 10)))
-        elif kind == "grasp_miss":
-            s.offset_next_grasp(prm.get("offset", (0.0, 0.0, 0.05)))
-        elif kind == "drop_held":
-            s.drop_held()
-        else:  # pragma: no cover - Perturbation validates kinds
-            raise ValueError(kind)
+        perturbation.apply(self.scene)
 
     def events(self) -> list[tuple[int, str]]:
         return list(self.scene.state.events)

@@ -14,17 +14,19 @@ Contract (one control tick = 1/fps seconds of world time):
   (PRECONDITION / EFFECT / UNSATISFIED): the oracle. The monitor also records it beside a model's
   answers; a world that cannot measure itself (a real robot) returns None.
 - `render()` returns the camera image (HxWx3 uint8) or None when the world has no pixels.
-- `apply(perturbation)` applies a named perturbation now (remove object, push arm, grasp miss, drop).
+- `apply(perturbation)` makes a `conditionnet.sim.perturbations.Perturbation` happen now (remove an
+  object, push the arm, aim the next grasp off, drop the held object, knock an object over).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
 from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+from conditionnet.sim.perturbations import Perturbation
 
 PHASES = ("pre", "core", "post")
 DONE = "done"
@@ -37,22 +39,6 @@ BARTENDING_ACTIONS: tuple[str, ...] = (
     "wipe table",
     "place cloth on table",
 )
-
-#: Perturbation kinds a scenario may apply (both worlds understand them).
-PERTURBATIONS = ("remove_bottle", "remove_cup", "push_arm", "grasp_miss", "drop_held")
-
-
-@dataclass(frozen=True)
-class Perturbation:
-    """A perturbation and its parameters (e.g. push force); `kind` is one of PERTURBATIONS."""
-
-    kind: str
-    params: dict = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        if self.kind not in PERTURBATIONS:
-            raise ValueError(f"unknown perturbation {self.kind!r}; use one of {PERTURBATIONS}")
-
 
 @runtime_checkable
 class SkillHandle(Protocol):
@@ -93,8 +79,8 @@ class MonitorWorld(Protocol):
 class SymbolicState:
     bottle: str = "table"  # table | held | missing | fallen
     juice: str = "bottle"  # bottle | cup | spilled
-    cup: bool = True
-    cloth: str = "table"  # table | held
+    cup: bool = True  # upright on the table
+    cloth: str = "table"  # table | held | missing
     table_clean: bool = False
     spill: bool = False
     grasp_miss_armed: bool = False
@@ -199,23 +185,45 @@ class SymbolicBartending:
             s.cloth = "table"
 
     def apply(self, perturbation: Perturbation) -> None:
-        s, kind = self.state, perturbation.kind
-        if kind == "remove_bottle":
-            if s.bottle != "held":
-                s.bottle = "missing"
-        elif kind == "remove_cup":
-            s.cup = False
-            if s.juice == "cup":
-                s.juice = "spilled"
+        s, kind, args = self.state, perturbation.kind, perturbation.arguments()
+        if kind == "remove_object":
+            self._remove(args["name"])
         elif kind == "push_arm":
             s.push_armed = True
-        elif kind == "grasp_miss":
+        elif kind == "offset_next_grasp":
             s.grasp_miss_armed = True
         elif kind == "drop_held":
             if s.bottle == "held":
                 s.bottle = "table"  # lands upright: it can be grasped again
             elif s.cloth == "held":
                 s.cloth = "table"
+        elif kind == "knock_over":
+            self._knock_over(args["name"])
+
+    def _remove(self, name: str) -> None:
+        s = self.state
+        if name == "bottle" and s.bottle != "held":
+            s.bottle = "missing"
+        elif name == "cloth" and s.cloth != "held":
+            s.cloth = "missing"
+        elif name == "cup":
+            s.cup = False
+            if s.juice == "cup":
+                s.juice = "spilled"
+
+    def _knock_over(self, name: str) -> None:
+        """A knocked-over bottle pours its juice onto the table, and so does a knocked-over cup."""
+        s = self.state
+        if name == "bottle" and s.bottle != "missing":
+            s.bottle = "fallen"
+            spilled = s.juice == "bottle"
+        elif name == "cup" and s.cup:
+            s.cup = False
+            spilled = s.juice == "cup"
+        else:
+            return
+        if spilled:
+            s.juice, s.spill, s.table_clean = "spilled", True, False
 
     def measure(self, actions: Sequence[str]) -> dict[str, int]:
         s = self.state

@@ -18,12 +18,14 @@ from __future__ import annotations
 from . import failures, measure
 from .config import NUM_STAGES, SCENE_OBJECTS, Randomization, Scenario, SceneConfig
 from .episode import TASK, EpisodeResult, EpisodeSpec, SegmentRecord, run_episode
-from .failures import FailurePlan, Perturbation
+from .failures import FailurePlan, ScheduledPerturbation
+from .perturbations import PERTURBATIONS, Perturbation
 from .scene import BartendingScene
 from .skills import Motion, Skill, SkillLibrary, SkillParams, parse_action
 
 __all__ = [
     "NUM_STAGES",
+    "PERTURBATIONS",
     "SCENE_OBJECTS",
     "TASK",
     "BartendingScene",
@@ -35,6 +37,7 @@ __all__ = [
     "Randomization",
     "Scenario",
     "SceneConfig",
+    "ScheduledPerturbation",
     "SegmentRecord",
     "Skill",
     "SkillLibrary",

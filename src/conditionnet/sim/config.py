@@ -12,7 +12,7 @@ SCENE_OBJECTS: tuple[str, ...] = ("bottle", "cup", "cloth")
 #: 3 = bottle back on the table, 4 = cloth held, 5 = table wiped (cloth held), 6 = cloth placed.
 NUM_STAGES = 7
 
-#: Cameras the scene defines (poses in scene.DEFAULT_CAMERAS).
+#: Cameras the scene defines (poses in camera.DEFAULT_CAMERAS).
 CAMERA_NAMES: tuple[str, ...] = ("front", "side")
 
 

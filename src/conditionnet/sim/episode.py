@@ -125,72 +125,84 @@ def run_episode(
 
 
 def _execute(scene: BartendingScene, spec: EpisodeSpec, on_frame) -> EpisodeResult:
-    lib = SkillLibrary()
-    actions = spec.actions
-    frame = 0
-    phases: list[str] = []
+    run = _EpisodeRun(scene, spec, on_frame)
     segments: list[SegmentRecord] = []
-    # precondition of each action, AND-ed over every frame of its pre segment
-    pre_ok = [True] * len(actions)
-    conditions: dict[str, list[str]] = {a: [] for a in TASK}
-
-    def emit(label: str, check: tuple[int, ...]) -> None:
-        nonlocal frame
-        if on_frame is not None:
-            on_frame(scene.render())
-        phases.append(label)
-        for a in TASK:
-            conditions[a].append(measure.condition(scene, a))
-        for j in check:
-            pre_ok[j] = pre_ok[j] and measure.precondition(scene, actions[j])
-        frame += 1
-
     pre_start = 0
-    for k, action in enumerate(actions):
+    for k in range(len(spec.actions)):
+        segments.append(run.action(k, pre_start))
+        pre_start = segments[-1].post[0]  # the next action's pre segment starts with this effect
+    return EpisodeResult(spec, run.frame, segments, run.phases, list(scene.state.events), _episode_info(scene),
+                         run.conditions)
+
+
+class _EpisodeRun:
+    """One execution of a spec, frame by frame: phase labels, measured conditions, preconditions."""
+
+    def __init__(self, scene: BartendingScene, spec: EpisodeSpec, on_frame):
+        self.scene, self.spec, self.on_frame = scene, spec, on_frame
+        self.lib = SkillLibrary()
+        self.frame = 0
+        self.phases: list[str] = []
+        # precondition of each action, AND-ed over every frame of its pre segment
+        self.pre_ok = [True] * len(spec.actions)
+        self.conditions: dict[str, list[str]] = {a: [] for a in TASK}
+
+    def action(self, k: int, pre_start: int) -> SegmentRecord:
+        """Run action `k` through its phases and label the segment from what was measured."""
+        scene, spec = self.scene, self.spec
+        action = spec.actions[k]
         is_failing = spec.failure_index == k
         plan = spec.plan if is_failing else failures.NOMINAL
-        skill = lib.create(action, scene, SkillParams(**{**spec.params, **plan.params}))
-        scheduled = {(p.phase, p.tick): p for p in plan.perturbations}
+        skill = self.lib.create(action, scene, SkillParams(**{**spec.params, **plan.params}))
+        scheduled = {(s.phase, s.tick): s.perturbation for s in plan.perturbations}
         start_tick = scene.state.tick
         ranges: dict[str, tuple[int, int]] = {}
         for phase in ("pre", "core", "post"):
-            begin = frame
-            check = (k,) if phase == "pre" else (k + 1,) if phase == "post" and k + 1 < len(actions) else ()
-            n = 0
-            while True:
-                if phase == "post" and n >= skill.effect_ticks:
-                    break
-                pert = scheduled.get((phase, n))
-                if pert is not None:
-                    pert.apply(scene)
-                if phase == "post":
-                    skill.hold()
-                    done = False
-                else:
-                    done = skill.motion(phase).step()
-                emit(f"{action}:{phase}", check)
-                n += 1
-                if done:
-                    break
-            ranges[phase] = (begin, frame)
-        met = bool(pre_ok[k])
+            begin = self.frame
+            # pre frames check this action's precondition, post frames the next one's
+            check = (k,) if phase == "pre" else (k + 1,) if phase == "post" and k + 1 < len(spec.actions) else ()
+            self._phase(skill, phase, scheduled, f"{action}:{phase}", check)
+            ranges[phase] = (begin, self.frame)
+        met = bool(self.pre_ok[k])
         success = met and measure.effect(scene, action)
         failure = "none" if success else measure.diagnose(scene, action, met, since_tick=start_tick)
-        segments.append(
-            SegmentRecord(
-                action=action, pre=(pre_start, ranges["pre"][1]), core=ranges["core"], post=ranges["post"],
-                success=success, precondition_met=met, failure=failure,
-                intended_failure=plan.kind if is_failing else "none",
-            )
+        return SegmentRecord(
+            action=action, pre=(pre_start, ranges["pre"][1]), core=ranges["core"], post=ranges["post"],
+            success=success, precondition_met=met, failure=failure,
+            intended_failure=plan.kind if is_failing else "none",
         )
-        pre_start = ranges["post"][0]  # the next action's pre segment starts with this effect
 
+    def _phase(self, skill, phase: str, scheduled, label: str, check: tuple[int, ...]) -> None:
+        """Step `skill` through `phase`, one frame a tick, applying the perturbations due at each tick."""
+        n, done = 0, False
+        while not done and not (phase == "post" and n >= skill.effect_ticks):
+            perturbation = scheduled.get((phase, n))
+            if perturbation is not None:
+                perturbation.apply(self.scene)
+            if phase == "post":
+                skill.hold()
+            else:
+                done = skill.motion(phase).step()
+            self._emit(label, check)
+            n += 1
+
+    def _emit(self, label: str, check: tuple[int, ...]) -> None:
+        if self.on_frame is not None:
+            self.on_frame(self.scene.render())
+        self.phases.append(label)
+        for a in TASK:
+            self.conditions[a].append(measure.condition(self.scene, a))
+        for j in check:
+            self.pre_ok[j] = self.pre_ok[j] and measure.precondition(self.scene, self.spec.actions[j])
+        self.frame += 1
+
+
+def _episode_info(scene: BartendingScene) -> dict[str, Any]:
     js = measure.juice_stats(scene)
-    info = {
+    return {
         "juice": asdict(js),
         "dirt_left": measure.dirt_left(scene),
         "renderer": scene.renderer_name,
         "layout": {k: [round(float(v), 4) for v in val] for k, val in scene.layout.items()},
         "colours": {k: [round(float(v), 3) for v in val] for k, val in scene.colours.items()},
     }
-    return EpisodeResult(spec, frame, segments, phases, list(scene.state.events), info, conditions)

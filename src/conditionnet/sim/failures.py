@@ -1,9 +1,9 @@
 """Failure injection: how each failure kind is made to happen physically in the simulated world.
 
 A `FailurePlan` changes the world (objects missing from the start), the skill's parameters (a grasp
-aimed off, a pour off target, a tilted release) and/or schedules perturbations at a phase tick (a push,
-a drop, a knock). Whether the action then really failed is measured afterwards (`measure`), and the
-label follows what happened.
+aimed off, a pour off target, a tilted release) and/or schedules `Perturbation`s at a phase tick (a
+push, a drop, a knock). Whether the action then really failed is measured afterwards (`measure`), and
+the label follows what happened.
 """
 
 from __future__ import annotations
@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+
+from .perturbations import Perturbation
 
 #: Failure kinds each task action can be given, with their relative frequency in generated data.
 CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
@@ -62,22 +64,25 @@ def failure_rate(action: str, overall: float, actions: tuple[str, ...] = tuple(C
         saturated |= over
 
 
-PERTURBATIONS = ("remove_object", "push_arm", "drop_held", "knock_over", "offset_next_grasp", "remove_cup")
-
-
 @dataclass(frozen=True)
-class Perturbation:
-    """Call `scene.<method>(**kwargs)` just before tick `tick` of `phase` of the planned action."""
+class ScheduledPerturbation:
+    """`perturbation` happens just before tick `tick` of `phase` of the planned action."""
 
     phase: str  # "pre" | "core" | "post"
     tick: int
-    method: str
-    kwargs: dict[str, Any] = field(default_factory=dict)
+    perturbation: Perturbation
 
-    def apply(self, scene) -> None:
-        if self.method not in PERTURBATIONS:
-            raise ValueError(f"unknown perturbation {self.method!r}; use one of {PERTURBATIONS}")
-        getattr(scene, self.method)(**self.kwargs)
+    def to_json(self) -> dict[str, Any]:
+        # episode.json's keys: resuming a dataset compares the stored plan with this one, key by key
+        params = self.perturbation.params
+        return {"phase": self.phase, "tick": self.tick, "method": self.perturbation.kind,
+                "kwargs": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v)
+                           for k, v in params.items()}}
+
+
+def at(phase: str, tick: int, kind: str, **params) -> ScheduledPerturbation:
+    """`Perturbation(kind, params)` at tick `tick` of `phase`."""
+    return ScheduledPerturbation(phase, tick, Perturbation(kind, params))
 
 
 @dataclass(frozen=True)
@@ -85,19 +90,14 @@ class FailurePlan:
     kind: str = "none"
     missing: tuple[str, ...] = ()  # objects absent from the start
     params: dict[str, Any] = field(default_factory=dict)  # SkillParams overrides
-    perturbations: tuple[Perturbation, ...] = ()
+    perturbations: tuple[ScheduledPerturbation, ...] = ()
 
     def to_json(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
             "missing": list(self.missing),
             "params": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.params.items()},
-            "perturbations": [
-                {"phase": p.phase, "tick": p.tick, "method": p.method,
-                 "kwargs": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v)
-                            for k, v in p.kwargs.items()}}
-                for p in self.perturbations
-            ],
+            "perturbations": [p.to_json() for p in self.perturbations],
         }
 
 
@@ -152,16 +152,16 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
             # table: still a spill); by tick 15 the pour is over. A random tick shows every look of a
             # spill, from a near-empty cup to a half-full one beside a puddle; one fixed tick shows one.
             tick = int(rng.integers(3, 13))
-            return FailurePlan(kind, perturbations=(Perturbation("core", tick, "push_arm", {"force": force, "ticks": 10}),))
+            return FailurePlan(kind, perturbations=(at("core", tick, "push_arm", force=force, ticks=10),))
         # pulled back while reaching in: the fingers close short of the object
         force = (-float(rng.uniform(30, 40)), float(rng.uniform(-5, 5)), float(rng.uniform(0, 15)))
-        return FailurePlan(kind, perturbations=(Perturbation("core", 1, "push_arm", {"force": force, "ticks": 16}),))
+        return FailurePlan(kind, perturbations=(at("core", 1, "push_arm", force=force, ticks=16),))
     if kind == "drop":
         where = {"pick up bottle": ("core", 13), "pour juice into cup": ("core", 3),
                  "wipe table": ("core", 8)}[action]
-        return FailurePlan(kind, perturbations=(Perturbation(where[0], where[1], "drop_held"),))
+        return FailurePlan(kind, perturbations=(at(*where, "drop_held"),))
     if kind == "knocked_over":
-        return FailurePlan(kind, perturbations=(Perturbation("core", 0, "knock_over", {"name": "bottle"}),))
+        return FailurePlan(kind, perturbations=(at("core", 0, "knock_over", name="bottle"),))
     if kind == "spill":
         a = float(rng.uniform(-math.pi, math.pi))
         r = float(rng.uniform(0.075, 0.1))

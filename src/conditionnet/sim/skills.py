@@ -21,9 +21,11 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from . import poses
+from .arm import FINGER_OPEN, HOME_Q, SIDE_Q
 from .assets import BOTTLE, CLOTH, TABLE_TOP_Z
 from .geometry import quat_from_axis_angle, quat_mul, slerp
-from .scene import FINGER_OPEN, HOME_Q, SIDE_Q, WIPE_HALF, BartendingScene
+from .layout import WIPE_HALF
+from .scene import BartendingScene
 
 Pose = tuple[np.ndarray, np.ndarray]
 VERBS = ("pick up", "pour", "place", "wipe")
@@ -86,18 +88,10 @@ class Motion:
         self._ensure_plan()
         return sum(leg.ticks for leg in self._legs)
 
-    def _current_command(self) -> Pose:
-        cmd = self.scene._ee_cmd
-        if cmd is not None:
-            return cmd[0].copy(), cmd[1].copy()
-        if self.scene._joint_cmd is not None:
-            return self.scene.forward_kinematics(self.scene._joint_cmd)
-        return self.scene.ee_pose()
-
     def _ensure_plan(self) -> None:
         if self._legs is None:
             self._legs = [leg for leg in self._plan(self.scene) if leg.ticks > 0]
-            self._start = self._current_command()
+            self._start = self.scene.arm.commanded_pose()
 
     def cancel(self) -> None:
         """Stop here; the arm holds its current commanded pose."""
@@ -135,7 +129,7 @@ class Motion:
 
     def _advance(self, leg: Leg, pos, quat) -> bool:
         if leg.finger is not None:
-            f0 = self.scene._finger
+            f0 = self.scene.arm.finger
             self.scene.set_gripper(f0 + (leg.finger - f0) * (1.0 / max(1, leg.ticks - self._tick_in_leg)))
         self.scene.tick()
         self.ticks += 1

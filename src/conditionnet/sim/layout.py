@@ -1,0 +1,110 @@
+"""Where things are and how they look: the nominal layout and the per-episode random draws."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import DEFAULT_CAMERAS, CameraPose
+from .config import Randomization, Scenario, SceneConfig
+from .geometry import quat_from_axis_angle, rotate
+
+# Nominal layout on the table (world frame; the robot base stands at the origin on the table top).
+BOTTLE_HOME = (0.50, -0.22)
+CUP_HOME = (0.53, 0.03)
+CLOTH_HOME = (0.36, 0.30)
+WIPE_CENTRE = (0.63, 0.26)
+WIPE_HALF = (0.055, 0.045)
+
+PALETTE = {
+    "bottle": (0.15, 0.55, 0.25),
+    "cup": (0.93, 0.93, 0.96),
+    "cloth": (0.15, 0.3, 0.85),
+    "table": (0.95, 0.93, 0.9),
+    "juice": (1.0, 0.5, 0.0),
+    "dirt": (0.3, 0.18, 0.07),
+}
+
+
+@dataclass
+class EpisodeDraw:
+    """Everything an episode's seed decides about its world."""
+
+    layout: dict[str, tuple[float, float, float]]  # spot name -> (x, y, yaw)
+    colours: dict[str, tuple[float, float, float]]
+    light_direction: np.ndarray
+    cameras: dict[str, CameraPose]
+    dirt_spots: list[tuple[tuple[float, float], float]]  # ((x, y), radius) of each stain
+    noise_seed: int  # seeds the draws made while the episode runs (juice jitter, knock direction)
+
+
+def draw_episode(config: SceneConfig, randomization: Randomization, scenario: Scenario,
+                 rng: np.random.Generator) -> EpisodeDraw:
+    """Every random draw of an episode's set-up, in a fixed order, so that seeds reproduce worlds."""
+    r = randomization if config.randomize else Randomization(0, 0, 0, 0, 0, 0)
+    layout = _draw_layout(r, rng)
+    colours = _draw_colours(r, rng, scenario)
+    light = _draw_light(r, rng)
+    cameras = _draw_cameras(r, rng, config.cameras)
+    spots = _draw_dirt_spots(rng, layout["wipe"], scenario.num_dirt)
+    return EpisodeDraw(layout, colours, light, cameras, spots, int(rng.integers(0, 2**31 - 1)))
+
+
+def _draw_layout(r: Randomization, rng) -> dict[str, tuple[float, float, float]]:
+    def jitter(xy, half):
+        return (xy[0] + rng.uniform(-half, half), xy[1] + rng.uniform(-half, half))
+
+    return {
+        "bottle": (*jitter(BOTTLE_HOME, r.object_xy), rng.uniform(-r.object_yaw, r.object_yaw)),
+        "cup": (*jitter(CUP_HOME, r.object_xy), rng.uniform(-r.object_yaw, r.object_yaw)),
+        "cloth": (*jitter(CLOTH_HOME, r.object_xy), rng.uniform(-r.object_yaw, r.object_yaw) * 0.5),
+        "bottle_place": (*jitter(BOTTLE_HOME, r.object_xy), 0.0),
+        "cloth_place": (*jitter(CLOTH_HOME, r.object_xy), rng.uniform(-r.object_yaw, r.object_yaw) * 0.5),
+        "wipe": (*jitter(WIPE_CENTRE, r.object_xy * 0.5), 0.0),
+    }
+
+
+def _draw_colours(r: Randomization, rng, scenario: Scenario) -> dict[str, tuple[float, float, float]]:
+    colours = {}
+    for name, rgb in PALETTE.items():
+        j = r.colour if name not in ("juice", "dirt") else r.colour * 0.4  # juice and dirt stay recognisable
+        colours[name] = tuple(float(np.clip(v + rng.uniform(-j, j), 0, 1)) for v in rgb)
+    colours.update({k: tuple(v) for k, v in scenario.colours.items()})
+    return colours
+
+
+def _draw_light(r: Randomization, rng) -> np.ndarray:
+    """A direction within a cone around "from the front-left, above"."""
+    base = np.array([0.6, -0.4, 1.0])
+    base /= np.linalg.norm(base)
+    cone = math.radians(r.light_cone_deg)
+    axis = np.cross(base, rng.normal(size=3))
+    axis /= np.linalg.norm(axis) + 1e-12
+    return rotate(quat_from_axis_angle(axis, rng.uniform(0, cone)), base)
+
+
+def _draw_cameras(r: Randomization, rng, names) -> dict[str, CameraPose]:
+    cameras = {}
+    for name in names:
+        if name not in DEFAULT_CAMERAS:
+            raise ValueError(f"unknown camera {name!r}; available: {', '.join(DEFAULT_CAMERAS)}")
+        cam = DEFAULT_CAMERAS[name]
+        eye = np.array(cam.eye) + rng.uniform(-r.camera_eye, r.camera_eye, 3)
+        tgt = np.array(cam.target) + rng.uniform(-r.camera_target, r.camera_target, 3)
+        cameras[name] = CameraPose(tuple(eye), tuple(tgt))
+    return cameras
+
+
+def _draw_dirt_spots(rng, wipe, num_dirt: int | None) -> list[tuple[tuple[float, float], float]]:
+    n_dirt = num_dirt if num_dirt is not None else int(rng.integers(2, 5))
+    cx, cy = wipe[:2]
+    spots = []
+    for k in range(n_dirt):
+        # spread the stains over the wipe area in columns so they don't pile onto one spot
+        fx = -1 + 2 * (k + 0.5) / max(n_dirt, 1)
+        x = cx + fx * WIPE_HALF[0] * 0.75 + rng.uniform(-0.01, 0.01)
+        y = cy + rng.uniform(-WIPE_HALF[1] * 0.6, WIPE_HALF[1] * 0.6)
+        spots.append(((x, y), float(rng.uniform(0.018, 0.026))))
+    return spots
