@@ -3,13 +3,9 @@
 import numpy as np
 import pytest
 
-from conditionnet.importers.common import (
-    ImportInputError,
-    fit_to_encoder,
-    read_segments_csv,
-    sample_indices,
-    thirds,
-)
+from conditionnet.importers import ImportInputError, fit_to_encoder, read_segments_csv
+from conditionnet.importers.plans import thirds
+from conditionnet.importers.timing import sample_indices
 
 
 def test_resize_rule_scales_shorter_side_and_crops_the_centre():

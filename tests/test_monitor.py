@@ -15,8 +15,11 @@ import pytest
 from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
 from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, ThreadedEvaluator, Trigger, VirtualLatencyEvaluator
-from conditionnet.monitor.scenarios import SCENARIOS, check_outcome, run_scenario, summary_markdown
+from conditionnet.monitor.outcome import check_outcome
+from conditionnet.monitor.runner import run_scenario
+from conditionnet.monitor.scenarios import SCENARIOS
 from conditionnet.monitor.sources import Observation, OracleSource, ScriptedSource
+from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import BARTENDING_ACTIONS, Perturbation, SkillTiming, SymbolicBartending
 
 
@@ -192,7 +195,7 @@ def test_pre_phase_anomaly_moves_to_next_feasible_action_by_priority():
 def test_bottle_removed_after_the_cloth_chain_goes_idle():
     """When the tree took the cloth chain first (the bottle's pick-up judged infeasible on frame 0), the
     removal leaves nothing feasible: Idle is the expected next step, not the cloth pick-up already done."""
-    from conditionnet.monitor.scenarios import next_action_after
+    from conditionnet.monitor.outcome import next_action_after
 
     spec = SCENARIOS["bottle_removed"]
 

@@ -40,7 +40,7 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
     from safetensors.torch import save_file
 
     from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
-    from conditionnet.monitor.scenarios import run_scenario
+    from conditionnet.monitor.runner import run_scenario
     from conditionnet.runs.config import TrainConfig, save_config
 
     cfg = TrainConfig()
@@ -66,7 +66,7 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
 def test_the_monitor_draws_the_camera_with_the_training_data_renderer(tmp_path):
     import json
 
-    from conditionnet.monitor.scenarios import training_renderer
+    from conditionnet.monitor.runner import training_renderer
 
     data, run = tmp_path / "data", tmp_path / "run"
     data.mkdir()

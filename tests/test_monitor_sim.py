@@ -13,7 +13,8 @@ import pytest
 pytest.importorskip("pybullet")
 
 from conditionnet.monitor.monitor import MonitorConfig  # noqa: E402
-from conditionnet.monitor.scenarios import SCENARIOS, run_scenario, run_scenarios  # noqa: E402
+from conditionnet.monitor.runner import run_scenario, run_scenarios  # noqa: E402
+from conditionnet.monitor.scenarios import SCENARIOS  # noqa: E402
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -69,7 +70,7 @@ def test_sim_slow_inference_drops_frames_but_still_detects():
 
 
 def test_sim_scenarios_over_several_seeds_write_a_pass_rate(tmp_path):
-    from conditionnet.monitor.scenarios import run_seeds
+    from conditionnet.monitor.runner import run_seeds
 
     results = run_seeds(None, ["nominal", "cup_missing"], tmp_path, [0, 3], oracle=True, video=False)
     assert [(r.scenario, r.seed) for r in results] == [("nominal", 0), ("cup_missing", 0), ("nominal", 3),

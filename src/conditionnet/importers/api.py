@@ -1,4 +1,4 @@
-"""`import_dataset`: plan with the format's module, then check and write with `common.run_import`."""
+"""`import_dataset`: plan with the format's module, then check and write with `writing.run_import`."""
 
 from __future__ import annotations
 
@@ -6,7 +6,10 @@ import os
 from pathlib import Path
 from typing import Sequence
 
-from .common import ENCODER_SIZE, ImportInputError, ImportOptions, ImportReport, run_import
+from .errors import ImportInputError
+from .frames import ENCODER_SIZE
+from .report import ImportReport
+from .writing import ImportOptions, run_import
 
 FORMATS = ("failure", "tas", "reassemble", "lerobot", "folder")
 

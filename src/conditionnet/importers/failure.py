@@ -17,21 +17,12 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
-from .common import (
-    CameraSource,
-    EpisodePlan,
-    ImportInputError,
-    ImportReport,
-    PlannedSegment,
-    apply_row,
-    estimate_fps,
-    group_rows,
-    iter_images,
-    list_images,
-    natural_key,
-    read_segments_csv,
-    thirds,
-)
+from .errors import ImportInputError
+from .frames import iter_images, list_images, natural_key
+from .plans import CameraSource, EpisodePlan, PlannedSegment, segment_from_row, thirds
+from .report import ImportReport
+from .segments_csv import read_segments_csv, rows_by_episode
+from .timing import estimate_fps
 
 CAMERA = "rgb"
 #: The paper's action templates, per FAILURE action folder; O1/O2 are filled from the segments CSV.
@@ -178,8 +169,8 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         for bag in sorted(set(labels) - seen, key=natural_key):
             report.skip(f"{ann}:{labels[bag][1]}", f"bag {bag!r} has no folder imgs_awb/{action}/{bag}")
 
-    rows = group_rows(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
-                      f"{root} (episode names are <action>_<bag>)") if segments_csv else {}
+    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
+                           f"{root} (episode names are <action>_<bag>)") if segments_csv else {}
     placeholder_used = False
     for p in plans:
         action = p.extra["action_folder"]
@@ -203,7 +194,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                     text = template.format(o1=row.object1, o2=row.object2)
                 elif not row.action:
                     text = action.replace("_", " ")
-                seg = apply_row(row, text, default, success)
+                seg = segment_from_row(row, text, default, success)
                 p.segments.append(seg)
         else:
             if default is None:

@@ -13,21 +13,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import (
-    VIDEO_SUFFIXES,
-    CameraSource,
-    EpisodePlan,
-    ImportInputError,
-    ImportReport,
-    apply_row,
-    group_rows,
-    iter_images,
-    iter_video,
-    list_images,
-    probe_video,
-    read_segments_csv,
-    thirds,
-)
+from .errors import ImportInputError
+from .frames import VIDEO_SUFFIXES, iter_images, iter_video, list_images, probe_video
+from .plans import CameraSource, EpisodePlan, segment_from_row, thirds
+from .report import ImportReport
+from .segments_csv import read_segments_csv, rows_by_episode
 
 SINGLE_CAMERA = "main"
 
@@ -87,13 +77,13 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
             eid, str(entry), {c: CameraSource(str(v[3]), v[2]) for c, v in cams.items()},
             n, [], source_fps=min(rates) if rates else None,
         ))
-    rows = group_rows(read_segments_csv(csv_path), [p.episode_id for p in plans], None, str(src))
+    rows = rows_by_episode(read_segments_csv(csv_path), [p.episode_id for p in plans], None, str(src))
     for p in plans:
         for row in rows.get(p.episode_id, []):
             if row.success is None:
                 report.warn(f"{csv_path}: rows with an empty 'success' cell are taken as successful")
-            p.segments.append(apply_row(row, None, thirds(0, p.num_frames), None,
-                                        "fill the 'action' column with the action sentence"))
+            p.segments.append(segment_from_row(row, None, thirds(0, p.num_frames), None,
+                                               "fill the 'action' column with the action sentence"))
     for p in plans:
         if not p.segments:
             report.skip(p.episode_id, f"no row in {csv_path}")

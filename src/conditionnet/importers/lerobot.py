@@ -30,21 +30,18 @@ from typing import Any, Iterator
 
 import numpy as np
 
-from .common import (
+from .errors import ImportInputError
+from .frames import iter_video, read_image, select_frames
+from .plans import (
     CameraSource,
     EpisodePlan,
-    ImportInputError,
-    ImportReport,
     PlannedSegment,
-    apply_row,
     canonical_text,
-    group_rows,
-    iter_video,
-    pick,
-    read_image,
-    read_segments_csv,
+    segment_from_row,
     thirds,
 )
+from .report import ImportReport
+from .segments_csv import read_segments_csv, rows_by_episode
 
 
 def camera_name(key: str, keys: list[str]) -> str:
@@ -266,7 +263,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                                        "restore the MP4 (or re-download the dataset's videos/ folder)")
             name = str(path)
             if start is None:
-                opener = lambda p=path, nm=name, k=n: pick(iter_video(p, nm), range(k), nm)  # noqa: E731
+                opener = lambda p=path, nm=name, k=n: select_frames(iter_video(p, nm), range(k), nm)  # noqa: E731
             else:
                 opener = lambda p=path, nm=name, s=start, e=end, k=n: _v3_frames(p, nm, s, e, k, fps)  # noqa: E731
             sources[cams[key]] = CameraSource(name, opener)
@@ -287,15 +284,15 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                                  extra={"lerobot_episode_index": ep["index"], "tasks": ep["tasks"],
                                         "codebase_version": version}))
 
-    rows = group_rows(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
-                      f"{src} (episode = episode_index or episode_NNNNNN)") if segments_csv else {}
+    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
+                           f"{src} (episode = episode_index or episode_NNNNNN)") if segments_csv else {}
     assumed = False
     for p in plans:
         if p.episode_id in rows:
             task = p.extra["tasks"][0] if p.extra["tasks"] else None
             for row in rows[p.episode_id]:
-                p.segments.append(apply_row(row, task, thirds(0, p.num_frames), None,
-                                            "fill 'action' (the episode has no task text)"))
+                p.segments.append(segment_from_row(row, task, thirds(0, p.num_frames), None,
+                                                   "fill 'action' (the episode has no task text)"))
             continue
         for text, s, e, ok, measured in natives[p.episode_id]:
             default = thirds(s, e)

@@ -19,22 +19,19 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from .common import (
+from .errors import ImportInputError
+from .frames import iter_video, probe_video, select_frames
+from .plans import (
     CameraSource,
     EpisodePlan,
-    ImportInputError,
-    ImportReport,
     PlannedSegment,
-    apply_row,
     canonical_text,
-    estimate_fps,
-    group_rows,
-    iter_video,
-    pick,
-    probe_video,
-    read_segments_csv,
+    segment_from_row,
     thirds,
 )
+from .report import ImportReport
+from .segments_csv import read_segments_csv, rows_by_episode
+from .timing import estimate_fps
 
 LEVELS = ("low", "high", "both")
 
@@ -138,7 +135,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                     idx = np.maximum.accumulate(near).tolist()
                 name = f"{path}:/{cam}"
                 sources[cam] = CameraSource(
-                    name, lambda p=path, c=cam, i=idx, nm=name: pick(iter_video(_blob(p, c), nm), i, nm))
+                    name, lambda p=path, c=cam, i=idx, nm=name: select_frames(iter_video(_blob(p, c), nm), i, nm))
 
             def frames_of(start: float, end: float, where: str) -> tuple[int, int]:
                 s = int(np.searchsorted(t_ref, start, side="left"))
@@ -182,8 +179,8 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
             plans.append(EpisodePlan(eid, str(path), sources, int(t_ref.size), [], timestamps=t_ref.tolist(),
                                      source_fps=estimate_fps(t_ref), extra={"reference_camera": ref, "level": level}))
 
-    rows = group_rows(read_segments_csv(segments_csv), [p.episode_id for p in plans], None,
-                      "the .h5 files (episode = file name without .h5)") if segments_csv else {}
+    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], None,
+                           "the .h5 files (episode = file name without .h5)") if segments_csv else {}
     assumed = False
     for p in plans:
         by_key = {key: (seg, rng) for key, seg, rng in natives[p.episode_id]}
@@ -194,7 +191,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                                 f"use a segment index such as {', '.join(list(by_key)[:4])} ('3/1' = low-level 1 of 3)")
             seg, rng = by_key[row.label]
             base = seg.action if seg else None
-            refined[row.label] = apply_row(row, base, thirds(*rng), seg.success if seg else None)
+            refined[row.label] = segment_from_row(row, base, thirds(*rng), seg.success if seg else None)
         for key, seg, rng in natives[p.episode_id]:
             if key in refined:
                 p.segments.append(refined[key])

@@ -15,24 +15,25 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .common import (
+from .errors import ImportInputError
+from .frames import (
     VIDEO_SUFFIXES,
-    CameraSource,
-    EpisodePlan,
-    ImportInputError,
-    ImportReport,
-    PlannedSegment,
-    apply_row,
-    canonical_text,
-    group_rows,
     iter_images,
     iter_video,
     list_images,
-    pick,
     probe_video,
-    read_segments_csv,
+    select_frames,
+)
+from .plans import (
+    CameraSource,
+    EpisodePlan,
+    PlannedSegment,
+    canonical_text,
+    segment_from_row,
     thirds,
 )
+from .report import ImportReport
+from .segments_csv import read_segments_csv, rows_by_episode
 
 DEFAULT_BACKGROUND = ("no_action", "background", "idle", "none", "sil", "null", "bg")
 SINGLE_CAMERA = "main"
@@ -140,7 +141,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
                 opener = lambda fr=files[:n]: iter_images(fr)  # noqa: E731
             else:
                 count, _ = probe_video(entry, str(entry))
-                opener = lambda p=entry, k=n: pick(iter_video(p, str(p)), range(k), str(p))  # noqa: E731
+                opener = lambda p=entry, k=n: select_frames(iter_video(p, str(p)), range(k), str(p))  # noqa: E731
             if count < n:
                 raise ImportInputError(entry, f"has {count} frames but {ann} labels {n}",
                                        "extract every frame, or cut the annotation to the frames that exist")
@@ -151,7 +152,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
         plans.append(EpisodePlan(rec, str(ann), cameras, n, [], extra={"runs": [list(r) for r in native]}))
 
     # Rows may name any annotated recording; those of a skipped recording are then ignored (it is reported).
-    rows = group_rows(read_segments_csv(segments_csv), recordings, None, str(ann_dir)) if segments_csv else {}
+    rows = rows_by_episode(read_segments_csv(segments_csv), recordings, None, str(ann_dir)) if segments_csv else {}
     assumed = False
     for p in plans:
         native = [tuple(r) for r in p.extra["runs"]]
@@ -170,7 +171,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
                                 f"this is row {k + 1} for it", "delete the row or correct its label/episode")
             used[row.label] = k + 1
             run = candidates[k]
-            refined[run] = apply_row(row, canonical_text(row.label), thirds(run[1], run[2]), None)
+            refined[run] = segment_from_row(row, canonical_text(row.label), thirds(run[1], run[2]), None)
         for run in native:
             if run in refined:
                 p.segments.append(refined[run])

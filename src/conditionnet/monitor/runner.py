@@ -1,0 +1,246 @@
+"""Running scenarios: one (`run_scenario`: the monitor on a world, then events.jsonl, timeline.png,
+camera_overlay.mp4, summary.json and the tree into its folder), several (`run_scenarios`: summary.json and
+summary.md over them) and each on several scene seeds (`run_seeds`: pass_rate.md)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Sequence
+
+from conditionnet.fileio import write_text_atomic
+
+from .monitor import Monitor, MonitorConfig, MonitorRun, write_jsonl
+from .outcome import ScenarioResult, score_run
+from .scenarios import ScenarioSpec, get_scenario
+from .summary import pass_rate_markdown, summary_markdown
+
+log = logging.getLogger(__name__)
+
+
+def _suite():
+    try:
+        from conditionnet.suites import load_suite
+
+        return load_suite("bartending")
+    except Exception:  # suite package absent or invalid: fall back to the simulator's task order
+        return None
+
+
+def task_actions() -> tuple[str, ...]:
+    """The bartending task order: `task` of the suite file when present, else the skill library's order."""
+    suite = _suite()
+    if suite is not None and getattr(suite, "task", None):
+        return tuple(suite.task)
+    from .world import BARTENDING_ACTIONS
+
+    return BARTENDING_ACTIONS
+
+
+def task_predecessors(actions: Sequence[str]) -> dict[str, tuple[str, ...]]:
+    """For each action, the actions whose effect is its precondition (the suite's pre/post relations);
+    a pre-phase halt checks them for a lost effect (dropped bottle -> redo pick up bottle)."""
+    suite = _suite()
+    if suite is not None and hasattr(suite, "pre_equivalents"):
+        return {a: tuple(x for x in suite.pre_equivalents(a) if x in actions) for a in actions}
+    return {a: ((actions[i - 1],) if i > 0 else ()) for i, a in enumerate(actions)}
+
+
+def training_renderer(run_dir: str | os.PathLike | None) -> str:
+    """The sim renderer of the run's training data ("tiny", the generator's default, when unknown).
+
+    The model only knows the images it was trained on: TinyRenderer and EGL frames differ in background,
+    lighting and shading enough to flip predictions, so the monitor's camera must draw like the dataset.
+    """
+    if run_dir is None:
+        return "tiny"
+    try:
+        data_dir = json.loads(Path(run_dir, "train_summary.json").read_text(encoding="utf-8"))["data_dir"]
+        meta = json.loads(Path(data_dir, "dataset.json").read_text(encoding="utf-8"))
+        renderer = meta["extra"]["scene"]["renderer"]
+    except (OSError, ValueError, KeyError, TypeError):  # moved data, imported data, older runs
+        return "tiny"
+    return renderer if renderer in ("tiny", "egl", "auto") else "tiny"
+
+
+def run_scenario(
+    run_dir: str | os.PathLike | None,
+    scenario: str | ScenarioSpec,
+    out_dir: str | os.PathLike | None,
+    oracle: bool = False,
+    seed: int = 0,
+    *,
+    config: MonitorConfig | None = None,
+    image_size: tuple[int, int] = (224, 224),
+    camera: str = "front",
+    video: bool = True,
+    timeline: bool = True,
+    world=None,
+    source=None,
+    progress: bool = False,
+    renderer: str | None = None,
+    precision: str = "auto",
+) -> ScenarioResult:
+    """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
+
+    `run_dir` is a trained run (model.safetensors + config) or None together with `oracle=True`.
+    `world`/`source` may be given to reuse objects (tests use the symbolic world); by default a fresh
+    `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`. `renderer` (tiny/egl/auto) draws
+    the sim camera; None uses the renderer the run's training data was generated with (`training_renderer`).
+    `precision`: the model's compute precision (conditionnet.precision; auto: the hardware decides).
+    """
+    spec = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    if run_dir is None and not oracle and source is None:
+        raise ValueError("run_scenario needs a run directory, or oracle=True")
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    actions = task_actions() if world is None else tuple(world.actions)
+    if source is None:
+        source = _default_source(run_dir, actions, oracle, precision)
+    want_pixels = source.needs_image or (video and out is not None)
+    own_world = world is None
+    if world is None:
+        world = _sim_world(None if oracle else run_dir, seed, actions, image_size, camera, renderer)
+    config = _run_config(config, source.name, render=bool(video and out is not None))
+
+    writer = None
+    if video and out is not None and want_pixels:
+        from .video import OverlayVideoWriter
+
+        writer = OverlayVideoWriter(out / "camera_overlay.mp4", fps=world.fps, actions=actions)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(desc=spec.name, unit="tick", leave=False)
+    t0 = time.perf_counter()
+    try:
+        mon, run, events = _run_monitor(world, source, config, spec, actions, writer, bar)
+    finally:
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+        if own_world:
+            world.close()
+    result = score_run(spec, run, events, source.name, seed, actions, time.perf_counter() - t0)
+    if out is not None:
+        _write_artefacts(out, spec, source.name, run, events, mon, result, writer is not None, timeline)
+    return result
+
+
+def _default_source(run_dir, actions: Sequence[str], oracle: bool, precision: str):
+    from .sources import ModelSource, OracleSource
+
+    return OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions, precision)
+
+
+def _sim_world(trained_on: str | os.PathLike | None, seed: int, actions: Sequence[str],
+               image_size: tuple[int, int], camera: str, renderer: str | None):
+    """A fresh SimWorld; `renderer` None draws like the training data of the run `trained_on`."""
+    from .simworld import SimWorld, SimWorldConfig
+
+    if renderer is None:
+        renderer = training_renderer(trained_on)
+    return SimWorld(seed=seed, actions=actions, config=SimWorldConfig(
+        image_size=image_size, camera=camera, renderer=renderer))
+
+
+def _run_config(config: MonitorConfig | None, source_name: str, render: bool) -> MonitorConfig:
+    if config is None:
+        # the oracle answers instantly; the model's latency is its measured inference time
+        config = MonitorConfig(latency_s=0.0 if source_name == "oracle" else None)
+    # pixels for the video; the monitor renders the other frames only when the source evaluates them
+    return MonitorConfig(**{**asdict(config), "render": render})
+
+
+def _run_monitor(world, source, config: MonitorConfig, spec: ScenarioSpec, actions: Sequence[str], writer,
+                 bar) -> tuple[Monitor, MonitorRun, list[dict]]:
+    """The monitor's run of one scenario, every event kept (and counted on `bar`), every frame to `writer`."""
+    events: list[dict] = []
+
+    def on_event(e: dict) -> None:
+        events.append(e)
+        if bar is not None:
+            bar.update(1)
+
+    def on_frame(image, info) -> None:
+        if writer is not None and image is not None:
+            writer.write(image, info)
+
+    mon = Monitor(world, source, config, triggers=spec.triggers, on_event=on_event,
+                  predecessors=task_predecessors(actions),
+                  on_frame=on_frame if writer is not None else None)
+    return mon, mon.run(), events
+
+
+def _write_artefacts(out: Path, spec: ScenarioSpec, source_name: str, run: MonitorRun, events: list[dict],
+                     mon: Monitor, result: ScenarioResult, video_written: bool, timeline: bool) -> None:
+    """events.jsonl, timeline.png, the tree and summary.json (the video is already written); their paths
+    go into `result.files`."""
+    write_jsonl(out / "events.jsonl", events)
+    result.files["events"] = str(out / "events.jsonl")
+    if video_written:
+        result.files["video"] = str(out / "camera_overlay.mp4")
+    if timeline:
+        from .timeline import plot_timeline
+
+        plot_timeline(run, out / "timeline.png", title=f"{spec.name} ({source_name})",
+                      perturbation_frames=[e["frame"] for e in events if e.get("perturbation")])
+        result.files["timeline"] = str(out / "timeline.png")
+    from .bt import render_tree
+
+    result.files.update({f"tree_{k}": v for k, v in render_tree(mon.tree, out).items() if k != "text"})
+    _write_json(out / "summary.json", asdict(result))
+
+
+def _write_json(path: Path, obj) -> None:
+    write_text_atomic(path, json.dumps(obj, indent=2, default=str) + "\n")
+
+
+def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
+    """Put a ModelSource into `kwargs` unless one is given (or the oracle or a test world is used), so
+    several scenario runs share one loaded model."""
+    if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
+        from .sources import ModelSource
+
+        kwargs["source"] = ModelSource.from_run(run_dir, task_actions(), kwargs.get("precision", "auto"))
+
+
+def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0,
+                  **kwargs) -> list[ScenarioResult]:
+    """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _load_model_once(run_dir, oracle, kwargs)
+    results = []
+    for name in names:
+        res = run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
+        log.info("%s: %s (%s)", name, "pass" if res.passed else "FAIL", "; ".join(res.problems) or res.task_result)
+        results.append(res)
+        _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
+        write_text_atomic(out / "summary.md", summary_markdown(results))
+    return results
+
+
+def run_seeds(run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], oracle: bool = False,
+              **kwargs) -> list[ScenarioResult]:
+    """Every scenario on every scene seed (out_dir/seed-<s>/<name>/), then pass_rate.md and summary.json.
+
+    One seed is one scene (layout, colours, light, camera jitter); a pass rate over several says more
+    about a model than one scene does.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _load_model_once(run_dir, oracle, kwargs)
+    results: list[ScenarioResult] = []
+    for seed in seeds:
+        results += run_scenarios(run_dir, names, out / f"seed-{seed}", oracle=oracle, seed=seed, **kwargs)
+        _write_json(out / "summary.json", [r.row() for r in results])
+        write_text_atomic(out / "pass_rate.md", pass_rate_markdown(results))
+    return results
