@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     from conditionnet.encoders import load_image_encoder
     from conditionnet.encoders.image import ImageEncoder
     from conditionnet.hardware import configure_threads, cpu_info
-    from conditionnet.monitor.scenarios import task_actions
+    from conditionnet.monitor.runner import task_actions
     from conditionnet.precision import choose_precision
     from conditionnet.prediction import Predictor
 

@@ -202,7 +202,7 @@ def test_summary_says_skipped_of_all_frames_and_dropped_of_the_rest():
 
 
 def test_cli_evaluate_all_turns_skipping_off(monkeypatch, tmp_path):
-    import conditionnet.monitor.scenarios as scenarios
+    import conditionnet.monitor.runner as runner
     from conditionnet.cli import main
 
     seen = []
@@ -211,7 +211,7 @@ def test_cli_evaluate_all_turns_skipping_off(monkeypatch, tmp_path):
         seen.append(kwargs["config"].skip_unread)
         return run_scenario(None, SCENARIOS[name], None, oracle=True, world=SymbolicBartending(), video=False)
 
-    monkeypatch.setattr(scenarios, "run_scenario", fake_run_scenario)
+    monkeypatch.setattr(runner, "run_scenario", fake_run_scenario)
     for flag, expect in (([], True), (["--evaluate-all"], False)):
         assert main(["monitor", "--oracle", "--scenario", "nominal", "--no-video", "--out", str(tmp_path), *flag]) == 0
         assert seen[-1] is expect

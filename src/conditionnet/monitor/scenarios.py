@@ -13,7 +13,6 @@ recovery, or Idle with some actions never done).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import import_module
 
 from .monitor import Trigger
 from .world import Perturbation
@@ -87,21 +86,3 @@ def get_scenario(name: str) -> ScenarioSpec:
     if name not in SCENARIOS:
         raise KeyError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)} or 'all'")
     return SCENARIOS[name]
-
-
-#: Where the names that check, run and tabulate scenarios live. They are loaded on first use, as those
-#: modules import this catalogue.
-_ELSEWHERE = {
-    "ScenarioResult": "outcome", "check_outcome": "outcome", "next_action_after": "outcome",
-    "truth_check": "outcome",
-    "run_scenario": "runner", "run_scenarios": "runner", "run_seeds": "runner", "task_actions": "runner",
-    "task_predecessors": "runner", "training_renderer": "runner",
-    "summary_markdown": "summary", "pass_rate_markdown": "summary",
-}
-
-
-def __getattr__(name: str):
-    module = _ELSEWHERE.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(import_module(f".{module}", __package__), name)

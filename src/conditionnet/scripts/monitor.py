@@ -79,8 +79,9 @@ def _monitor(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.fileio import write_text_atomic
     from conditionnet.monitor.monitor import MonitorConfig
-    from conditionnet.monitor.scenarios import (SCENARIOS, pass_rate_markdown, run_scenario, run_scenarios,
-                                                run_seeds, summary_markdown)
+    from conditionnet.monitor.runner import run_scenario, run_scenarios, run_seeds
+    from conditionnet.monitor.scenarios import SCENARIOS
+    from conditionnet.monitor.summary import pass_rate_markdown, summary_markdown
 
     if args.list:
         for name, spec in SCENARIOS.items():
@@ -89,7 +90,7 @@ def _monitor(args: argparse.Namespace) -> int:
         return 0
     if args.tree:
         from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
-        from conditionnet.monitor.scenarios import task_actions
+        from conditionnet.monitor.runner import task_actions
         from conditionnet.monitor.world import SymbolicBartending
 
         actions = task_actions()
