@@ -139,10 +139,10 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
     # The runner's own scoring (used for held-out paraphrases and the baselines) reproduces
     # `conditionnet evaluate` exactly on canonical text.
     from conditionnet.evaluation.scoring import score_units
-    from conditionnet.experiments.runner import Context, predict_triplet_model
+    from conditionnet.experiments.runner import ExperimentContext, predict_triplet_model
     from conditionnet.runs import load_run
 
-    ctx = Context(tiny_data, tmp_path / "ctx", cfg)
+    ctx = ExperimentContext(tiny_data, tmp_path / "ctx", cfg)
     run = load_run(out / "runs" / "conditionnet" / "seed0")
     mine = score_units(predict_triplet_model(run.model, ctx.units("val"), ctx.token_source(), ctx.text_encoder().encode,
                                              amp="auto"))  # as evaluate_run

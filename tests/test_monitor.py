@@ -18,7 +18,7 @@ from conditionnet.monitor.monitor import Monitor, MonitorConfig, ThreadedEvaluat
 from conditionnet.monitor.outcome import check_outcome
 from conditionnet.monitor.runner import run_scenario
 from conditionnet.monitor.scenarios import SCENARIOS
-from conditionnet.monitor.sources import Observation, OracleSource, ScriptedSource
+from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import BARTENDING_ACTIONS, Perturbation, SkillTiming, SymbolicBartending
 
@@ -420,7 +420,7 @@ def test_monitor_core_imports_neither_torch_nor_pybullet():
     import subprocess
     import sys
 
-    code = ("import sys; import conditionnet.monitor.monitor, conditionnet.monitor.bt, conditionnet.monitor.sources, "
+    code = ("import sys; import conditionnet.monitor.monitor, conditionnet.monitor.bt, conditionnet.monitor.condition_sources, "
             "conditionnet.monitor.scenarios, conditionnet.monitor.simworld, conditionnet.scripts.monitor; "
             "print('torch' in sys.modules, 'pybullet' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from conditionnet.monitor.monitor import MonitorConfig
-from conditionnet.monitor.sources import ModelSource, Observation
+from conditionnet.monitor.condition_sources import ModelSource, Observation
 from conditionnet.monitor.world import BARTENDING_ACTIONS
 
 

@@ -14,7 +14,7 @@ from conditionnet.datasets.format import UNSATISFIED
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, Trigger
 from conditionnet.monitor.runner import run_scenario
 from conditionnet.monitor.scenarios import SCENARIOS
-from conditionnet.monitor.sources import Observation, OracleSource, ScriptedSource
+from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import Perturbation, SkillTiming, SymbolicBartending
 

@@ -21,7 +21,7 @@ from conditionnet.datasets.format import CONDITION_CLASSES, Segment
 from conditionnet.models.fino_net import FinoNet
 from conditionnet.models.tp_vqa import VQAAnswerer, frame_condition, ground, question
 from conditionnet.training.fino_net import FinoTrainConfig, Window, to_input
-from conditionnet.training.frame import FrameFeatures, TextTable, Unit
+from conditionnet.training.frame import FrameFeatures, FrameUnit, TextTable
 
 # The anomaly classes and metric function of `conditionnet evaluate`, so baseline rows and trainer
 # rows are scored identically.
@@ -63,8 +63,8 @@ def score_units(units: Sequence[UnitPrediction], window: int = DEFAULT_WINDOW, c
 # ---- the baselines' predictions on (segment, camera) units ------------------------------------------
 
 @torch.inference_mode()
-def predict_frame_model(model, units: Sequence[Unit], features: FrameFeatures, texts: TextTable,
-                        text_for: Callable[[Unit], str] | None = None, batch_size: int = 512) -> list[UnitPrediction]:
+def predict_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatures, texts: TextTable,
+                        text_for: Callable[[FrameUnit], str] | None = None, batch_size: int = 512) -> list[UnitPrediction]:
     """Predicted class for each labelled frame of each unit; text defaults to the canonical action."""
     model.eval()
     out = []

@@ -48,7 +48,7 @@ def seeds_for(row: RowSpec, seeds: int) -> list[int]:
 
 
 @dataclass
-class Context:
+class ExperimentContext:
     """Everything the rows share: dataset, split, paraphrase partition, lazily loaded encoders."""
 
     data_dir: Path
@@ -144,7 +144,7 @@ class Context:
 
 # ---- per-kind executors: (ctx, row, seed, run_dir) -> {"canonical": scores, "paraphrased": scores | None, ...}
 
-def _score_both(ctx: Context, row: RowSpec, predict: Callable[[list, Callable | None], list[UnitPrediction]]) -> dict:
+def _score_both(ctx: ExperimentContext, row: RowSpec, predict: Callable[[list, Callable | None], list[UnitPrediction]]) -> dict:
     units = ctx.units("val")
     out = {"canonical": score_units(predict(units, None), ctx.cfg.window)}
     out["paraphrased"] = score_units(predict(units, ctx.heldout_text), ctx.cfg.window) if row.paraphrased_eval else None
@@ -167,7 +167,7 @@ def predict_triplet_model(model, units, source, encode_text, text_for=None, amp:
     return out
 
 
-def run_triplet(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
+def run_triplet(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
     from conditionnet.training.loop import train
 
     overrides = [*row.overrides, f"seed={seed}"]
@@ -199,7 +199,7 @@ def run_triplet(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
     return scores
 
 
-def _frame_row(ctx: Context, row: RowSpec, seed: int, run_dir: Path, model, features: FrameFeatures, encode_text) -> dict:
+def _frame_row(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path, model, features: FrameFeatures, encode_text) -> dict:
     s = ctx.cfg.frame
     train_units, val_units = ctx.units("train"), ctx.units("val")
     actions = sorted({u[3].action for u in train_units + val_units})
@@ -221,7 +221,7 @@ def _frame_row(ctx: Context, row: RowSpec, seed: int, run_dir: Path, model, feat
     return scores
 
 
-def run_dino_frame(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
+def run_dino_frame(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
     from conditionnet.models.dino_mlp import DinoMLP, DinoMLPConfig
 
     source = ctx.token_source()
@@ -236,7 +236,7 @@ def run_dino_frame(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict
     return _frame_row(ctx, row, seed, run_dir, model, features, txt.encode)
 
 
-def run_clip_mlp(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
+def run_clip_mlp(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
     from conditionnet.encoders.clip import ClipFeatures, find_clip
     from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
 
@@ -254,7 +254,7 @@ def run_clip_mlp(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
     return _frame_row(ctx, row, seed, run_dir, model, features, clip.encode_text)
 
 
-def run_fino_net(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
+def run_fino_net(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
     import random
 
     from conditionnet.evaluation.scoring import predict_fino_net
@@ -285,7 +285,7 @@ def run_fino_net(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
             "parameters": model.num_parameters()}
 
 
-def run_tp_vqa(ctx: Context, row: RowSpec, seed: int, run_dir: Path) -> dict:
+def run_tp_vqa(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
     from conditionnet.encoders.vqa import find_vqa
     from conditionnet.evaluation.scoring import predict_tp_vqa
     from conditionnet.models.tp_vqa import VQAAnswerer, ground
@@ -310,7 +310,7 @@ def _no_skill(ground, action: str) -> bool:
         return True
 
 
-EXECUTORS: dict[str, Callable[[Context, RowSpec, int, Path], dict]] = {
+EXECUTORS: dict[str, Callable[[ExperimentContext, RowSpec, int, Path], dict]] = {
     "triplet": run_triplet,
     "dino_frame": run_dino_frame,
     "clip_mlp": run_clip_mlp,
@@ -331,7 +331,7 @@ def run_experiments(data_dir: str | Path, out_dir: str | Path, cfg: ExperimentCo
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "experiment_config.json", {"data": str(data_dir), **cfg.to_dict()})
-    ctx = Context(Path(data_dir), out_dir, cfg, text_encoder_override=text_encoder)
+    ctx = ExperimentContext(Path(data_dir), out_dir, cfg, text_encoder_override=text_encoder)
     executors = {**EXECUTORS, **(executors or {})}
     rows = [r for r in cfg.rows if not only or r.name in only]
     if only:

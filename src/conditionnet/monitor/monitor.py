@@ -44,7 +44,7 @@ from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expe
 from conditionnet.datasets.format import CONDITION_CLASSES, PRECONDITION, UNSATISFIED
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
-from .sources import ConditionSource, Observation
+from .condition_sources import ConditionSource, Observation
 from .world import MonitorWorld, Perturbation
 
 log = logging.getLogger(__name__)

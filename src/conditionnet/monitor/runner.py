@@ -135,7 +135,7 @@ def run_scenario(
 
 
 def _default_source(run_dir, actions: Sequence[str], oracle: bool, precision: str):
-    from .sources import ModelSource, OracleSource
+    from .condition_sources import ModelSource, OracleSource
 
     return OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions, precision)
 
@@ -207,7 +207,7 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
     """Put a ModelSource into `kwargs` unless one is given (or the oracle or a test world is used), so
     several scenario runs share one loaded model."""
     if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
-        from .sources import ModelSource
+        from .condition_sources import ModelSource
 
         kwargs["source"] = ModelSource.from_run(run_dir, task_actions(), kwargs.get("precision", "auto"))
 

@@ -71,7 +71,7 @@ class SimWorld:
         scene_cfg = SceneConfig(image_size=tuple(config.image_size), cameras=(config.camera,),
                                 randomize=config.randomize, renderer=config.renderer, **config.scene_overrides)
         scenario = Scenario(stage=0, present=tuple(present) if present is not None else SCENE_OBJECTS)
-        from conditionnet.sim.quiet import suppress_c_stdout
+        from conditionnet.sim.pybullet_output import suppress_c_stdout
 
         with suppress_c_stdout():  # the EGL plugin prints its device choice with printf
             self.scene = BartendingScene(scene_cfg, seed=seed, scenario=scenario)
@@ -94,7 +94,7 @@ class SimWorld:
 
     def render(self) -> np.ndarray:
         if self._renders < 2:  # the EGL renderer prints its vendor (printf) on its first frames
-            from conditionnet.sim.quiet import suppress_c_stdout
+            from conditionnet.sim.pybullet_output import suppress_c_stdout
 
             self._renders += 1
             with suppress_c_stdout():
@@ -113,7 +113,7 @@ class SimWorld:
         return list(self.scene.state.events)
 
     def close(self) -> None:
-        from conditionnet.sim.quiet import suppress_c_stdout
+        from conditionnet.sim.pybullet_output import suppress_c_stdout
 
         with suppress_c_stdout():
             self.scene.close()

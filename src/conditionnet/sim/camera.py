@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import SceneConfig
-from .quiet import suppress_c_stdout
+from .pybullet_output import suppress_c_stdout
 
 
 @dataclass

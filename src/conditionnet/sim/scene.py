@@ -30,7 +30,7 @@ from .grasp import Grasp
 from .layout import WIPE_HALF, EpisodeDraw, draw_episode
 from .liquid import Juice
 from .perturbations import PUSH_STIFFNESS, ScenePerturbations
-from .quiet import suppress_c_output, suppress_c_stdout
+from .pybullet_output import suppress_c_output, suppress_c_stdout
 from .stage import build_stage
 from .state import SceneState
 from .wiping import Wiping

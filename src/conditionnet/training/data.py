@@ -1,6 +1,6 @@
 """Training data: (segment, camera) units, triplet sampling, pre/post swap and paraphrase augmentation.
 
-Unit of sampling. Every (segment, camera) pair is one training "segment": the paper records each
+SegmentUnit of sampling. Every (segment, camera) pair is one training "segment": the paper records each
 demonstration with two cameras "to increase variability", so each view is its own sample of the action.
 An epoch visits every unit once, in a seeded random order, `batch_size` units per batch; each unit gives
 one triplet (I-, I+, a): a pre frame and a post frame drawn uniformly, i.e. one of all pre x post
@@ -38,7 +38,6 @@ import numpy as np
 import torch
 
 from conditionnet.datasets import EFFECT, PRECONDITION, UNKNOWN_CONDITION, UNSATISFIED, Dataset, Segment
-
 from conditionnet.models.losses import IGNORE_INDEX
 
 log = logging.getLogger(__name__)
@@ -47,7 +46,7 @@ log = logging.getLogger(__name__)
 # ---- units ---------------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class Unit:
+class SegmentUnit:
     """One (segment, camera) training unit."""
 
     episode_id: str
@@ -65,11 +64,11 @@ class Unit:
 
 def make_units(
     ds: Dataset, episode_ids: Sequence[str], cameras: Sequence[str] | None = None, per_camera: bool = True
-) -> list[Unit]:
+) -> list[SegmentUnit]:
     """All usable units of the given episodes: segments with at least one pre and one post frame.
 
     per_camera=True: one unit per (segment, camera) (default). False: one unit per segment whose camera
-    is drawn at random each time it is sampled (`Unit.camera` is then "", `Unit.cameras` the choices);
+    is drawn at random each time it is sampled (`SegmentUnit.camera` is then "", `SegmentUnit.cameras` the choices);
     half the steps per epoch with two cameras, for when the CPU budget is tight.
     """
     cams = list(cameras) if cameras else list(ds.info.cameras)
@@ -84,13 +83,13 @@ def make_units(
                 log.debug("skipping %s segment %d: empty pre or post phase", eid, i)
                 continue
             if per_camera:
-                units.extend(Unit(eid, i, cam, seg, conditions=meta.conditions) for cam in cams)
+                units.extend(SegmentUnit(eid, i, cam, seg, conditions=meta.conditions) for cam in cams)
             else:
-                units.append(Unit(eid, i, "", seg, tuple(cams), meta.conditions))
+                units.append(SegmentUnit(eid, i, "", seg, tuple(cams), meta.conditions))
     return units
 
 
-def repeat_failures(units: Sequence[Unit], repeat: int) -> list[Unit]:
+def repeat_failures(units: Sequence[SegmentUnit], repeat: int) -> list[SegmentUnit]:
     """`units` with each unit of a failed (anomalous) segment listed `repeat` times: an epoch then visits
     it that often, each visit drawing its own paraphrase and other-action sample (and camera, with
     `data.unit=segment`); failed segments are never swapped."""
@@ -201,7 +200,7 @@ class TextTable:
 class TripletSpec:
     """What to load for one sample: two frames of a unit, the text row, labels and the mask."""
 
-    unit: Unit
+    unit: SegmentUnit
     camera: str
     first_frame: int  # the image in the "pre" slot after any swap
     second_frame: int
@@ -220,7 +219,7 @@ class TripletSampler:
 
     def __init__(
         self,
-        units: Sequence[Unit],
+        units: Sequence[SegmentUnit],
         text: TextTable,
         batch_size: int = 32,
         seed: int = 0,
@@ -256,7 +255,7 @@ class TripletSampler:
     def batches_per_epoch(self) -> int:
         return -(-self.units_per_rank // self.batch_size)
 
-    def epoch_units(self, epoch: int) -> list[Unit]:
+    def epoch_units(self, epoch: int) -> list[SegmentUnit]:
         order = _rng(self.seed, epoch, 0xE90C).permutation(len(self.units))
         # Pad by wrapping so every rank gets the same number of units (and batches).
         padded = np.concatenate([order, order[: self.units_per_rank * self.world_size - len(order)]])
@@ -267,7 +266,7 @@ class TripletSampler:
         rng = _rng(self.seed, epoch, step, self.rank, 0xBA7C)
         return [self.triplet(u, rng) for u in units]
 
-    def triplet(self, unit: Unit, rng: np.random.Generator, augment: bool = True) -> TripletSpec:
+    def triplet(self, unit: SegmentUnit, rng: np.random.Generator, augment: bool = True) -> TripletSpec:
         seg = unit.segment
         camera = unit.camera or unit.cameras[int(rng.integers(len(unit.cameras)))]
         f_pre = int(rng.integers(seg.pre[0], seg.pre[1]))
@@ -290,7 +289,7 @@ class TripletSampler:
         row = self.text.sample(action, rng, self.paraphrase and augment)
         return TripletSpec(unit, camera, f_pre, f_post, row, (pre_label(seg), post_label(seg)), not seg.anomalous, "")
 
-    def _other_action(self, unit: Unit, action: str, f_pre: int, f_post: int, camera: str,
+    def _other_action(self, unit: SegmentUnit, action: str, f_pre: int, f_post: int, camera: str,
                       rng: np.random.Generator) -> TripletSpec | None:
         # draws nothing for episodes without measurements, so their batches stay as without this option
         others = sorted(b for b in unit.conditions if b != action and b in self._known)
@@ -304,7 +303,7 @@ class TripletSampler:
         row = self.text.sample(b, rng, self.paraphrase)
         return TripletSpec(unit, camera, f_pre, f_post, row, labels, False, "other")
 
-    def fixed_triplets(self, units: Sequence[Unit], count: int, seed: int) -> list[TripletSpec]:
+    def fixed_triplets(self, units: Sequence[SegmentUnit], count: int, seed: int) -> list[TripletSpec]:
         """A reproducible set of un-augmented, canonical-text triplets (validation loss)."""
         if count <= 0 or not units:
             return []

@@ -25,10 +25,10 @@ import torch.nn.functional as F
 from conditionnet.datasets import Dataset, Segment
 from conditionnet.fileio import atomic_path
 
-Unit = tuple[str, int, str, Segment]  # (episode_id, segment_index, camera, segment)
+FrameUnit = tuple[str, int, str, Segment]  # (episode_id, segment_index, camera, segment)
 
 
-def dataset_units(ds: Dataset, episode_ids: Sequence[str], cameras: Sequence[str] | None = None) -> list[Unit]:
+def dataset_units(ds: Dataset, episode_ids: Sequence[str], cameras: Sequence[str] | None = None) -> list[FrameUnit]:
     """Every (segment, camera) with a pre and a post frame: the units the triplet trainer and its
     evaluation use (conditionnet.training.data.make_units), so all rows are scored on the same set."""
     units = []
@@ -59,7 +59,7 @@ class FrameFeatures:
         return self.features[[self.index[k] for k in keys]].float()
 
     @classmethod
-    def build(cls, ds: Dataset, units: Sequence[Unit], encode: Callable[[list[np.ndarray]], torch.Tensor],
+    def build(cls, ds: Dataset, units: Sequence[FrameUnit], encode: Callable[[list[np.ndarray]], torch.Tensor],
               name: str, batch_size: int = 32, cache: str | os.PathLike | None = None) -> FrameFeatures:
         """Encode each needed frame once; reuse `cache` (a .safetensors file) when it holds them all."""
         need: dict[tuple[str, str], set[int]] = {}
@@ -150,7 +150,7 @@ def cosine_lr(step: int, total: int, warmup: int, peak: float) -> float:
     return peak * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def train_frame_model(model, units: Sequence[Unit], features: FrameFeatures, texts: TextTable,
+def train_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatures, texts: TextTable,
                       variants: Mapping[str, Sequence[str]], cfg: FrameTrainConfig,
                       log: Callable[[dict], None] | None = None) -> list[dict]:
     """Train `model.classify(image (B, D), text (B, 1, Dt))` on (pre, post) frame pairs; returns the log."""
