@@ -64,9 +64,9 @@ def main(argv=None) -> int:
 
     from conditionnet.hardware import configure_threads, cpu_info
     from conditionnet.precision import choose_precision
-    from conditionnet.training import loop
     from conditionnet.runs.config import load_config
     from conditionnet.testing import write_toy_dataset
+    from conditionnet.training import loop
 
     threads = configure_threads(args.threads)
     cpu = cpu_info()

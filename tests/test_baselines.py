@@ -16,7 +16,6 @@ from conditionnet.models.fino_net import ConvLSTM, FinoNet, FinoNetConfig
 from conditionnet.models.tp_vqa import SKILLS, frame_condition, ground, question
 from conditionnet.training.fino_net import FinoTrainConfig, load_windows, train_fino_net, window_indices
 from conditionnet.training.frame import FrameFeatures, FrameTrainConfig, TextTable, dataset_units, train_frame_model
-
 from test_baselines_fixtures import make_tiny_clip, make_tiny_vilt
 
 

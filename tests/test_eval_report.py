@@ -7,8 +7,8 @@ import torch
 
 from conditionnet.evaluation.metrics import classification_metrics
 from conditionnet.runs.config import load_config
-from conditionnet.training.loop import train
 from conditionnet.testing import write_toy_dataset
+from conditionnet.training.loop import train
 
 torch.set_num_threads(1)
 

@@ -8,7 +8,6 @@ import pytest
 
 from conditionnet.datasets.synthetic import make_synthetic_dataset
 from conditionnet.experiments.config import ExperimentConfigError, default_rows, load_experiment_config
-
 from test_baselines_fixtures import make_tiny_clip, make_tiny_vilt
 
 TINY_TRAIN = ["features.source=synthetic", "optim.epochs=2", "data.batch_size=8", "progress=false", "amp=fp32",

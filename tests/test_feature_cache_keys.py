@@ -14,7 +14,7 @@ import torch
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.synthetic import make_synthetic_dataset
-from conditionnet.encoders import ImageEncoder, ViTConfig, VisionTransformer
+from conditionnet.encoders import ImageEncoder, VisionTransformer, ViTConfig
 from conditionnet.features import FeatureCache, FeaturesMissingError, check_cache, sibling_dtype_key
 from conditionnet.features import store as store_mod
 from conditionnet.features.store import CacheDir, cache_dir_for, read_shard_header

@@ -9,10 +9,10 @@ import torch
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.synthetic import make_synthetic_dataset
-from conditionnet.encoders import ImageEncoder, ViTConfig, VisionTransformer
-from conditionnet.precision import resolve_precision
+from conditionnet.encoders import ImageEncoder, VisionTransformer, ViTConfig
 from conditionnet.features import FeatureCache, FeaturesMissingError, labelled_frames
 from conditionnet.features import cache as cache_mod
+from conditionnet.precision import resolve_precision
 
 
 def _tiny_encoder(dtype="fp32", seed=0) -> ImageEncoder:

@@ -3,11 +3,11 @@
 import json
 
 import pytest
-from fixtures_import import level, make_failure
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.validate import validate_dataset
 from conditionnet.importers import ImportInputError, import_dataset
+from fixtures_import import level, make_failure
 
 
 def _errors(out):

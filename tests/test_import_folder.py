@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from fixtures_import import encode_mp4, frame, level, make_folder
 
 from conditionnet.cli import main
 from conditionnet.datasets import Dataset
 from conditionnet.importers import ImportInputError, import_dataset
+from fixtures_import import encode_mp4, frame, level, make_folder
 
 
 def test_folder_import_through_the_cli(tmp_path, capsys):

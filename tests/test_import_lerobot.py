@@ -4,11 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from fixtures_import import level, make_lerobot_v21, make_lerobot_v30
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.validate import validate_dataset
 from conditionnet.importers import ImportInputError, import_dataset
+from fixtures_import import level, make_lerobot_v21, make_lerobot_v30
 
 MAKERS = {"v2.1": make_lerobot_v21, "v3.0": make_lerobot_v30}
 

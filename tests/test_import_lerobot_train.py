@@ -4,9 +4,9 @@ episodes train for a few steps with `conditionnet train` (real frozen image feat
 import json
 from pathlib import Path
 
+from conditionnet.cli import main
 from fixtures_import import make_lerobot_v30
 
-from conditionnet.cli import main
 
 def test_imported_lerobot_episodes_train(tmp_path, capsys):
     src = make_lerobot_v30(tmp_path / "src", lengths=(6, 6, 6, 6))  # 16 labelled frames to encode

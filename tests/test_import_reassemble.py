@@ -3,11 +3,11 @@
 import h5py
 import numpy as np
 import pytest
-from fixtures_import import level, make_reassemble
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.validate import validate_dataset
 from conditionnet.importers import ImportInputError, import_dataset
+from fixtures_import import level, make_reassemble
 
 
 def test_low_level_skills_become_action_segments(tmp_path):

@@ -1,11 +1,11 @@
 """INVERSE_TAS_lib layout ((Im)PerfectPour): label runs, segments CSV refinement, defects."""
 
 import pytest
-from fixtures_import import level, make_tas
 
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.validate import validate_dataset
 from conditionnet.importers import ImportInputError, import_dataset
+from fixtures_import import level, make_tas
 
 
 def test_label_runs_become_segments_for_every_camera(tmp_path):

@@ -14,11 +14,11 @@ import pytest
 
 from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
 from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
+from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, ThreadedEvaluator, Trigger, VirtualLatencyEvaluator
 from conditionnet.monitor.outcome import check_outcome
 from conditionnet.monitor.runner import run_scenario
 from conditionnet.monitor.scenarios import SCENARIOS
-from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import BARTENDING_ACTIONS, Perturbation, SkillTiming, SymbolicBartending
 
@@ -76,7 +76,7 @@ def test_nominal_oracle_finishes_in_task_order_without_anomalies():
     starts = [e["action"] for e in run.tree_log if e["event"] == "start"]
     assert starts == list(BARTENDING_ACTIONS)
     # every frame is labelled with the phase the tree was in; phases run pre -> core -> post per action
-    phases = [(l["action"], l["phase"]) for l in run.frame_labels if l["action"]]
+    phases = [(fl["action"], fl["phase"]) for fl in run.frame_labels if fl["action"]]
     order = []
     for p in phases:
         if not order or order[-1] != p:
@@ -298,7 +298,7 @@ def test_open_pre_streak_holds_the_approach_until_the_rule_decides():
                     triggers=[Trigger(Perturbation("remove_object", {"name": "cup"}), "pour juice into cup", "pre", 0)])
     assert [(a.action, a.phase) for a in run.anomalies] == [("pour juice into cup", "pre")]
     att = run.anomalies[0].attempt
-    phases = [l["phase"] for l in run.frame_labels if l["attempt"] == att]
+    phases = [fl["phase"] for fl in run.frame_labels if fl["attempt"] == att]
     assert "core" not in phases and phases.count("pre") > 16  # held beyond the 16 approach ticks
     assert "pour juice into cup" not in run.done and run.task_result == "idle"
 
@@ -328,7 +328,9 @@ def test_an_effect_streak_at_the_end_of_the_approach_does_not_hold_the_robot():
 def test_virtual_evaluator_busy_and_poll():
     src = OracleSource(["a"])
     ev = VirtualLatencyEvaluator(src, latency_s=0.25)
-    obs = lambda f: Observation(f, f, f / 10, None, {"a": 0})
+    def obs(f):
+        return Observation(f, f, f / 10, None, {"a": 0})
+
     assert ev.submit(obs(0), 0.0)
     assert ev.poll(0.1) == [] and not ev.submit(obs(1), 0.1)
     assert ev.poll(0.2) == [] and not ev.submit(obs(2), 0.2)
@@ -349,7 +351,9 @@ def test_threaded_evaluator_drops_while_worker_busy():
     ticks = iter(range(1000))
     ev = ThreadedEvaluator(Blocking(), clock=lambda: float(next(ticks)))  # injected clock
     try:
-        obs = lambda f: Observation(f, f, 0.0, None, {"a": 0})
+        def obs(f):
+            return Observation(f, f, 0.0, None, {"a": 0})
+
         assert ev.submit(obs(0), 0.0)
         assert ev.poll(0.0) == []  # never waits for the worker
         assert not ev.submit(obs(1), 0.0) and not ev.submit(obs(2), 0.0)  # dropped

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conditionnet.monitor.monitor import MonitorConfig
 from conditionnet.monitor.condition_sources import ModelSource, Observation
+from conditionnet.monitor.monitor import MonitorConfig
 from conditionnet.monitor.world import BARTENDING_ACTIONS
 
 
@@ -57,7 +57,7 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
     assert res.latency_ms_median is not None and res.latency_ms_median > 0
     import json
 
-    lines = [json.loads(l) for l in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    lines = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
     probs = [r["probs"] for e in lines for r in e["results"] if "probs" in r]
     assert probs and all(abs(sum(p) - 1.0) < 1e-3 for row in probs for p in row.values())
     assert (tmp_path / "out" / "camera_overlay.mp4").stat().st_size > 0

@@ -40,7 +40,7 @@ def test_sim_scenario_writes_events_timeline_and_video(tmp_path):
     res = run_scenario(None, "bottle_removed", tmp_path, oracle=True, seed=0, image_size=(64, 64),
                        config=MonitorConfig(latency_s=0.0, max_ticks=40))
     assert res.task_result == "timeout" and res.anomaly_frame is not None and res.decision.startswith("halt")
-    lines = [json.loads(l) for l in (tmp_path / "events.jsonl").read_text().splitlines()]
+    lines = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert len(lines) == res.frames
     for key in ("tick", "frame", "action", "phase", "results", "dropped", "decisions", "node"):
         assert key in lines[0]

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from conditionnet.datasets.format import UNSATISFIED
+from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.monitor import Monitor, MonitorConfig, Trigger
 from conditionnet.monitor.runner import run_scenario
 from conditionnet.monitor.scenarios import SCENARIOS
-from conditionnet.monitor.condition_sources import Observation, OracleSource, ScriptedSource
 from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import Perturbation, SkillTiming, SymbolicBartending
 

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from conditionnet.encoders.image import ImageEncoder
-from conditionnet.encoders.vit import ViTConfig, VisionTransformer
+from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 from conditionnet.hardware import CpuInfo, _read_cpuinfo, configure_openmp, configure_threads, default_threads
 from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
 from conditionnet.precision import PrecisionError, autocast, autocast_copy, choose_precision, resolve_precision

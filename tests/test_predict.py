@@ -7,9 +7,8 @@ import torch
 from conditionnet.prediction import Predictor
 from conditionnet.runs import RunError, load_run
 from conditionnet.runs.config import load_config
-from conditionnet.testing import HashTextEncoder
+from conditionnet.testing import HashTextEncoder, PatchColorEncoder, write_toy_dataset
 from conditionnet.training.loop import train
-from conditionnet.testing import PatchColorEncoder, write_toy_dataset
 
 torch.set_num_threads(1)
 

@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from conditionnet.sim import (
-    BartendingScene, EpisodeSpec, Scenario, SceneConfig, SkillLibrary, failures, measure, run_episode,
+    BartendingScene,
+    EpisodeSpec,
+    Scenario,
+    SceneConfig,
+    SkillLibrary,
+    failures,
+    measure,
+    run_episode,
 )
 
 FAST = SceneConfig(image_size=(48, 48))

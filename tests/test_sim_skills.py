@@ -4,7 +4,14 @@ import numpy as np
 import pytest
 
 from conditionnet.sim import (
-    TASK, BartendingScene, EpisodeSpec, Scenario, SceneConfig, SkillLibrary, measure, run_episode,
+    TASK,
+    BartendingScene,
+    EpisodeSpec,
+    Scenario,
+    SceneConfig,
+    SkillLibrary,
+    measure,
+    run_episode,
 )
 
 FAST = SceneConfig(image_size=(48, 48))

@@ -11,8 +11,8 @@ import torch
 from safetensors.torch import load_file
 
 from conditionnet.runs.config import load_config
-from conditionnet.training.loop import TrainingError, lr_at, train
 from conditionnet.testing import PatchColorEncoder, write_toy_dataset
+from conditionnet.training.loop import TrainingError, lr_at, train
 
 torch.set_num_threads(1)
 

@@ -11,8 +11,8 @@ must mismatch.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PRECONDITION
 

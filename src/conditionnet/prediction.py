@@ -15,11 +15,8 @@ Weights are read from `model.safetensors` only (never a pickle); the architectur
 
 from __future__ import annotations
 
-import json
 import os
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -48,7 +45,7 @@ class Predictor:
         self._text: dict[str, torch.Tensor] = {}
 
     @classmethod
-    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto") -> "Predictor":
+    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto") -> Predictor:
         run = load_run(run_dir)
         return cls(run.model, run.config, text_encoder, image_encoder, amp)
 

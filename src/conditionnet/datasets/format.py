@@ -18,7 +18,6 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-
 FORMAT_NAME = "conditionnet-dataset"
 FORMAT_VERSION = 1
 
@@ -101,7 +100,7 @@ class Segment:
         return data
 
     @classmethod
-    def from_json(cls, data: dict[str, Any], where: str = "segment") -> "Segment":
+    def from_json(cls, data: dict[str, Any], where: str = "segment") -> Segment:
         if not isinstance(data, dict):
             raise DatasetFormatError(f"{where}: expected an object, got {type(data).__name__}")
         missing = [k for k in ("action", "pre", "core", "post") if k not in data]
@@ -155,7 +154,7 @@ class CameraInfo:
         return asdict(self)
 
     @classmethod
-    def from_json(cls, data: dict[str, Any], where: str) -> "CameraInfo":
+    def from_json(cls, data: dict[str, Any], where: str) -> CameraInfo:
         try:
             info = cls(
                 file=str(data["file"]),
@@ -201,7 +200,7 @@ class EpisodeMeta:
         return data
 
     @classmethod
-    def from_json(cls, data: dict[str, Any], where: str) -> "EpisodeMeta":
+    def from_json(cls, data: dict[str, Any], where: str) -> EpisodeMeta:
         if not isinstance(data, dict):
             raise DatasetFormatError(f"{where}: expected a JSON object")
         for key in ("episode_id", "num_frames", "fps", "cameras", "segments"):
@@ -275,7 +274,7 @@ class DatasetInfo:
         }
 
     @classmethod
-    def from_json(cls, data: dict[str, Any], where: str) -> "DatasetInfo":
+    def from_json(cls, data: dict[str, Any], where: str) -> DatasetInfo:
         if not isinstance(data, dict) or data.get("format") != FORMAT_NAME:
             raise DatasetFormatError(
                 f"{where}: not a conditionnet dataset (field 'format' must be {FORMAT_NAME!r}); "

@@ -24,7 +24,7 @@ def stratum(segments) -> str:
     ) or "empty"
 
 
-def make_split(dataset: "Dataset", seed: int = 0, train_ratio: float = 0.7) -> dict[str, Any]:
+def make_split(dataset: Dataset, seed: int = 0, train_ratio: float = 0.7) -> dict[str, Any]:
     """Split each stratum train_ratio / (1 - train_ratio); every stratum with ≥2 episodes reaches val."""
     if not 0.0 < train_ratio < 1.0:
         raise ValueError(f"train_ratio must be in (0, 1), got {train_ratio}")

@@ -8,8 +8,8 @@ therefore visually separable, which lets tests check that training actually lear
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import numpy as np
 

@@ -8,7 +8,7 @@
 from conditionnet.encoders.image import ImageEncoder, load_image_encoder
 from conditionnet.encoders.sources import WeightsNotFoundError, resolve_image_weights
 from conditionnet.encoders.text import TextEncoder, TextEncoderNotFoundError, load_text_encoder
-from conditionnet.encoders.vit import ViTConfig, VisionTransformer
+from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 
 __all__ = [
     "ImageEncoder",

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from conditionnet.encoders.vit import ViTConfig, VisionTransformer
+from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 
 OFFICIAL_REPO = "facebook/dinov2-small"
 
@@ -120,7 +120,7 @@ def ours_to_hf(sd: dict[str, torch.Tensor], depth: int) -> dict[str, torch.Tenso
     return out
 
 
-def load_transformers_dir(path: str | os.PathLike) -> tuple[VisionTransformer, "object"]:
+def load_transformers_dir(path: str | os.PathLike) -> tuple[VisionTransformer, object]:
     """Load a Dinov2Model directory with transformers (offline) and return our module + the HF model."""
     offline_env()
     from transformers import Dinov2Model

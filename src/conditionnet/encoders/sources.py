@@ -23,7 +23,7 @@ import torch
 
 from conditionnet.encoders import hf as hf_io
 from conditionnet.encoders.onnx_import import cache_dir, convert_onnx, sha256_file
-from conditionnet.encoders.vit import ViTConfig, VisionTransformer, grid_from_num_positions
+from conditionnet.encoders.vit import VisionTransformer, ViTConfig, grid_from_num_positions
 
 log = logging.getLogger(__name__)
 

@@ -84,9 +84,9 @@ def evaluate_run(
 ) -> dict:
     from tqdm.auto import tqdm
 
+    from conditionnet.features.loading import open_token_source
     from conditionnet.prediction import Predictor
     from conditionnet.runs import load_run
-    from conditionnet.features.loading import open_token_source
 
     if text not in ("canonical", "paraphrased"):
         raise ValueError(f"text must be 'canonical' or 'paraphrased', got {text!r}")

@@ -13,8 +13,8 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch
@@ -43,7 +43,7 @@ def _params(module: torch.nn.Module) -> int:
 
 
 def _backbone(tiny: bool, image_size: int):
-    from conditionnet.encoders.vit import ViTConfig, VisionTransformer
+    from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 
     cfg = ViTConfig(dim=32, depth=1, num_heads=2, pos_grid=4, image_size=56) if tiny else ViTConfig(image_size=image_size)
     return VisionTransformer(cfg).eval(), cfg

@@ -22,9 +22,9 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
@@ -129,7 +129,7 @@ class FeatureCache:
         encoder,
         require: str | None = "labelled",
         accept_other_dtype: bool = True,
-    ) -> "FeatureCache":
+    ) -> FeatureCache:
         """Open the features of ``encoder`` (an ImageEncoder or its cache_key) under ``data_dir``.
 
         ``require``: "labelled" (default) / "all" check that every labelled / every frame of every
@@ -156,7 +156,7 @@ class FeatureCache:
             return cache
 
     @classmethod
-    def _open_key(cls, data_dir: Path, cache_key: str, require: str | None) -> "FeatureCache":
+    def _open_key(cls, data_dir: Path, cache_key: str, require: str | None) -> FeatureCache:
         from conditionnet.datasets import Dataset
 
         store = CacheDir(cache_dir_for(data_dir, cache_key), cache_key)
@@ -235,7 +235,7 @@ class FeatureCache:
         all_frames: bool = False,
         episode_ids: Iterable[str] | None = None,
         prune: bool = True,
-    ) -> "FeatureCache":
+    ) -> FeatureCache:
         """Compute the tokens of every labelled frame (or every frame) not cached yet; resumable.
 
         Frames are looked up by the video's content, so only frames never encoded for that video are

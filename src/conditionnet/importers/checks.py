@@ -4,7 +4,7 @@ row thus fails the import up front instead of after hours of decoding."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from conditionnet.datasets.format import (
     PHASES,

@@ -25,8 +25,9 @@ from __future__ import annotations
 import io
 import json
 import re
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -294,7 +295,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 p.segments.append(segment_from_row(row, task, thirds(0, p.num_frames), None,
                                                    "fill 'action' (the episode has no task text)"))
             continue
-        for text, s, e, ok, measured in natives[p.episode_id]:
+        for text, s, e, ok, _measured in natives[p.episode_id]:
             default = thirds(s, e)
             if not text or default is None:
                 report.skip(f"{p.episode_id} frames {s}-{e - 1}",

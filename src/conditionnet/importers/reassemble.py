@@ -14,8 +14,9 @@ low-level skill becomes an action segment, its text the skill verb plus the high
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -7,9 +7,9 @@ import csv
 import io
 import os
 import re
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
 
 from conditionnet.datasets.format import PHASES
 

@@ -27,8 +27,8 @@ Why these choices:
 from __future__ import annotations
 
 import itertools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 import py_trees
 from py_trees.common import Status

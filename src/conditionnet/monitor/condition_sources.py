@@ -14,9 +14,10 @@ task action at once: an array of shape (A, 3) in the task's action order.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 
@@ -123,7 +124,7 @@ class ModelSource:
             self.predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), list(self.actions))
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, actions: Sequence[str], precision: str = "auto") -> "ModelSource":
+    def from_run(cls, run_dir: str | Path, actions: Sequence[str], precision: str = "auto") -> ModelSource:
         return cls(load_predictor(run_dir, precision), actions, warmup=True)
 
     def predict(self, obs: Observation) -> np.ndarray:

@@ -4,8 +4,9 @@ alarms. `score_run` turns a finished `MonitorRun` into the `ScenarioResult` the 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING
 
 from conditionnet.anomaly import is_mismatch
 from conditionnet.datasets.format import CONDITION_CLASSES

@@ -8,9 +8,9 @@ import json
 import logging
 import os
 import time
+from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
-from typing import Sequence
 
 from conditionnet.fileio import write_text_atomic
 

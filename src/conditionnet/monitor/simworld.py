@@ -8,8 +8,8 @@ after a failure re-plans against the world as it is (re-grasp after a miss or a 
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -21,7 +21,7 @@ from .world import DONE, Perturbation
 class SimSkill:
     """Phase state machine over a `conditionnet.sim.skills.Skill`: pre → core → post (effect) → done."""
 
-    def __init__(self, world: "SimWorld", skill):
+    def __init__(self, world: SimWorld, skill):
         self.world, self.skill = world, skill
         self.action = skill.action
         self._phase = "pre"
@@ -62,8 +62,9 @@ class SimWorldConfig:
 class SimWorld:
     """The bartending scene, its skill library and its oracle behind the monitor's world protocol."""
 
-    def __init__(self, seed: int = 0, config: SimWorldConfig = SimWorldConfig(),
+    def __init__(self, seed: int = 0, config: SimWorldConfig | None = None,
                  actions: Sequence[str] | None = None, present: Sequence[str] | None = None):
+        config = config if config is not None else SimWorldConfig()
         from conditionnet.sim.config import SCENE_OBJECTS, Scenario, SceneConfig
         from conditionnet.sim.scene import BartendingScene
         from conditionnet.sim.skills import SkillLibrary

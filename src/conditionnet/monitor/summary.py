@@ -3,7 +3,7 @@ scenario over several scene seeds (`pass_rate_markdown`, pass_rate.md)."""
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 from .outcome import ScenarioResult
 from .scenarios import SCENARIOS

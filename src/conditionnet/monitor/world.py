@@ -20,8 +20,9 @@ Contract (one control tick = 1/fps seconds of world time):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -97,7 +98,7 @@ class SkillTiming:
 
 
 class _SymbolicSkill:
-    def __init__(self, world: "SymbolicBartending", action: str, timing: SkillTiming):
+    def __init__(self, world: SymbolicBartending, action: str, timing: SkillTiming):
         self.world, self.action = world, action
         self._lengths = {"pre": timing.pre, "core": timing.core, "post": timing.post}
         self._phase, self._t = "pre", 0

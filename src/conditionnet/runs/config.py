@@ -21,7 +21,6 @@ from typing import Any
 import yaml
 
 from conditionnet.fileio import write_text_atomic
-
 from conditionnet.models.conditionnet.configuration_conditionnet import ConditionNetConfig
 from conditionnet.precision import PRECISIONS
 
@@ -95,7 +94,7 @@ class TrainConfig:
     stop_after_steps: int = 0  # stop (as if interrupted) after this global step; 0 = off
     progress: bool = True
 
-    def validate(self) -> "TrainConfig":
+    def validate(self) -> TrainConfig:
         checks = [
             (self.data.batch_size >= 1, "data.batch_size must be >= 1"),
             (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),

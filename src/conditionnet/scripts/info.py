@@ -22,7 +22,7 @@ def backbone_parameters() -> int:
     """ViT-S/14 parameter count from its architecture alone (no weights needed)."""
     import torch
 
-    from conditionnet.encoders import ViTConfig, VisionTransformer
+    from conditionnet.encoders import VisionTransformer, ViTConfig
 
     with torch.device("meta"):
         model = VisionTransformer(ViTConfig())
@@ -30,8 +30,7 @@ def backbone_parameters() -> int:
 
 
 def run_info(run_dir: Path) -> dict:
-    from conditionnet.runs import load_run
-    from conditionnet.runs import latest_checkpoint
+    from conditionnet.runs import latest_checkpoint, load_run
 
     run = load_run(run_dir)
     cfg = run.config

@@ -264,7 +264,7 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
             else:
                 report.written += 1
                 report.frames += payload["frames"]
-                for action, ok, met, failure, _intended in payload["segments"]:
+                for _action, ok, met, failure, _intended in payload["segments"]:
                     report.outcomes["success" if ok and met else "failure"] += 1
                     report.kinds[failure] += 1
                 bar.update(1)

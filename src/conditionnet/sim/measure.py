@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-
 from .assets import CUP, TABLE_HALF_EXTENTS, TABLE_POS, TABLE_TOP_Z
 from .geometry import relative, tilt_angle
 

@@ -81,7 +81,7 @@ class BartendingScene:
             self.client = None
         self._urdf.cleanup()
 
-    def __enter__(self) -> "BartendingScene":
+    def __enter__(self) -> BartendingScene:
         return self
 
     def __exit__(self, *exc) -> None:

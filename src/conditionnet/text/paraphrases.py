@@ -16,10 +16,10 @@ from __future__ import annotations
 import itertools
 import logging
 import re
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
-from typing import Iterable, Sequence
 
 import numpy as np
 import yaml
@@ -68,7 +68,7 @@ class ParaphraseBank:
 
     # ---- loading ------------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, data: dict, where: str = "paraphrase bank") -> "ParaphraseBank":
+    def from_dict(cls, data: dict, where: str = "paraphrase bank") -> ParaphraseBank:
         if not isinstance(data, dict) or "verbs" not in data or "objects" not in data:
             raise ValueError(f"{where}: expected keys 'verbs' (list) and 'objects' (mapping)")
         frames = []
@@ -88,7 +88,7 @@ class ParaphraseBank:
         return cls(str(data.get("name", where)), tuple(frames), objects)
 
     @classmethod
-    def load(cls, path: str | Path) -> "ParaphraseBank":
+    def load(cls, path: str | Path) -> ParaphraseBank:
         path = Path(path)
         with open(path, encoding="utf-8") as fh:
             return cls.from_dict(yaml.safe_load(fh), str(path))
@@ -151,7 +151,7 @@ class ParaphraseBank:
         actions: Iterable[str],
         min_cosine_verb: float = 0.6,
         min_cosine_object: float = 0.6,
-    ) -> "ParaphraseBank":
+    ) -> ParaphraseBank:
         """Drop variants whose sentence embedding is too far from the canonical sentence.
 
         A verb variant is judged on the actions that use its frame (filled with their own objects); an

@@ -19,8 +19,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from conditionnet.fileio import atomic_path, write_json_atomic
-from conditionnet.runs.loading import CHECKPOINTS, LATEST, latest_checkpoint
-
+from conditionnet.runs.loading import CHECKPOINTS, LATEST
 
 
 def save_safetensors_atomic(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str] | None = None) -> None:

@@ -30,9 +30,10 @@ the consistency loss (the frames are not a transition of B).
 from __future__ import annotations
 
 import logging
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Mapping, Protocol, Sequence
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -182,7 +183,7 @@ class TextTable:
         self.strings = list(strings)
         self.embeddings: torch.Tensor | None = None
 
-    def embed(self, text_encoder, batch_size: int = 256) -> "TextTable":
+    def embed(self, text_encoder, batch_size: int = 256) -> TextTable:
         parts = [text_encoder.encode(self.strings[i : i + batch_size]) for i in range(0, len(self.strings), batch_size)]
         self.embeddings = torch.cat(parts).float() if parts else torch.empty(0, text_encoder.dim)
         return self

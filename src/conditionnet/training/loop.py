@@ -29,13 +29,14 @@ import torch
 import torch.distributed as dist
 
 from conditionnet.datasets import Dataset, make_split
+from conditionnet.features.loading import load_text_encoder_for, open_token_source
 from conditionnet.fileio import write_json_atomic
 from conditionnet.hardware import configure_threads, cpu_info
+from conditionnet.models.losses import condition_loss
 from conditionnet.precision import autocast, choose_precision
+from conditionnet.runs.config import TrainConfig, config_from_dict, config_to_dict, save_config
 
 from . import checkpoints as ckpt
-from conditionnet.features.loading import load_text_encoder_for, open_token_source
-from conditionnet.runs.config import TrainConfig, config_from_dict, config_to_dict, save_config
 from .data import (
     TextTable,
     TripletSampler,
@@ -44,8 +45,6 @@ from .data import (
     make_units,
     repeat_failures,
 )
-from conditionnet.models.losses import condition_loss
-
 from .losses import loss_weights_from_first_batch
 
 log = logging.getLogger(__name__)

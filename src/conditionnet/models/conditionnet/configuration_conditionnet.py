@@ -61,7 +61,7 @@ class ConditionNetConfig:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "ConditionNetConfig":
+    def from_dict(cls, data: dict[str, Any]) -> ConditionNetConfig:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
