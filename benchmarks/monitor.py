@@ -48,9 +48,14 @@ def _frame(seed: int = 0) -> tuple[np.ndarray, str]:
 
 
 def _stats(ms: list[float]) -> dict:
-    return {"median_ms": round(statistics.median(ms), 2), "p95_ms": round(float(np.percentile(ms, 95)), 2),
-            "min_ms": round(min(ms), 2),
-            "mean_ms": round(statistics.fmean(ms), 2), "std_ms": round(statistics.pstdev(ms), 2), "steps": len(ms)}
+    return {
+        "median_ms": round(statistics.median(ms), 2),
+        "p95_ms": round(float(np.percentile(ms, 95)), 2),
+        "min_ms": round(min(ms), 2),
+        "mean_ms": round(statistics.fmean(ms), 2),
+        "std_ms": round(statistics.pstdev(ms), 2),
+        "steps": len(ms),
+    }
 
 
 def main(argv=None) -> int:
@@ -58,11 +63,20 @@ def main(argv=None) -> int:
     ap.add_argument("--run", help="trained run dir (model.safetensors + config.yaml); default: random init")
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=5)
-    ap.add_argument("--image-size", type=int, default=None,
-                    help="backbone input side without --run (default 224; a run uses its features.image_size)")
+    ap.add_argument(
+        "--image-size",
+        type=int,
+        default=None,
+        help="backbone input side without --run (default 224; a run uses its features.image_size)",
+    )
     ap.add_argument("--threads", type=int, default=0, help="torch intra-op threads (default 0: one per physical core)")
-    ap.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
-                    help="monitor-path precisions to time (default both)")
+    ap.add_argument(
+        "--precisions",
+        nargs="+",
+        default=["fp32", "bf16"],
+        choices=["fp32", "bf16"],
+        help="monitor-path precisions to time (default both)",
+    )
     ap.add_argument("--json", help="also write the results to this JSON file")
     args = ap.parse_args(argv)
 
@@ -99,8 +113,10 @@ def main(argv=None) -> int:
         torch.manual_seed(0)
         model = ConditionNet(ConditionNetConfig(num_patches=(size // 14) ** 2)).eval()
         config, text_encoder = None, load_text_encoder("minilm")
-        model_desc = (f"randomly initialised ConditionNET (paper size, {size} px input; no trained run given, latency "
-                      "does not depend on weights)")
+        model_desc = (
+            f"randomly initialised ConditionNET (paper size, {size} px input; no trained run given, latency "
+            "does not depend on weights)"
+        )
     enc_fp32 = load_image_encoder(dtype="fp32", image_size=size)
     preds = {}
     for p in args.precisions:
@@ -148,13 +164,21 @@ def main(argv=None) -> int:
     chosen = f"monitor {auto.precision}" if f"monitor {auto.precision}" in paths else None
     res = {
         "machine": f"{cpu.describe()}; torch {torch.__version__}, {threads} thread(s), CPU only",
-        "cpu": cpu.to_dict(), "policy": auto.to_dict(), "threads": threads,
+        "cpu": cpu.to_dict(),
+        "policy": auto.to_dict(),
+        "threads": threads,
         "load_average_1min": [round(load0, 2), round(load1, 2)],
-        "model": model_desc, "image_size": size, "parameters_per_step": n_params, "frame": image_desc,
-        "actions": len(actions), "paths": {n: _stats(v) for n, v in wall.items()},
+        "model": model_desc,
+        "image_size": size,
+        "parameters_per_step": n_params,
+        "frame": image_desc,
+        "actions": len(actions),
+        "paths": {n: _stats(v) for n, v in wall.items()},
         "cpu_time_per_step_ms": {n: _stats(v) for n, v in cpu_ms.items()},
-        "max_abs_prob_diff_vs_naive": diffs, "auto_path": chosen,
-        "target_median_ms": TARGET_MS, "paper": "21 +- 18 ms per step, 6 actions, RTX A4000 GPU",
+        "max_abs_prob_diff_vs_naive": diffs,
+        "auto_path": chosen,
+        "target_median_ms": TARGET_MS,
+        "paper": "21 +- 18 ms per step, 6 actions, RTX A4000 GPU",
     }
     if chosen:
         res["speedup_median"] = round(res["paths"]["naive fp32"]["median_ms"] / res["paths"][chosen]["median_ms"], 2)
@@ -168,20 +192,28 @@ def main(argv=None) -> int:
     print(f"machine: {res['machine']}")
     print(f"policy: auto -> {auto.precision} ({auto.reason}); 1-min load average {load0:.1f} -> {load1:.1f}")
     print(f"frame: {image_desc}; 1 frame x {len(actions)} actions per step")
-    print(f"{'path':24s} {'median ms':>10s} {'p95 ms':>9s} {'min ms':>8s} {'CPU ms':>8s} {'steps':>6s} {'max |dp|':>9s}")
+    print(
+        f"{'path':24s} {'median ms':>10s} {'p95 ms':>9s} {'min ms':>8s} {'CPU ms':>8s} {'steps':>6s} {'max |dp|':>9s}"
+    )
     for name in paths:
         st, ct = res["paths"][name], res["cpu_time_per_step_ms"][name]
         mark = "  <- auto" if name == chosen else ""
-        print(f"{name:24s} {st['median_ms']:10.1f} {st['p95_ms']:9.1f} {st['min_ms']:8.1f} {ct['median_ms']:8.1f} "
-              f"{st['steps']:6d} {diffs[name]:9.4f}{mark}")
+        print(
+            f"{name:24s} {st['median_ms']:10.1f} {st['p95_ms']:9.1f} {st['min_ms']:8.1f} {ct['median_ms']:8.1f} "
+            f"{st['steps']:6d} {diffs[name]:9.4f}{mark}"
+        )
     if chosen:
         med = res["paths"][chosen]["median_ms"]
         res["monitor_gflops_at_median"] = round(gflop / (med / 1e3), 1)
         res["meets_target"] = med <= TARGET_MS
-        print(f"speed-up naive -> {chosen}: {res['speedup_median']}x; target median <= {TARGET_MS:.0f} ms: "
-              f"{'met' if res['meets_target'] else 'NOT met'}")
-        print(f"{chosen}: {gflop:.1f} GFLOP per step in linear/conv layers (torch's FlopCounterMode; attention "
-              f"kernels add ~10 % it does not count) -> {res['monitor_gflops_at_median']:.0f} GFLOP/s at the median")
+        print(
+            f"speed-up naive -> {chosen}: {res['speedup_median']}x; target median <= {TARGET_MS:.0f} ms: "
+            f"{'met' if res['meets_target'] else 'NOT met'}"
+        )
+        print(
+            f"{chosen}: {gflop:.1f} GFLOP per step in linear/conv layers (torch's FlopCounterMode; attention "
+            f"kernels add ~10 % it does not count) -> {res['monitor_gflops_at_median']:.0f} GFLOP/s at the median"
+        )
     print(f"paper: {res['paper']}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as fh:

@@ -67,8 +67,10 @@ def main() -> int:
     cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     cams = len(cfg.scene.cameras)
     dpm = 60.0 * report.written / wall if wall > 0 else 0.0
-    print(f"generate: {report.written} episodes, {report.frames} frames x {cams} cameras in {wall:.1f} s "
-          f"on {args.workers} workers")
+    print(
+        f"generate: {report.written} episodes, {report.frames} frames x {cams} cameras in {wall:.1f} s "
+        f"on {args.workers} workers"
+    )
     print(f"  demonstrations/minute: {dpm:.1f}")
     print(f"  rendered frames/s (all workers): {report.frames * cams / wall:.1f}")
     print(f"  outcomes: {dict(report.outcomes)}; failure kinds: {dict(report.kinds)}")
@@ -77,8 +79,10 @@ def main() -> int:
     if report.written and cpu > 0:
         per = cpu / report.written
         free = 60.0 * args.workers / per
-        print(f"  worker CPU time: {per:.2f} s per demonstration -> on {args.workers} otherwise idle cores "
-              f"{free:.1f} demos/min, paper preset {544 / free:.1f} min (load average now {os.getloadavg()[0]:.1f})")
+        print(
+            f"  worker CPU time: {per:.2f} s per demonstration -> on {args.workers} otherwise idle cores "
+            f"{free:.1f} demos/min, paper preset {544 / free:.1f} min (load average now {os.getloadavg()[0]:.1f})"
+        )
     return 0
 
 

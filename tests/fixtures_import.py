@@ -32,7 +32,9 @@ def encode_mp4(frames, fps: float, target) -> None:
     import av
 
     container = av.open(target if isinstance(target, io.BytesIO) else str(target), mode="w", format="mp4")
-    stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1000), options={"crf": "10", "g": "2"})
+    stream = container.add_stream(
+        "libx264", rate=Fraction(fps).limit_denominator(1000), options={"crf": "10", "g": "2"}
+    )
     first = frames[0]
     stream.height, stream.width = first.shape[:2]
     stream.pix_fmt = "yuv420p"
@@ -136,25 +138,47 @@ def make_reassemble(path: Path, n: int = 24, fps: float = 10.0) -> Path:
 def _lerobot_info(version: str, fps: int, keys, lengths, data_path, video_path, extra=None, image_keys=()) -> dict:
     features = {k: {"dtype": "image", "shape": [H, W, 3], "names": ["height", "width", "channel"]} for k in image_keys}
     features |= {
-        k: {"dtype": "video", "shape": [H, W, 3], "names": ["height", "width", "channels"],
-            "info": {"video.fps": float(fps), "video.codec": "h264", "video.pix_fmt": "yuv420p",
-                     "video.height": H, "video.width": W, "video.channels": 3, "has_audio": False}}
+        k: {
+            "dtype": "video",
+            "shape": [H, W, 3],
+            "names": ["height", "width", "channels"],
+            "info": {
+                "video.fps": float(fps),
+                "video.codec": "h264",
+                "video.pix_fmt": "yuv420p",
+                "video.height": H,
+                "video.width": W,
+                "video.channels": 3,
+                "has_audio": False,
+            },
+        }
         for k in keys
     }
-    features.update({
-        "observation.state": {"dtype": "float32", "shape": [2], "names": ["x", "y"]},
-        "action": {"dtype": "float32", "shape": [2], "names": ["x", "y"]},
-        "next.success": {"dtype": "bool", "shape": [1], "names": None},
-        "timestamp": {"dtype": "float32", "shape": [1], "names": None},
-        "frame_index": {"dtype": "int64", "shape": [1], "names": None},
-        "episode_index": {"dtype": "int64", "shape": [1], "names": None},
-        "index": {"dtype": "int64", "shape": [1], "names": None},
-        "task_index": {"dtype": "int64", "shape": [1], "names": None},
-    })
-    info = {"codebase_version": version, "robot_type": "so100", "total_episodes": len(lengths),
-            "total_frames": sum(lengths), "total_tasks": 2, "chunks_size": 1000, "fps": fps,
-            "splits": {"train": f"0:{len(lengths)}"}, "data_path": data_path, "video_path": video_path,
-            "features": features}
+    features.update(
+        {
+            "observation.state": {"dtype": "float32", "shape": [2], "names": ["x", "y"]},
+            "action": {"dtype": "float32", "shape": [2], "names": ["x", "y"]},
+            "next.success": {"dtype": "bool", "shape": [1], "names": None},
+            "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+            "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+            "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+            "index": {"dtype": "int64", "shape": [1], "names": None},
+            "task_index": {"dtype": "int64", "shape": [1], "names": None},
+        }
+    )
+    info = {
+        "codebase_version": version,
+        "robot_type": "so100",
+        "total_episodes": len(lengths),
+        "total_frames": sum(lengths),
+        "total_tasks": 2,
+        "chunks_size": 1000,
+        "fps": fps,
+        "splits": {"train": f"0:{len(lengths)}"},
+        "data_path": data_path,
+        "video_path": video_path,
+        "features": features,
+    }
     info.update(extra or {})
     return info
 
@@ -170,19 +194,23 @@ def _frame_table(ep: int, n: int, start_index: int, fps: int, task_index, succes
 
     # `image` features are HF datasets Image structs {bytes, path} embedded in the table (LeRobot's embed_images)
     image_type = pa.struct([("bytes", pa.binary()), ("path", pa.string())])
-    images = {k: pa.array([{"bytes": _png(frame(ep, i)), "path": f"frame_{i:06d}.png"} for i in range(n)], image_type)
-              for k in image_keys}
-    return pa.table({
-        **images,
-        "observation.state": pa.array([[float(i), 0.0] for i in range(n)], pa.list_(pa.float32())),
-        "action": pa.array([[0.0, float(i)] for i in range(n)], pa.list_(pa.float32())),
-        "next.success": pa.array(success, pa.bool_()),
-        "timestamp": pa.array([i / fps for i in range(n)], pa.float32()),
-        "frame_index": pa.array(range(n), pa.int64()),
-        "episode_index": pa.array([ep] * n, pa.int64()),
-        "index": pa.array(range(start_index, start_index + n), pa.int64()),
-        "task_index": pa.array(task_index, pa.int64()),
-    })
+    images = {
+        k: pa.array([{"bytes": _png(frame(ep, i)), "path": f"frame_{i:06d}.png"} for i in range(n)], image_type)
+        for k in image_keys
+    }
+    return pa.table(
+        {
+            **images,
+            "observation.state": pa.array([[float(i), 0.0] for i in range(n)], pa.list_(pa.float32())),
+            "action": pa.array([[0.0, float(i)] for i in range(n)], pa.list_(pa.float32())),
+            "next.success": pa.array(success, pa.bool_()),
+            "timestamp": pa.array([i / fps for i in range(n)], pa.float32()),
+            "frame_index": pa.array(range(n), pa.int64()),
+            "episode_index": pa.array([ep] * n, pa.int64()),
+            "index": pa.array(range(start_index, start_index + n), pa.int64()),
+            "task_index": pa.array(task_index, pa.int64()),
+        }
+    )
 
 
 TASKS = ["Pick up the cube.", "Place the cube in the box."]
@@ -201,21 +229,27 @@ def _episodes(lengths):
     return out
 
 
-def make_lerobot_v21(root: Path, lengths=(9, 12), fps: int = 10, keys=("observation.images.top",),
-                     image_keys=()) -> Path:
+def make_lerobot_v21(
+    root: Path, lengths=(9, 12), fps: int = 10, keys=("observation.images.top",), image_keys=()
+) -> Path:
     """v2.1: one parquet and one MP4 per camera per episode; `image_keys` are stored as PNGs in the parquet."""
     import pyarrow.parquet as pq
 
     info = _lerobot_info(
-        "v2.1", fps, keys, lengths,
+        "v2.1",
+        fps,
+        keys,
+        lengths,
         "data/chunk-{episode_chunk:03d}/episode_{episode_index:06d}.parquet",
         "videos/chunk-{episode_chunk:03d}/{video_key}/episode_{episode_index:06d}.mp4" if keys else None,
-        {"total_chunks": 1, "total_videos": len(lengths) * len(keys)}, image_keys,
+        {"total_chunks": 1, "total_videos": len(lengths) * len(keys)},
+        image_keys,
     )
     (root / "meta").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
     (root / "meta" / "tasks.jsonl").write_text(
-        "".join(json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(TASKS)))
+        "".join(json.dumps({"task_index": i, "task": t}) + "\n" for i, t in enumerate(TASKS))
+    )
     ep_lines = []
     start = 0
     for ep, n, tasks, idx, succ in _episodes(lengths):
@@ -238,24 +272,43 @@ def make_lerobot_v30(root: Path, lengths=(9, 12), fps: int = 10, keys=("observat
     import pyarrow.parquet as pq
 
     info = _lerobot_info(
-        "v3.0", fps, keys, lengths,
+        "v3.0",
+        fps,
+        keys,
+        lengths,
         "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
         "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
         {"data_files_size_in_mb": 100, "video_files_size_in_mb": 200},
     )
     (root / "meta" / "episodes" / "chunk-000").mkdir(parents=True)
     (root / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-    pq.write_table(pa.table({"task_index": pa.array([0, 1], pa.int64()), "task": TASKS}), root / "meta" / "tasks.parquet")
+    pq.write_table(
+        pa.table({"task_index": pa.array([0, 1], pa.int64()), "task": TASKS}), root / "meta" / "tasks.parquet"
+    )
     tables, rows, frames = [], [], []
     start = 0
     for ep, n, tasks, idx, succ in _episodes(lengths):
         tables.append(_frame_table(ep, n, start, fps, idx, succ))
-        row = {"episode_index": ep, "tasks": tasks, "length": n, "data/chunk_index": 0, "data/file_index": 0,
-               "dataset_from_index": start, "dataset_to_index": start + n,
-               "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0}
+        row = {
+            "episode_index": ep,
+            "tasks": tasks,
+            "length": n,
+            "data/chunk_index": 0,
+            "data/file_index": 0,
+            "dataset_from_index": start,
+            "dataset_to_index": start + n,
+            "meta/episodes/chunk_index": 0,
+            "meta/episodes/file_index": 0,
+        }
         for key in keys:
-            row.update({f"videos/{key}/chunk_index": 0, f"videos/{key}/file_index": 0,
-                        f"videos/{key}/from_timestamp": start / fps, f"videos/{key}/to_timestamp": (start + n) / fps})
+            row.update(
+                {
+                    f"videos/{key}/chunk_index": 0,
+                    f"videos/{key}/file_index": 0,
+                    f"videos/{key}/from_timestamp": start / fps,
+                    f"videos/{key}/to_timestamp": (start + n) / fps,
+                }
+            )
         rows.append(row)
         frames += [frame(ep, i) for i in range(n)]
         start += n

@@ -40,6 +40,7 @@ def _word_hash_encode(texts):
 
 # ---- DINO+MLP --------------------------------------------------------------------------------------
 
+
 def test_dino_mlp_registry_interface_and_shapes():
     from conditionnet.models import build_model, get_model_classes
 
@@ -74,8 +75,14 @@ def test_frame_path_trains_and_scores_dino_like_features(tiny_ds):
     model = DinoMLP(DinoMLPConfig(token_dim=feats.dim, text_dim=16, hidden=64, dropout=0.0))
     variants = {a: [a] for a in actions}
     variants["pick up bottle"] = ["pick up bottle", "lift the bottle"]
-    hist = train_frame_model(model, train_u, feats, texts, variants,
-                             FrameTrainConfig(epochs=200, batch_segments=8, lr=3e-3, weight_decay=0.0, max_steps=150))
+    hist = train_frame_model(
+        model,
+        train_u,
+        feats,
+        texts,
+        variants,
+        FrameTrainConfig(epochs=200, batch_segments=8, lr=3e-3, weight_decay=0.0, max_steps=150),
+    )
     assert len(hist) == 150
     first, last = np.mean([h["loss"] for h in hist[:10]]), np.mean([h["loss"] for h in hist[-10:]])
     assert last < 0.5 * first, (first, last)
@@ -99,6 +106,7 @@ def test_frame_features_roundtrip(tiny_ds, tmp_path):
 
 # ---- scoring -------------------------------------------------------------------------------------
 
+
 def test_score_units_perfect_and_rule():
     ok = Segment("pick up bottle", (0, 10), (10, 12), (12, 22), success=True)
     bad = Segment("pick up bottle", (0, 10), (10, 12), (12, 22), success=False)
@@ -115,6 +123,7 @@ def test_score_units_perfect_and_rule():
 
 # ---- CLIP+MLP --------------------------------------------------------------------------------------
 
+
 def test_clip_mlp_with_tiny_random_clip(tiny_ds, tmp_path):
     from conditionnet.encoders.clip import ClipFeatures, find_clip
     from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
@@ -128,17 +137,22 @@ def test_clip_mlp_with_tiny_random_clip(tiny_ds, tmp_path):
     split = tiny_ds.split()
     units = dataset_units(tiny_ds, split["train"]) + dataset_units(tiny_ds, split["val"])
     feats = FrameFeatures.build(tiny_ds, units, clip.encode_images, name="clip")
-    assert feats.dim == 16 and torch.allclose(feats.features.float().norm(dim=-1), torch.ones(len(feats.index)), atol=1e-2)
+    assert feats.dim == 16 and torch.allclose(
+        feats.features.float().norm(dim=-1), torch.ones(len(feats.index)), atol=1e-2
+    )
     actions = sorted({u[3].action for u in units})
     texts = TextTable(clip.encode_text, actions)
     model = ClipMLP(ClipMLPConfig(image_dim=16, text_dim=16, hidden=32))
-    hist = train_frame_model(model, units, feats, texts, {a: [a] for a in actions}, FrameTrainConfig(max_steps=5, batch_segments=4))
+    hist = train_frame_model(
+        model, units, feats, texts, {a: [a] for a in actions}, FrameTrainConfig(max_steps=5, batch_segments=4)
+    )
     assert len(hist) == 5 and all(np.isfinite(h["loss"]) for h in hist)
     res = score_units(predict_frame_model(model, dataset_units(tiny_ds, split["val"]), feats, texts))
     assert 0.0 <= res["condition"]["f1"] <= 1.0
 
 
 # ---- FINO-Net --------------------------------------------------------------------------------------
+
 
 def test_fino_net_architecture_matches_authors():
     cfg = FinoNetConfig()  # the authors' 224 px, 64/128/128 filters, 1024 hidden
@@ -194,6 +208,7 @@ def test_fino_net_trains_and_scores_anomaly_only(tiny_ds):
 
 # ---- TP-VQA ----------------------------------------------------------------------------------------
 
+
 def test_tp_vqa_predicates_are_grounded():
     pre, eff = ground("pour juice into the cup")
     assert ("in", ("juice", "cup"), False) in pre and ("in", ("juice", "cup"), True) in eff
@@ -219,7 +234,9 @@ def test_tp_vqa_with_tiny_random_vilt(tiny_ds, tmp_path):
     assert find_vqa(path)[0] == path and find_vqa(tmp_path / "none")[0] is None
     answerer = VQAAnswerer(path)
     assert not answerer.generative
-    yes = answerer.answer_yes([np.zeros((32, 32, 3), np.uint8)] * 2, ["Is the table clean?", "Is the robot holding the bottle?"])
+    yes = answerer.answer_yes(
+        [np.zeros((32, 32, 3), np.uint8)] * 2, ["Is the table clean?", "Is the robot holding the bottle?"]
+    )
     assert len(yes) == 2 and all(isinstance(v, bool) for v in yes)
     units = dataset_units(tiny_ds, tiny_ds.split()["val"])[:3]
     preds = predict_tp_vqa(tiny_ds, units, answerer)
@@ -230,7 +247,11 @@ def test_tp_vqa_with_tiny_random_vilt(tiny_ds, tmp_path):
 
 def test_dino_mlp_takes_fp16_cached_tokens_under_bf16_autocast():
     model = DinoMLP(DinoMLPConfig(token_dim=8, num_tokens=5, text_dim=6, hidden=16))
-    batch = {"tokens_pre": torch.randn(3, 5, 8).half(), "tokens_post": torch.randn(3, 5, 8).half(), "text": torch.randn(3, 6)}
+    batch = {
+        "tokens_pre": torch.randn(3, 5, 8).half(),
+        "tokens_post": torch.randn(3, 5, 8).half(),
+        "text": torch.randn(3, 6),
+    }
     with torch.autocast("cpu", dtype=torch.bfloat16):
         assert model(batch)["logits"].shape == (3, 2, 3)
         assert model.predict_frames(torch.randn(2, 5, 8).half(), torch.randn(4, 6)).shape == (2, 4, 3)

@@ -59,8 +59,9 @@ def test_frame_labels_follow_the_rules():
     assert [CONDITION_CLASSES[labels[f]] for f in range(3)] == ["precondition"] * 3
     assert 3 not in labels and 4 not in labels  # core frames have no label
     assert [CONDITION_CLASSES[labels[f]] for f in range(5, 8)] == ["unsatisfied"] * 3
-    missing = Segment("pick up bottle", (0, 2), (2, 3), (3, 5), success=False, precondition_met=False,
-                      failure="missing_object")
+    missing = Segment(
+        "pick up bottle", (0, 2), (2, 3), (3, 5), success=False, precondition_met=False, failure="missing_object"
+    )
     assert set(missing.frame_labels().values()) == {2}
     assert missing.anomalous and not Segment("a", (0, 1), (1, 2), (2, 3)).anomalous
 
@@ -149,8 +150,9 @@ def test_validator_reports_each_defect(tmp_path):
 def test_validate_cli_prints_defects_and_exits_nonzero(tmp_path):
     root = make_synthetic_dataset(tmp_path / "b", episodes=8)
     _break(root)
-    run = subprocess.run([sys.executable, "-m", "conditionnet.cli", "data", "validate", str(root)],
-                         capture_output=True, text=True)
+    run = subprocess.run(
+        [sys.executable, "-m", "conditionnet.cli", "data", "validate", str(root)], capture_output=True, text=True
+    )
     assert run.returncode == 1
     for eid in ("ep0000", "ep0001", "ep0002", "ep0003", "ep0004", "ep0005", "ep0006"):
         assert f"episode {eid}:" in run.stdout

@@ -9,8 +9,23 @@ from conditionnet.cli import main
 
 def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_path, capsys, caplog):
     out = tmp_path / "demo_out"
-    assert main(["sim", "generate", "--episodes", "2", "--workers", "1", "--out",
-                 str(out / "data"), "--no-preview", "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "sim",
+                "generate",
+                "--episodes",
+                "2",
+                "--workers",
+                "1",
+                "--out",
+                str(out / "data"),
+                "--no-preview",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     ep = out / "data" / "episodes" / "bartending-act-s0-00001" / "episode.json"
     meta = json.loads(ep.read_text())
     meta["extra"]["spec"]["params"]["approach_ticks"] += 1  # as if an older simulator had planned it
@@ -30,8 +45,24 @@ def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_pa
 @pytest.mark.slow  # ≈ 2 min idle (5 under load): a one-epoch model keeps the nominal scenario retrying
 def test_tiny_demo_runs_every_stage_and_writes_the_report(tmp_path):
     out = tmp_path / "demo_out"
-    assert main(["demo", "--out", str(out), "--episodes", "6", "--workers", "1", "--scenarios", "nominal",
-                 "optim.epochs=1", "progress=false"]) == 0
+    assert (
+        main(
+            [
+                "demo",
+                "--out",
+                str(out),
+                "--episodes",
+                "6",
+                "--workers",
+                "1",
+                "--scenarios",
+                "nominal",
+                "optim.epochs=1",
+                "progress=false",
+            ]
+        )
+        == 0
+    )
     report = (out / "report.md").read_text()
     for stage in ("simulate", "features", "train", "evaluate", "monitor"):
         assert f"| {stage} |" in report

@@ -13,9 +13,20 @@ from conditionnet.training.loop import train
 torch.set_num_threads(1)
 
 TINY = [
-    "model.width=32", "model.num_heads=4", "model.token_dim=32", "model.text_dim=32", "model.head_hidden=32",
-    "model.num_patches=16", "data.batch_size=8", "features.text_encoder=hash", "features.source=synthetic",
-    "optim.lr=3e-3", "optim.weight_decay=0.01", "progress=false", "num_threads=1", "optim.epochs=15",
+    "model.width=32",
+    "model.num_heads=4",
+    "model.token_dim=32",
+    "model.text_dim=32",
+    "model.head_hidden=32",
+    "model.num_patches=16",
+    "data.batch_size=8",
+    "features.text_encoder=hash",
+    "features.source=synthetic",
+    "optim.lr=3e-3",
+    "optim.weight_decay=0.01",
+    "progress=false",
+    "num_threads=1",
+    "optim.epochs=15",
 ]
 
 
@@ -71,8 +82,22 @@ def test_cli_evaluate_and_info(trained, capsys):
     from conditionnet.text.paraphrases import bundled_bank_path
 
     bank = bundled_bank_path("bartending")
-    assert main(["evaluate", "--run", str(run), "--data", str(data), "--text", "paraphrased",
-                 "--paraphrase-bank", str(bank)]) == 0
+    assert (
+        main(
+            [
+                "evaluate",
+                "--run",
+                str(run),
+                "--data",
+                str(data),
+                "--text",
+                "paraphrased",
+                "--paraphrase-bank",
+                str(bank),
+            ]
+        )
+        == 0
+    )
     saved = json.loads((run / "eval-paraphrased" / "metrics.json").read_text())
     assert saved["text"] == "paraphrased" and saved["paraphrase_bank"] == str(bank)
     import csv

@@ -10,22 +10,39 @@ from conditionnet.datasets.synthetic import make_synthetic_dataset
 from conditionnet.experiments.config import ExperimentConfigError, default_rows, load_experiment_config
 from test_baselines_fixtures import make_tiny_clip, make_tiny_vilt
 
-TINY_TRAIN = ["features.source=synthetic", "optim.epochs=2", "data.batch_size=8", "progress=false", "amp=fp32",
-              "data.val_triplets=0", "checkpoint_every_steps=1000"]
+TINY_TRAIN = [
+    "features.source=synthetic",
+    "optim.epochs=2",
+    "data.batch_size=8",
+    "progress=false",
+    "amp=fp32",
+    "data.val_triplets=0",
+    "checkpoint_every_steps=1000",
+]
 TINY_MODELS = {
-    "conditionnet": ["model.token_dim=32", "model.num_patches=16", "model.width=32", "model.num_heads=2",
-                     "model.head_hidden=32"],
+    "conditionnet": [
+        "model.token_dim=32",
+        "model.num_patches=16",
+        "model.width=32",
+        "model.num_heads=2",
+        "model.head_hidden=32",
+    ],
     "dino_mlp": ["model.token_dim=32", "model.num_tokens=17", "model.hidden=32"],
 }
 
 
 def tiny_config(**extra):
     data = {
-        "seeds": 2, "features": "synthetic", "text_encoder": "hash", "paraphrase_bank": "bartending",
-        "train_overrides": TINY_TRAIN, "model_overrides": TINY_MODELS,
+        "seeds": 2,
+        "features": "synthetic",
+        "text_encoder": "hash",
+        "paraphrase_bank": "bartending",
+        "train_overrides": TINY_TRAIN,
+        "model_overrides": TINY_MODELS,
         "frame": {"epochs": 2, "hidden": 32},
         "fino": {"image_size": 40, "filters": [4, 8, 8], "head_hidden": 16, "epochs": 1, "batch_size": 4},
-        "latency": {"tiny": True, "runs": 2, "warmup": 1}, "eval_timelines": 0,
+        "latency": {"tiny": True, "runs": 2, "warmup": 1},
+        "eval_timelines": 0,
     }
     data.update(extra)
     return load_experiment_config(None, data)
@@ -37,6 +54,7 @@ def tiny_data(tmp_path_factory):
 
 
 # ---- config -------------------------------------------------------------------------------------
+
 
 def test_default_rows_cover_the_papers_tables():
     rows = {r.name: r for r in default_rows()}
@@ -52,8 +70,10 @@ def test_default_rows_cover_the_papers_tables():
 
 def test_config_yaml_rows_by_name_and_errors(tmp_path):
     path = tmp_path / "e.yaml"
-    path.write_text("seeds: 1\nrows:\n  - conditionnet\n  - {name: fino_net, tables: [quantitative]}\n"
-                    "  - {name: wide, label: Wide, kind: triplet, overrides: [model.width=768]}\nfino: {epochs: 2}\n")
+    path.write_text(
+        "seeds: 1\nrows:\n  - conditionnet\n  - {name: fino_net, tables: [quantitative]}\n"
+        "  - {name: wide, label: Wide, kind: triplet, overrides: [model.width=768]}\nfino: {epochs: 2}\n"
+    )
     cfg = load_experiment_config(path)
     assert [r.name for r in cfg.rows] == ["conditionnet", "fino_net", "wide"] and cfg.fino.epochs == 2
     path.write_text("sedes: 2\n")
@@ -77,6 +97,7 @@ def test_shipped_experiment_configs_load():
 
 # ---- paraphrase partition ------------------------------------------------------------------------
 
+
 def test_paraphrase_partition_is_disjoint_and_seeded(tmp_path):
     from conditionnet.experiments.paraphrase_split import heldout_sentence, split_bank, write_bank
     from conditionnet.text.paraphrases import ParaphraseBank, load_paraphrase_bank
@@ -97,16 +118,21 @@ def test_paraphrase_partition_is_disjoint_and_seeded(tmp_path):
         assert heldout_sentence(a.eval, action, "u1") == heldout_sentence(a.eval, action, "u1")
     # The training half round-trips through YAML as a bank the trainer can load.
     path = write_bank(a.train, tmp_path / "train.yaml")
-    assert ParaphraseBank.load(path).frames == tuple(sorted(a.train.frames, key=lambda f: -len(f.template.replace("{0}", "").replace("{1}", ""))))
+    assert ParaphraseBank.load(path).frames == tuple(
+        sorted(a.train.frames, key=lambda f: -len(f.template.replace("{0}", "").replace("{1}", "")))
+    )
 
 
 # ---- the runner ------------------------------------------------------------------------------------
 
+
 def _counting(calls):
     from conditionnet.experiments.runner import EXECUTORS
 
-    return {k: (lambda ctx, row, seed, run_dir, _f=f: (calls.append((row.name, seed)), _f(ctx, row, seed, run_dir))[1])
-            for k, f in EXECUTORS.items()}
+    return {
+        k: (lambda ctx, row, seed, run_dir, _f=f: (calls.append((row.name, seed)), _f(ctx, row, seed, run_dir))[1])
+        for k, f in EXECUTORS.items()
+    }
 
 
 def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
@@ -143,8 +169,9 @@ def test_runner_trains_rows_per_seed_and_resumes(tiny_data, tmp_path):
 
     ctx = ExperimentContext(tiny_data, tmp_path / "ctx", cfg)
     run = load_run(out / "runs" / "conditionnet" / "seed0")
-    mine = score_units(predict_triplet_model(run.model, ctx.units("val"), ctx.token_source(), ctx.text_encoder().encode,
-                                             amp="auto"))  # as evaluate_run
+    mine = score_units(
+        predict_triplet_model(run.model, ctx.units("val"), ctx.token_source(), ctx.text_encoder().encode, amp="auto")
+    )  # as evaluate_run
     m0 = json.loads((out / "runs" / "conditionnet" / "seed0" / "metrics.json").read_text())
     for task in ("anomaly", "condition"):
         for key in ("accuracy", "precision", "recall", "f1"):
@@ -173,23 +200,41 @@ def test_ablations_clip_vqa_rows_and_latency(tiny_data, tmp_path):
 
     clip = make_tiny_clip(tmp_path / "clip")
     vilt = make_tiny_vilt(tmp_path / "vilt")
-    rows = ["no_state_transformer", "no_condition_transformer", "no_consistency", "dino_mlp", "clip_mlp", "tp_vqa",
-            {"name": "dino_frame", "label": "DINO+MLP (frame path)", "kind": "dino_frame"}]
+    rows = [
+        "no_state_transformer",
+        "no_condition_transformer",
+        "no_consistency",
+        "dino_mlp",
+        "clip_mlp",
+        "tp_vqa",
+        {"name": "dino_frame", "label": "DINO+MLP (frame path)", "kind": "dino_frame"},
+    ]
     cfg = tiny_config(seeds=1, clip_path=str(clip), vqa_path=str(vilt), rows=rows)
     out = tmp_path / "out"
     results = run_experiments(tiny_data, out, cfg)
     for name, r in results.items():
         assert r["status"] == "done", (name, r)
-    for name, key in (("no_state_transformer", "use_state_transformer"),
-                      ("no_condition_transformer", "use_condition_transformer"),
-                      ("no_consistency", "use_consistency_loss")):
+    for name, key in (
+        ("no_state_transformer", "use_state_transformer"),
+        ("no_condition_transformer", "use_condition_transformer"),
+        ("no_consistency", "use_consistency_loss"),
+    ):
         assert yaml.safe_load((out / "runs" / name / "seed0" / "config.yaml").read_text())["model"][key] is False
         assert "paraphrased.condition.f1" in results[name]["summary"]  # Table II is validated on paraphrases
     assert yaml.safe_load((out / "runs" / "dino_mlp" / "seed0" / "config.yaml").read_text())["model_type"] == "dino_mlp"
     assert "paraphrased.condition.f1" not in results["dino_mlp"]["summary"]  # Table I only: canonical text
     tables = (out / "tables.md").read_text()
-    for text in ("Table I", "Table II", "DINO+MLP", "w/o State Transformer", "w/o Condition Transformer", "w/o L_consistency",
-                 "CLIP+MLP", "TP-VQA", "Size and speed"):
+    for text in (
+        "Table I",
+        "Table II",
+        "DINO+MLP",
+        "w/o State Transformer",
+        "w/o Condition Transformer",
+        "w/o L_consistency",
+        "CLIP+MLP",
+        "TP-VQA",
+        "Size and speed",
+    ):
         assert text in tables, text
     latency = json.loads((out / "latency.json").read_text())
     labels = [r["label"] for r in latency["rows"]]
@@ -214,8 +259,9 @@ def test_rows_without_weights_are_reported_not_run(tiny_data, tmp_path, monkeypa
     from conditionnet.experiments.runner import run_experiments
 
     monkeypatch.delenv("CONDITIONNET_VQA_MODEL", raising=False)
-    cfg = tiny_config(seeds=3, clip_path=str(tmp_path / "no-clip"), rows=["clip_mlp", "tp_vqa"],
-                      latency={"enabled": False})
+    cfg = tiny_config(
+        seeds=3, clip_path=str(tmp_path / "no-clip"), rows=["clip_mlp", "tp_vqa"], latency={"enabled": False}
+    )
     calls = []
     results = run_experiments(tiny_data, tmp_path / "out", cfg, executors=_counting(calls))
     assert calls == [("clip_mlp", 0), ("tp_vqa", 0)]  # tried once per row, not once per seed
@@ -232,22 +278,33 @@ def test_cli_tables_only_and_errors(tiny_data, tmp_path, capsys):
     assert main(["experiments", "--data", str(tmp_path / "missing"), "--out", str(tmp_path / "o")]) == 2
     assert "dataset.json" in capsys.readouterr().err
     cfg_path = tmp_path / "e.yaml"
-    cfg_path.write_text("seeds: 1\nrows: [fino_net]\nlatency: {enabled: false}\n"
-                        "fino: {image_size: 40, filters: [4, 8, 8], head_hidden: 16, epochs: 1, batch_size: 4}\n")
+    cfg_path.write_text(
+        "seeds: 1\nrows: [fino_net]\nlatency: {enabled: false}\n"
+        "fino: {image_size: 40, filters: [4, 8, 8], head_hidden: 16, epochs: 1, batch_size: 4}\n"
+    )
     out = tmp_path / "o"
     assert main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path)]) == 0
     assert (out / "runs" / "fino_net" / "seed0" / "metrics.json").exists()
     (out / "tables.md").unlink()
-    assert main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path), "--tables-only"]) == 0
+    assert (
+        main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path), "--tables-only"])
+        == 0
+    )
     assert "FINO-Net" in (out / "tables.md").read_text()
-    assert main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path), "--rows", "nope"]) == 2
+    assert (
+        main(["experiments", "--data", str(tiny_data), "--out", str(out), "--config", str(cfg_path), "--rows", "nope"])
+        == 2
+    )
 
 
 def test_val_curves_plot_mean_over_seeds_keep_resumed_steps_once_and_skip_cut_lines(tmp_path):
     from conditionnet.experiments.tables import _val_curve, collect_val_curves, plot_val_curves
 
     head = "step,epoch,val_loss,val_accuracy\n"
-    for seed, body in ((0, "16,0,1.1,0.40\n32,1,1.0,0.45\n32,1,0.9,0.50\n48,2,0.8\n"), (1, "16,0,1.1,0.30\n32,1,1.0,0.60\n")):
+    for seed, body in (
+        (0, "16,0,1.1,0.40\n32,1,1.0,0.45\n32,1,0.9,0.50\n48,2,0.8\n"),
+        (1, "16,0,1.1,0.30\n32,1,1.0,0.60\n"),
+    ):
         logs = tmp_path / "runs" / "conditionnet" / f"seed{seed}" / "logs"
         logs.mkdir(parents=True)
         (logs / "val.csv").write_text(head + body)
@@ -275,21 +332,38 @@ def test_render_table_bold_best_ordering_and_not_run():
             if v is not None:
                 for k in ("accuracy", "precision", "recall", "f1"):
                     summary[f"canonical.{task}.{k}"] = {"mean": v, "std": 0.01, "n": 3}
-        return {"label": label, "kind": "x", "tables": list(tables), "status": status, "reason": reason,
-                "paraphrase": True, "seeds_done": 3, "seeds_expected": 3, "summary": summary}
+        return {
+            "label": label,
+            "kind": "x",
+            "tables": list(tables),
+            "status": status,
+            "reason": reason,
+            "paraphrase": True,
+            "seeds_done": 3,
+            "seeds_expected": 3,
+            "summary": summary,
+        }
 
-    results = {"conditionnet": row("ConditionNET", 0.9, 0.8), "dino_mlp": row("DINO+MLP", 0.95, 0.5),
-               "fino_net": row("FINO-Net", 0.7, None),
-               "clip_mlp": row("CLIP+MLP", None, None, status="not_run", reason="no CLIP weights")}
+    results = {
+        "conditionnet": row("ConditionNET", 0.9, 0.8),
+        "dino_mlp": row("DINO+MLP", 0.95, 0.5),
+        "fino_net": row("FINO-Net", 0.7, None),
+        "clip_mlp": row("CLIP+MLP", None, None, status="not_run", reason="no CLIP weights"),
+    }
     text = render_table(results, "quantitative")
     assert "| DINO+MLP | **0.95 ± 0.01** |" in text and "| ConditionNET | 0.90 ± 0.01 |" in text
     assert "| CLIP+MLP | not run: no CLIP weights |" in text
     assert "Anomaly F1 ordering — ours: DINO+MLP > ConditionNET > FINO-Net; paper: ConditionNET >" in text
-    assert "Condition F1 ordering — ours: ConditionNET > DINO+MLP; paper: ConditionNET > DINO+MLP (Kendall τ = +1.00)" in text
+    assert (
+        "Condition F1 ordering — ours: ConditionNET > DINO+MLP; paper: ConditionNET > DINO+MLP (Kendall τ = +1.00)"
+        in text
+    )
     assert kendall_tau([1, 2, 3], [3, 2, 1]) == -1.0
     # a pair equal at two decimals is written "=" and is a tie for tau, not a discordant pair
-    results = {"conditionnet": row("ConditionNET", 0.90, 0.7402, tables=("robustness",)),
-               "no_paraphrase": row("no paraphrases", 0.80, 0.7405, tables=("robustness",))}
+    results = {
+        "conditionnet": row("ConditionNET", 0.90, 0.7402, tables=("robustness",)),
+        "no_paraphrase": row("no paraphrases", 0.80, 0.7405, tables=("robustness",)),
+    }
     results["no_paraphrase"]["paraphrase"] = False
     for r in results.values():
         r["summary"] = {k.replace("canonical", "paraphrased"): v for k, v in r["summary"].items()}

@@ -46,8 +46,9 @@ def _edit_segment(data, eid, **changes):
 
 def _rerender(data, eid, camera, video):
     """Replace one camera's frames with different pixels (same count, size and format)."""
-    other = make_synthetic_dataset(data.parent / f"other-{video}", episodes=3, image_size=32, video=video, seed=7,
-                                   split=False)
+    other = make_synthetic_dataset(
+        data.parent / f"other-{video}", episodes=3, image_size=32, video=video, seed=7, split=False
+    )
     target = data / "episodes" / eid / (camera if video == "png" else f"{camera}.mp4")
     if video == "png":
         shutil.rmtree(target)
@@ -209,12 +210,23 @@ def _write_v1_cache(data, enc):
         frames = labelled_frames(ds.meta(eid))
         for cam in ("front", "side"):
             tokens = enc.encode(ds.read_frames(eid, cam, frames)).half()
-            meta = {"format": FORMAT_NAME, "cache_key": enc.cache_key, "episode_id": eid, "camera": cam,
-                    "fingerprint": v1_fingerprint(ds, eid, cam)}
-            save_file({"frames": torch.tensor(frames), "tokens": tokens}, str(root / "shards" / f"{eid}__{cam}.safetensors"),
-                      metadata=meta)
-    (root / "index.json").write_text(json.dumps({"format": FORMAT_NAME, "version": 1, "cache_key": enc.cache_key,
-                                                 "encoder": enc.describe(), "entries": []}))
+            meta = {
+                "format": FORMAT_NAME,
+                "cache_key": enc.cache_key,
+                "episode_id": eid,
+                "camera": cam,
+                "fingerprint": v1_fingerprint(ds, eid, cam),
+            }
+            save_file(
+                {"frames": torch.tensor(frames), "tokens": tokens},
+                str(root / "shards" / f"{eid}__{cam}.safetensors"),
+                metadata=meta,
+            )
+    (root / "index.json").write_text(
+        json.dumps(
+            {"format": FORMAT_NAME, "version": 1, "cache_key": enc.cache_key, "encoder": enc.describe(), "entries": []}
+        )
+    )
     return root
 
 
@@ -231,8 +243,10 @@ def test_version_1_cache_is_converted_never_misread(data, enc, caplog):
         s = _build(data, enc)
     assert s.frames_converted == 48 and s.frames_encoded == 24  # ep0002 is encoded again, not trusted
     assert any("version-1 shards do not match" in r.getMessage() for r in caplog.records)
-    assert sorted(p.name for p in (root / "shards").iterdir()) == ["ep0002__front.safetensors",
-                                                                  "ep0002__side.safetensors"]
+    assert sorted(p.name for p in (root / "shards").iterdir()) == [
+        "ep0002__front.safetensors",
+        "ep0002__side.safetensors",
+    ]
     cache = FeatureCache.open(data, enc)
     ds = Dataset(data)
     for eid in ("ep0000", "ep0002"):
@@ -284,8 +298,11 @@ def test_cli_check_reports_cached_stale_missing(data, monkeypatch, capsys):
     out = capsys.readouterr().out.splitlines()
     rows = {line.split()[0]: line.split()[1:6] for line in out if line.startswith("ep0")}
     #                 cameras needed cached stale missing
-    assert rows == {"ep0000": ["2", "28", "24", "0", "4"], "ep0001": ["2", "24", "12", "12", "0"],
-                    "ep0002": ["2", "24", "24", "0", "0"]}
+    assert rows == {
+        "ep0000": ["2", "28", "24", "0", "4"],
+        "ep0001": ["2", "24", "12", "12", "0"],
+        "ep0002": ["2", "24", "24", "0", "0"],
+    }
     total = [line for line in out if line.startswith("total:")][0]
     assert "3 episodes (2 incomplete)" in total and "60 cached, 12 stale" in total and "4 missing" in total
     assert sorted((root / "videos").iterdir()) == shards  # nothing encoded

@@ -47,13 +47,18 @@ def _csv(tmp_path, text):
 
 
 def test_segments_csv_parses_rows_with_line_numbers(tmp_path):
-    rows = read_segments_csv(_csv(tmp_path, (
-        "episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end,success,failure\n"
-        "# a comment\n"
-        "e1,Pick  up bottle,0,2,2,4,4,6,yes,\n"
-        "\n"
-        "e1,pour juice into cup,,,,,,,0,spill\n"
-    )))
+    rows = read_segments_csv(
+        _csv(
+            tmp_path,
+            (
+                "episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end,success,failure\n"
+                "# a comment\n"
+                "e1,Pick  up bottle,0,2,2,4,4,6,yes,\n"
+                "\n"
+                "e1,pour juice into cup,,,,,,,0,spill\n"
+            ),
+        )
+    )
     assert [r.line for r in rows] == [3, 5]
     assert rows[0].action == "Pick up bottle" and rows[0].ranges == ((0, 2), (2, 4), (4, 6)) and rows[0].success
     assert rows[1].ranges is None and rows[1].success is False and rows[1].failure == "spill"

@@ -86,8 +86,9 @@ def test_unknown_episode_in_csv(tmp_path):
 def test_segment_beyond_last_frame(tmp_path):
     src = make_failure(tmp_path / "src")
     csv = tmp_path / "seg.csv"
-    csv.write_text("episode,object1,pre_start,pre_end,core_start,core_end,post_start,post_end\n"
-                   "pour_2,bowl,0,2,2,4,4,12\n")
+    csv.write_text(
+        "episode,object1,pre_start,pre_end,core_start,core_end,post_start,post_end\npour_2,bowl,0,2,2,4,4,12\n"
+    )
     with pytest.raises(ImportInputError) as err:
         import_dataset("failure", src, tmp_path / "out", segments=csv)
     assert err.value.line == 2 and "beyond the last frame" in str(err.value)

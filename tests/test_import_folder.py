@@ -22,7 +22,9 @@ def test_folder_import_through_the_cli(tmp_path, capsys):
     assert ds.info.cameras == ("front", "side") and ds.info.fps == 10  # fps from the MP4
     a = ds.meta("ep_a")
     assert [(s.action, s.success, s.failure) for s in a.segments] == [
-        ("pick up bottle", True, "none"), ("pour juice into cup", False, "spill")]
+        ("pick up bottle", True, "none"),
+        ("pour juice into cup", False, "spill"),
+    ]
     front = list(ds.iter_frames("ep_b", "front"))
     side = list(ds.iter_frames("ep_b", "side"))
     assert len(front) == len(side) == 10

@@ -25,7 +25,9 @@ def test_episodes_cameras_and_tasks(tmp_path, version):
     assert (m0.num_frames, m1.num_frames) == (9, 12)
     assert [(s.action, s.success) for s in m0.segments] == [("pick up the cube", True)]  # next.success at the end
     assert [(s.action, s.pre[0], s.post[1], s.success) for s in m1.segments] == [
-        ("pick up the cube", 0, 6, False), ("place the cube in the box", 6, 12, False)]  # task_index runs
+        ("pick up the cube", 0, 6, False),
+        ("place the cube in the box", 6, 12, False),
+    ]  # task_index runs
     # v3.0 concatenates episodes in one MP4: episode 1 must start at its own first frame
     frames = list(ds.iter_frames("episode_000001", "wrist"))
     got = [f[:, 10:, 1].mean() for f in frames]
@@ -36,9 +38,11 @@ def test_episodes_cameras_and_tasks(tmp_path, version):
 def test_segments_csv_and_fps(tmp_path, version):
     src = MAKERS[version](tmp_path / "src")
     csv = tmp_path / "seg.csv"
-    csv.write_text("episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end,success,failure\n"
-                   "0,,0,2,2,6,6,8,0,drop\n"
-                   "episode_000001,open the box,0,4,4,8,8,12,1,\n")
+    csv.write_text(
+        "episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end,success,failure\n"
+        "0,,0,2,2,6,6,8,0,drop\n"
+        "episode_000001,open the box,0,4,4,8,8,12,1,\n"
+    )
     import_dataset("lerobot", src, tmp_path / "out", segments=csv, fps=5)
     ds = Dataset(tmp_path / "out")
     s0 = ds.meta("episode_000000").segments[0]
@@ -54,8 +58,7 @@ def test_defects(tmp_path):
     with pytest.raises(ImportInputError) as err:
         import_dataset("lerobot", src, tmp_path / "out", segments=csv)
     assert err.value.line == 2 and "episode '7'" in str(err.value)
-    csv.write_text("episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end\n"
-                   "1,push,0,2,2,4,4,13\n")
+    csv.write_text("episode,action,pre_start,pre_end,core_start,core_end,post_start,post_end\n1,push,0,2,2,4,4,13\n")
     with pytest.raises(ImportInputError, match="beyond the last frame"):
         import_dataset("lerobot", src, tmp_path / "out", segments=csv)
     video = src / "videos/chunk-000/observation.images.top/episode_000001.mp4"
@@ -100,7 +103,9 @@ def test_task_index_outside_the_tasks(tmp_path):
     table = pq.read_table(data)
     idx = table["task_index"].to_pylist()
     idx[3] = 7
-    pq.write_table(table.set_column(table.column_names.index("task_index"), "task_index", pa.array(idx, pa.int64())), data)
+    pq.write_table(
+        table.set_column(table.column_names.index("task_index"), "task_index", pa.array(idx, pa.int64())), data
+    )
     with pytest.raises(ImportInputError) as err:
         import_dataset("lerobot", src, tmp_path / "out")
     assert err.value.file == str(data) and "task_index 7 (frame 3) is outside" in str(err.value)

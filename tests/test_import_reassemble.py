@@ -19,7 +19,10 @@ def test_low_level_skills_become_action_segments(tmp_path):
     assert ds.info.fps == 10
     segs = ds.meta("2025-01-09-13-59-54").segments
     assert [(s.action, s.success) for s in segs] == [
-        ("approach round peg 1", True), ("grasp round peg 1", True), ("insert round peg 1", False)]
+        ("approach round peg 1", True),
+        ("grasp round peg 1", True),
+        ("insert round peg 1", False),
+    ]
     assert segs[0].pre[0] == 3 and segs[2].post[1] == 24  # start <= t <= end on the reference camera
     assert any("No action" in s["reason"] for s in report.skipped)
     # the 20 fps wrist camera is aligned by time: output frame i shows wrist frame 2i (level of i)
@@ -31,8 +34,7 @@ def test_low_level_skills_become_action_segments(tmp_path):
 def test_high_level_and_csv_phases(tmp_path):
     h5 = make_reassemble(tmp_path / "src" / "rec.h5")
     csv = tmp_path / "seg.csv"
-    csv.write_text("episode,label,pre_start,pre_end,core_start,core_end,post_start,post_end\n"
-                   "rec,1,2,5,5,14,14,16\n")
+    csv.write_text("episode,label,pre_start,pre_end,core_start,core_end,post_start,post_end\nrec,1,2,5,5,14,14,16\n")
     import_dataset("reassemble", h5, tmp_path / "out", segments=csv, level="high", cameras=["hama1"])
     segs = Dataset(tmp_path / "out").meta("rec").segments
     assert [s.action for s in segs] == ["pick round peg 1", "insert round peg 1"]

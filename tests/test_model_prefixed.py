@@ -117,8 +117,9 @@ def _flop_counter() -> FlopCounterMode:
     def sdpa(query, key, value, *args, out_shape=None, **kwargs):
         return sdpa_flop_count(query, key, value)
 
-    return FlopCounterMode(display=False, custom_mapping={
-        torch.ops.aten._scaled_dot_product_flash_attention_for_cpu: sdpa})
+    return FlopCounterMode(
+        display=False, custom_mapping={torch.ops.aten._scaled_dot_product_flash_attention_for_cpu: sdpa}
+    )
 
 
 def test_the_shortcut_does_less_work_per_step():

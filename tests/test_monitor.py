@@ -32,11 +32,13 @@ def _run(source_fn=None, triggers=(), world=None, **cfg):
 
 def _corrupt(predicate, wrong=UNSATISFIED):
     """Oracle labels, except the current action's label where `predicate(obs, action)` holds."""
+
     def fn(obs: Observation, action: str):
         label = obs.oracle[action]
         if obs.context.get("action") == action and predicate(obs, action):
             return wrong
         return label
+
     return fn
 
 
@@ -51,7 +53,11 @@ def test_tree_shape_matches_the_paper_figure():
     pour = root.children[1]
     assert [c.name for c in pour.children] == ["Pre-Motion Execution", "Transition-Motion Execution", "Effect check"]
     assert [c.name for c in pour.children[0].children] == ["Check precondition", "Approach Cup", "Pre-Motion finished"]
-    assert [c.name for c in pour.children[1].children] == ["Has Pre-Motion finished?", "Tilt", "Transition-Motion finished"]
+    assert [c.name for c in pour.children[1].children] == [
+        "Has Pre-Motion finished?",
+        "Tilt",
+        "Transition-Motion finished",
+    ]
     effect = pour.children[2]
     assert effect.children[0].name == "Has Transition-Motion finished?"
     assert [c.name for c in effect.children[1].children][:2] == ["Check effect and set flag", "Recovery: wipe spill"]
@@ -101,6 +107,7 @@ def _pre_frames(action, first, n):
             return False
         k = seen.setdefault(obs.frame, len(seen))
         return first <= k < first + n
+
     return pred
 
 
@@ -112,8 +119,11 @@ def test_exactly_window_consecutive_mismatches_fire(n, expect_anomaly):
     if expect_anomaly:
         assert run.task_result == "idle" and "pour juice into cup" not in run.done
         # fires on the 8th mismatching frame, not before
-        corrupted = [r["frame"] for r in run.results if r["attempt"] is not None and r["mismatches"] > 0
-                     and r["action"] == "pour juice into cup"]
+        corrupted = [
+            r["frame"]
+            for r in run.results
+            if r["attempt"] is not None and r["mismatches"] > 0 and r["action"] == "pour juice into cup"
+        ]
         assert run.anomalies[0].frame == corrupted[7]
     else:
         assert run.task_result == "finished"
@@ -128,6 +138,7 @@ def test_flicker_never_accumulates():
     # every other frame of every pre and post phase mismatches: long streams, never 2 in a row
     def flicker(obs, a):
         return obs.context.get("phase") in ("pre", "post") and obs.frame % 2 == 0
+
     _, run = _run(_corrupt(flicker))
     assert run.anomalies == [] and run.task_result == "finished"
     assert max(r["mismatches"] for r in run.results) == 1
@@ -140,6 +151,7 @@ def test_flicker_with_wrong_class_of_either_kind():
         if obs.context.get("action") == a == "pick up bottle" and obs.context.get("phase") == "pre":
             return EFFECT if obs.frame % 2 else UNSATISFIED
         return label
+
     _, run = _run(fn)
     # (a halted action is retried after other progress; this script corrupts every try)
     assert run.anomalies and {(x.action, x.phase) for x in run.anomalies} == {("pick up bottle", "pre")}
@@ -232,8 +244,10 @@ def test_outcome_checker_reports_false_alarms_and_wrong_results():
 
 
 def test_summary_markdown_has_one_line_per_scenario():
-    results = [run_scenario(None, SCENARIOS[n], None, oracle=True, world=SymbolicBartending(), video=False)
-               for n in ("nominal", "cup_missing")]
+    results = [
+        run_scenario(None, SCENARIOS[n], None, oracle=True, world=SymbolicBartending(), video=False)
+        for n in ("nominal", "cup_missing")
+    ]
     rows = [line for line in summary_markdown(results).splitlines() if line.startswith("|")]
     assert len(rows) == 2 + 2 and rows[2].startswith("| nominal |") and rows[3].startswith("| cup_missing |")
 
@@ -249,14 +263,18 @@ def test_events_record_the_sim_state_so_false_alarms_are_told_from_real_failures
     res = run_scenario(None, SCENARIOS["cloth_grasp_fail"], None, oracle=True, world=SymbolicBartending(), video=False)
     assert res.passed and res.truth_agreement == 1.0
     assert res.anomalies and all(a["sim_mismatch"] for a in res.anomalies)
+
     # a source that never reads the sim (as the model) still gets it measured, unless that is turned off
     class Blind(ScriptedSource):
         needs_oracle = False
 
     for record, measured in ((True, True), (False, False)):
         world = SymbolicBartending()
-        mon = Monitor(world, Blind(world.actions, lambda obs, a: PRECONDITION),
-                      MonitorConfig(render=False, record_truth=record, max_ticks=40))
+        mon = Monitor(
+            world,
+            Blind(world.actions, lambda obs, a: PRECONDITION),
+            MonitorConfig(render=False, record_truth=record, max_ticks=40),
+        )
         run = mon.run()
         assert run.results and all(("measured" in r) is measured for r in run.results)
 
@@ -264,8 +282,15 @@ def test_events_record_the_sim_state_so_false_alarms_are_told_from_real_failures
         def measure(self, actions):
             return None
 
-    res = run_scenario(None, SCENARIOS["nominal"], None, source=Blind(BARTENDING_ACTIONS, lambda obs, a: PRECONDITION),
-                       world=Unmeasurable(), video=False, config=MonitorConfig(render=False, max_ticks=40))
+    res = run_scenario(
+        None,
+        SCENARIOS["nominal"],
+        None,
+        source=Blind(BARTENDING_ACTIONS, lambda obs, a: PRECONDITION),
+        world=Unmeasurable(),
+        video=False,
+        config=MonitorConfig(render=False, max_ticks=40),
+    )
     assert res.truth_agreement is None and res.false_alarms_real == 0
 
 
@@ -294,8 +319,11 @@ def test_open_pre_streak_holds_the_approach_until_the_rule_decides():
     # inference slower than the rest of the approach: 16-tick approach, every 2nd frame evaluated, the
     # cup removed at its first tick, so only ~7 mismatches fit in the approach. The robot holds at the
     # end of the approach while the streak is open, and the 8th mismatch halts it before the core motion.
-    mon, run = _run(latency_s=0.15, world=SymbolicBartending(timing=SkillTiming(pre=16)),
-                    triggers=[Trigger(Perturbation("remove_object", {"name": "cup"}), "pour juice into cup", "pre", 0)])
+    mon, run = _run(
+        latency_s=0.15,
+        world=SymbolicBartending(timing=SkillTiming(pre=16)),
+        triggers=[Trigger(Perturbation("remove_object", {"name": "cup"}), "pour juice into cup", "pre", 0)],
+    )
     assert [(a.action, a.phase) for a in run.anomalies] == [("pour juice into cup", "pre")]
     att = run.anomalies[0].attempt
     phases = [fl["phase"] for fl in run.frame_labels if fl["attempt"] == att]
@@ -320,14 +348,17 @@ def test_an_effect_streak_at_the_end_of_the_approach_does_not_hold_the_robot():
     assert run.anomalies == [] and run.task_result == "finished"
     # an `unsatisfied` streak at the same place still holds and halts (the test above, the other class)
     seen["n"] = 0
-    _, lost = _run(_corrupt(lambda obs, a: a == "pick up cloth" and obs.context.get("phase") == "pre"),
-                   world=SymbolicBartending(timing=SkillTiming(pre=12)))
+    _, lost = _run(
+        _corrupt(lambda obs, a: a == "pick up cloth" and obs.context.get("phase") == "pre"),
+        world=SymbolicBartending(timing=SkillTiming(pre=12)),
+    )
     assert [(a.action, a.phase) for a in lost.anomalies] == [("pick up cloth", "pre")]
 
 
 def test_virtual_evaluator_busy_and_poll():
     src = OracleSource(["a"])
     ev = VirtualLatencyEvaluator(src, latency_s=0.25)
+
     def obs(f):
         return Observation(f, f, f / 10, None, {"a": 0})
 
@@ -351,6 +382,7 @@ def test_threaded_evaluator_drops_while_worker_busy():
     ticks = iter(range(1000))
     ev = ThreadedEvaluator(Blocking(), clock=lambda: float(next(ticks)))  # injected clock
     try:
+
         def obs(f):
             return Observation(f, f, 0.0, None, {"a": 0})
 
@@ -424,9 +456,11 @@ def test_monitor_core_imports_neither_torch_nor_pybullet():
     import subprocess
     import sys
 
-    code = ("import sys; import conditionnet.monitor.monitor, conditionnet.monitor.bt, conditionnet.monitor.condition_sources, "
-            "conditionnet.monitor.scenarios, conditionnet.monitor.simworld, conditionnet.scripts.monitor; "
-            "print('torch' in sys.modules, 'pybullet' in sys.modules)")
+    code = (
+        "import sys; import conditionnet.monitor.monitor, conditionnet.monitor.bt, conditionnet.monitor.condition_sources, "
+        "conditionnet.monitor.scenarios, conditionnet.monitor.simworld, conditionnet.scripts.monitor; "
+        "print('torch' in sys.modules, 'pybullet' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert out == ["False", "False"]
 
@@ -439,8 +473,13 @@ def test_retry_runs_although_the_model_calls_the_failed_pre_state_unsatisfied():
     def model_like(obs, action):
         label = obs.oracle[action]
         in_own_pre = obs.context.get("action") == action and obs.context.get("phase") == "pre"
-        if action == "pick up cloth" and label == PRECONDITION and not in_own_pre and obs.frame > 0 \
-                and obs.context.get("action") == "pick up cloth":
+        if (
+            action == "pick up cloth"
+            and label == PRECONDITION
+            and not in_own_pre
+            and obs.frame > 0
+            and obs.context.get("action") == "pick up cloth"
+        ):
             return UNSATISFIED
         return label
 

@@ -48,10 +48,13 @@ def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
     run = tmp_path / "run"
     save_config(cfg, run / "config.yaml")
     torch.manual_seed(0)
-    save_file({k: v.contiguous() for k, v in ConditionNet(ConditionNetConfig()).state_dict().items()},
-              str(run / "model.safetensors"))
-    res = run_scenario(run, "nominal", tmp_path / "out", seed=0, image_size=(64, 64),
-                       config=MonitorConfig(max_ticks=12), video=True)
+    save_file(
+        {k: v.contiguous() for k, v in ConditionNet(ConditionNetConfig()).state_dict().items()},
+        str(run / "model.safetensors"),
+    )
+    res = run_scenario(
+        run, "nominal", tmp_path / "out", seed=0, image_size=(64, 64), config=MonitorConfig(max_ticks=12), video=True
+    )
     assert res.source == "model" and res.task_result == "timeout"  # 12 ticks: just the plumbing
     assert res.frames == 12 and res.frames_evaluated + res.frames_dropped == 12
     assert res.latency_ms_median is not None and res.latency_ms_median > 0

@@ -37,8 +37,15 @@ def test_sim_drop_carrying_recovers_with_a_detection_as_late_as_a_models():
 
 def test_sim_scenario_writes_events_timeline_and_video(tmp_path):
     # 40 ticks are enough to see the removal, the anomaly and the halt (rendering is the cost here)
-    res = run_scenario(None, "bottle_removed", tmp_path, oracle=True, seed=0, image_size=(64, 64),
-                       config=MonitorConfig(latency_s=0.0, max_ticks=40))
+    res = run_scenario(
+        None,
+        "bottle_removed",
+        tmp_path,
+        oracle=True,
+        seed=0,
+        image_size=(64, 64),
+        config=MonitorConfig(latency_s=0.0, max_ticks=40),
+    )
     assert res.task_result == "timeout" and res.anomaly_frame is not None and res.decision.startswith("halt")
     lines = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert len(lines) == res.frames
@@ -73,8 +80,12 @@ def test_sim_scenarios_over_several_seeds_write_a_pass_rate(tmp_path):
     from conditionnet.monitor.runner import run_seeds
 
     results = run_seeds(None, ["nominal", "cup_missing"], tmp_path, [0, 3], oracle=True, video=False)
-    assert [(r.scenario, r.seed) for r in results] == [("nominal", 0), ("cup_missing", 0), ("nominal", 3),
-                                                       ("cup_missing", 3)]
+    assert [(r.scenario, r.seed) for r in results] == [
+        ("nominal", 0),
+        ("cup_missing", 0),
+        ("nominal", 3),
+        ("cup_missing", 3),
+    ]
     assert all(r.passed for r in results), {(r.scenario, r.seed): r.problems for r in results if not r.passed}
     assert (tmp_path / "seed-3" / "cup_missing" / "events.jsonl").exists()
     table = (tmp_path / "pass_rate.md").read_text()

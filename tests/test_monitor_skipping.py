@@ -35,8 +35,9 @@ def _run(world=None, source=None, triggers=(), **cfg):
     world = SymbolicBartending() if world is None else world
     source = CountingOracle(world.actions) if source is None else source
     events: list[dict] = []
-    run = Monitor(world, source, MonitorConfig(**{"render": False, **cfg}), triggers=triggers,
-                  on_event=events.append).run()
+    run = Monitor(
+        world, source, MonitorConfig(**{"render": False, **cfg}), triggers=triggers, on_event=events.append
+    ).run()
     return run, events, source
 
 
@@ -113,6 +114,7 @@ def test_skipping_changes_no_decision_when_every_frame_is_evaluated_in_time(name
         assert getattr(skip, field) == getattr(full, field), field
     assert skip.anomalies == full.anomalies
     assert len(skipped) == skip.frames_skipped
+
     def same(results):  # without the measured wall time of each inference
         return [{k: v for k, v in r.items() if k != "latency_ms"} for r in results if r["frame"] not in skipped]
 
@@ -155,16 +157,18 @@ def test_a_slow_evaluator_drops_deterministically_within_each_stretch_of_read_fr
     for s in stretches:
         accepted = [e["frame"] for e in s if not e["dropped"]]
         assert accepted == list(range(s[0]["frame"], s[-1]["frame"] + 1, 3))
-    assert [r["frame"] for r in run.results] == [f for s in stretches for f in
-                                                 (e["frame"] for e in s if not e["dropped"])]
+    assert [r["frame"] for r in run.results] == [
+        f for s in stretches for f in (e["frame"] for e in s if not e["dropped"])
+    ]
 
 
 def test_a_slow_evaluator_detects_an_effect_failure_no_later_when_core_frames_are_skipped():
     grasp_miss = [Trigger(Perturbation("offset_next_grasp"), "pick up cloth", "pre", 0)]
     frames = {}
     for skip in (True, False):
-        run, _, _ = _run(SymbolicBartending(timing=SkillTiming(core=16)), triggers=grasp_miss, latency_s=0.45,
-                         skip_unread=skip)
+        run, _, _ = _run(
+            SymbolicBartending(timing=SkillTiming(core=16)), triggers=grasp_miss, latency_s=0.45, skip_unread=skip
+        )
         assert [(a.action, a.phase) for a in run.anomalies] == [("pick up cloth", "post")]
         assert run.task_result == "finished_with_recovery"
         frames[skip] = run.anomalies[0].frame
@@ -189,8 +193,15 @@ def test_the_source_gets_no_pixels_for_a_frame_it_does_not_evaluate():
 
 
 def test_summary_says_skipped_of_all_frames_and_dropped_of_the_rest():
-    res = run_scenario(None, SCENARIOS["nominal"], None, oracle=True, world=SymbolicBartending(), video=False,
-                       config=MonitorConfig(render=False, latency_s=0.25))
+    res = run_scenario(
+        None,
+        SCENARIOS["nominal"],
+        None,
+        oracle=True,
+        world=SymbolicBartending(),
+        video=False,
+        config=MonitorConfig(render=False, latency_s=0.25),
+    )
     assert res.frames_skipped > 0 and res.frames_dropped > 0
     row = next(line for line in summary_markdown([res]).splitlines() if line.startswith("| nominal |"))
     cells = [c.strip() for c in row.strip("|").split("|")]

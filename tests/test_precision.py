@@ -15,16 +15,29 @@ from conditionnet.runs.config import ConfigError, load_config
 
 torch.set_num_threads(1)
 
-AVX2 = CpuInfo(model="AMD EPYC", flags=frozenset({"avx2", "fma"}), torch_capability="AVX2", physical_cores=2,
-               logical_cpus=2)
-ZEN4 = CpuInfo(model="AMD EPYC 9004", flags=frozenset({"avx2", "avx512f", "avx512_bf16", "avx512_vnni"}),
-               torch_capability="AVX512", physical_cores=2, logical_cpus=4)
-SAPPHIRE = CpuInfo(model="Xeon", flags=frozenset({"avx512f", "avx512_bf16", "amx_bf16", "amx_int8", "amx_tile"}),
-                   torch_capability="AVX512", physical_cores=4, logical_cpus=8)
+AVX2 = CpuInfo(
+    model="AMD EPYC", flags=frozenset({"avx2", "fma"}), torch_capability="AVX2", physical_cores=2, logical_cpus=2
+)
+ZEN4 = CpuInfo(
+    model="AMD EPYC 9004",
+    flags=frozenset({"avx2", "avx512f", "avx512_bf16", "avx512_vnni"}),
+    torch_capability="AVX512",
+    physical_cores=2,
+    logical_cpus=4,
+)
+SAPPHIRE = CpuInfo(
+    model="Xeon",
+    flags=frozenset({"avx512f", "avx512_bf16", "amx_bf16", "amx_int8", "amx_tile"}),
+    torch_capability="AVX512",
+    physical_cores=4,
+    logical_cpus=8,
+)
 AVX512_NO_BF16 = CpuInfo(model="Xeon Skylake", flags=frozenset({"avx512f", "avx512bw"}), torch_capability="AVX512")
 
 
-@pytest.mark.parametrize("cpu, expected", [(AVX2, "fp32"), (AVX512_NO_BF16, "fp32"), (ZEN4, "bf16"), (SAPPHIRE, "bf16")])
+@pytest.mark.parametrize(
+    "cpu, expected", [(AVX2, "fp32"), (AVX512_NO_BF16, "fp32"), (ZEN4, "bf16"), (SAPPHIRE, "bf16")]
+)
 def test_auto_is_bf16_only_where_the_cpu_has_native_bf16(cpu, expected):
     choice = choose_precision("auto", "cpu", cpu=cpu)
     assert choice.precision == expected
@@ -44,7 +57,11 @@ def test_capped_kernel_libraries_count_as_no_native_bf16():
 
 def test_cpu_classes_and_int8_units():
     assert (AVX2.cpu_class, ZEN4.cpu_class, SAPPHIRE.cpu_class, AVX512_NO_BF16.cpu_class) == (
-        "avx2", "avx512_bf16", "amx", "avx512")
+        "avx2",
+        "avx512_bf16",
+        "amx",
+        "avx512",
+    )
     assert AVX2.int8_units == () and "avx512_vnni" in ZEN4.int8_units and "amx_int8" in SAPPHIRE.int8_units
     arm = CpuInfo(arch="aarch64", flags=frozenset({"bf16", "asimd"}), torch_capability="DEFAULT")
     assert not arm.native_bf16 and arm.cpu_class == "other"  # not measured there: fp32
@@ -140,8 +157,9 @@ def test_image_encoder_bf16_matches_autocast_over_its_fp32_model():
 
 
 def test_predictor_bf16_matches_autocast_and_snapshots_the_weights():
-    cfg = ConditionNetConfig(width=32, num_heads=4, token_dim=24, text_dim=16, head_hidden=32, num_patches=16,
-                             dropout=0.0)
+    cfg = ConditionNetConfig(
+        width=32, num_heads=4, token_dim=24, text_dim=16, head_hidden=32, num_patches=16, dropout=0.0
+    )
     torch.manual_seed(2)
     model = ConditionNet(cfg).eval()
     pred = Predictor(model, None, amp="bf16")

@@ -18,11 +18,23 @@ def run_dir(tmp_path_factory):
     root = tmp_path_factory.mktemp("pred")
     data = write_toy_dataset(root / "toy", episodes=6)
     run = root / "run"
-    cfg = load_config(None, [
-        "model.width=32", "model.num_heads=4", "model.token_dim=32", "model.text_dim=32", "model.head_hidden=32",
-        "model.num_patches=16", "data.batch_size=8", "features.text_encoder=hash", "features.source=synthetic",
-        "progress=false", "num_threads=1", "optim.epochs=1",
-    ])
+    cfg = load_config(
+        None,
+        [
+            "model.width=32",
+            "model.num_heads=4",
+            "model.token_dim=32",
+            "model.text_dim=32",
+            "model.head_hidden=32",
+            "model.num_patches=16",
+            "data.batch_size=8",
+            "features.text_encoder=hash",
+            "features.source=synthetic",
+            "progress=false",
+            "num_threads=1",
+            "optim.epochs=1",
+        ],
+    )
     train(cfg, data, run)
     return run
 
@@ -74,8 +86,22 @@ def test_cli_predict(run_dir, tmp_path, capsys, monkeypatch):
     img = tmp_path / "frame.png"
     Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(img)
     monkeypatch.setattr(Predictor, "image_encoder", property(lambda self: PatchColorEncoder(32, grid=4)))
-    assert main(["predict", "--run", str(run_dir), "--image", str(img), "--action", "pick up bottle",
-                 "--action", "place bottle on table"]) == 0
+    assert (
+        main(
+            [
+                "predict",
+                "--run",
+                str(run_dir),
+                "--image",
+                str(img),
+                "--action",
+                "pick up bottle",
+                "--action",
+                "place bottle on table",
+            ]
+        )
+        == 0
+    )
     out = capsys.readouterr().out
     assert "precondition" in out and "pick up bottle" in out and "place bottle on table" in out
     assert main(["predict", "--run", str(run_dir), "--image", str(tmp_path / "none.png"), "--action", "x"]) == 2

@@ -121,7 +121,9 @@ def test_whole_task_episodes_come_in_both_chain_orders_from_the_initial_world(tm
     cloth_first = TASK_ORDERS[1]
     result = run_episode(EpisodeSpec("c", 4, cloth_first), SceneConfig(image_size=(32, 32)), render=False)
     assert [s.action for s in result.segments] == list(cloth_first)
-    assert all(s.success and s.precondition_met for s in result.segments), [(s.action, s.failure) for s in result.segments]
+    assert all(s.success and s.precondition_met for s in result.segments), [
+        (s.action, s.failure) for s in result.segments
+    ]
     pick = result.segments[0]
     assert result.conditions["pick up bottle"][pick.pre[0]] == "precondition"  # the bottle waits on the table
     assert result.conditions["pick up bottle"][result.segments[3].pre[1] - 1] == "precondition"
@@ -145,7 +147,7 @@ def test_whole_task_failures_take_every_kind_in_turn_in_both_orders(tmp_path):
     assert len({p.actions for p in plans if p.failure_index is None}) == 2  # nominal ones in both orders too
     # evenly spread over the indices: a shorter run (`--task-episodes 10`) keeps the rate
     for start in range(0, cfg.task_episodes, 10):
-        assert sum(p.failure_index is not None for p in plans[start:start + 10]) in (5, 6)
+        assert sum(p.failure_index is not None for p in plans[start : start + 10]) in (5, 6)
     none = [plan_episode(GenerateConfig(out=tmp_path, task_episodes=10, success_rate=1.0), i, True) for i in range(10)]
     assert all(p.failure_index is None for p in none)
     every = [plan_episode(GenerateConfig(out=tmp_path, task_episodes=10, success_rate=0.0), i, True) for i in range(10)]
@@ -164,8 +166,26 @@ def test_cli_task_episodes_and_errors(tmp_path, capsys):
     from conditionnet.cli import main
 
     out = tmp_path / "task"
-    rc = main(["sim", "generate", "--episodes", "0", "--task-episodes", "1", "--workers", "1", "--seed", "2",
-               "--image-size", "48", "--out", str(out), "--no-progress", "--no-preview"])
+    rc = main(
+        [
+            "sim",
+            "generate",
+            "--episodes",
+            "0",
+            "--task-episodes",
+            "1",
+            "--workers",
+            "1",
+            "--seed",
+            "2",
+            "--image-size",
+            "48",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-preview",
+        ]
+    )
     assert rc == 0
     assert validate_dataset(out) == []
     assert main(["data", "validate", str(out)]) == 0
@@ -189,8 +209,18 @@ def test_cli_task_episodes_and_errors(tmp_path, capsys):
 def test_resume_with_other_settings_is_refused(tmp_path, capsys):
     from conditionnet.cli import main
 
-    args = ["sim", "generate", "--episodes", "1", "--workers", "1", "--out", str(tmp_path / "d"),
-            "--no-progress", "--no-preview"]
+    args = [
+        "sim",
+        "generate",
+        "--episodes",
+        "1",
+        "--workers",
+        "1",
+        "--out",
+        str(tmp_path / "d"),
+        "--no-progress",
+        "--no-preview",
+    ]
     from conditionnet.datasets import DatasetWriter
 
     DatasetWriter(tmp_path / "d", suite="bartending", image_size=(48, 48))

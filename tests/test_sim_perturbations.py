@@ -18,11 +18,14 @@ def test_kinds_are_the_scenes_methods_and_the_monitor_uses_the_same_type():
     assert all(callable(getattr(BartendingScene, kind)) for kind in PERTURBATIONS)
 
 
-@pytest.mark.parametrize("kind,params,message", [
-    ("grasp_miss", {}, "unknown perturbation"),
-    ("remove_object", {}, "missing ['name']"),
-    ("push_arm", {"strength": 3}, "unknown ['strength']"),
-])
+@pytest.mark.parametrize(
+    "kind,params,message",
+    [
+        ("grasp_miss", {}, "unknown perturbation"),
+        ("remove_object", {}, "missing ['name']"),
+        ("push_arm", {"strength": 3}, "unknown ['strength']"),
+    ],
+)
 def test_bad_perturbations_are_refused_when_made(kind, params, message):
     with pytest.raises(ValueError, match=message.replace("[", r"\[").replace("]", r"\]")):
         Perturbation(kind, params)
@@ -85,7 +88,9 @@ def test_symbolic_drop_and_knocked_over_bottle():
 
 
 def test_perturbations_module_imports_without_pybullet_torch_or_the_monitor():
-    code = ("import sys, conditionnet.sim.perturbations\n"
-            "bad = [m for m in ('torch', 'pybullet', 'conditionnet.monitor') if m in sys.modules]\n"
-            "assert not bad, bad\n")
+    code = (
+        "import sys, conditionnet.sim.perturbations\n"
+        "bad = [m for m in ('torch', 'pybullet', 'conditionnet.monitor') if m in sys.modules]\n"
+        "assert not bad, bad\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

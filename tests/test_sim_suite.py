@@ -12,8 +12,12 @@ def test_bartending_suite_schema():
     suite = load_suite("bartending")
     assert suite.name == "bartending"
     assert suite.task == (
-        "pick up bottle", "pour juice into cup", "place bottle on table",
-        "pick up cloth", "wipe table", "place cloth on table",
+        "pick up bottle",
+        "pour juice into cup",
+        "place bottle on table",
+        "pick up cloth",
+        "wipe table",
+        "place cloth on table",
     )
     assert set(suite.verbs) == {"pick up", "pour", "place", "wipe"}
     assert set(suite.objects) == {"bottle", "juice", "cup", "table", "cloth"}
@@ -38,8 +42,10 @@ def test_suite_matches_skill_library():
 
 def test_suite_errors_name_the_field(tmp_path):
     bad = tmp_path / "bad.yaml"
-    bad.write_text("name: x\nactions:\n  - {text: pick up cup}\ntask: [pick up cup]\n"
-                   "relations:\n  - {post_of: pick up cup, pre_of: drink}\n")
+    bad.write_text(
+        "name: x\nactions:\n  - {text: pick up cup}\ntask: [pick up cup]\n"
+        "relations:\n  - {post_of: pick up cup, pre_of: drink}\n"
+    )
     with pytest.raises(SuiteError, match=r"relations\[0\]\.pre_of"):
         load_suite(bad)
     with pytest.raises(SuiteError, match="unknown suite"):

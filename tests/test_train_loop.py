@@ -17,9 +17,20 @@ from conditionnet.training.loop import TrainingError, lr_at, train
 torch.set_num_threads(1)
 
 TINY = [
-    "model.width=32", "model.num_heads=4", "model.token_dim=32", "model.text_dim=32", "model.head_hidden=32",
-    "model.num_patches=16", "data.batch_size=8", "features.text_encoder=hash", "optim.lr=3e-3",
-    "optim.weight_decay=0.01", "progress=false", "num_threads=1", "data.val_triplets=64", "log_every_steps=1",
+    "model.width=32",
+    "model.num_heads=4",
+    "model.token_dim=32",
+    "model.text_dim=32",
+    "model.head_hidden=32",
+    "model.num_patches=16",
+    "data.batch_size=8",
+    "features.text_encoder=hash",
+    "optim.lr=3e-3",
+    "optim.weight_decay=0.01",
+    "progress=false",
+    "num_threads=1",
+    "data.val_triplets=64",
+    "log_every_steps=1",
 ]
 
 
@@ -55,7 +66,14 @@ def test_end_to_end_on_drawn_images_loss_falls(toy, tmp_path):
     losses = [float(r["loss_condition"]) for r in rows(run / "logs" / "train.csv")]
     first, last = sum(losses[:8]) / 8, sum(losses[-16:]) / 16
     assert last < first - 0.1, (first, last)
-    for name in ("model.safetensors", "config.yaml", "split.json", "train_summary.json", "logs/val.csv", "logs/train.log"):
+    for name in (
+        "model.safetensors",
+        "config.yaml",
+        "split.json",
+        "train_summary.json",
+        "logs/val.csv",
+        "logs/train.log",
+    ):
         assert (run / name).exists(), name
     split = json.loads((run / "split.json").read_text())
     assert split["train"] and split["val"] and not set(split["train"]) & set(split["val"])
@@ -133,11 +151,30 @@ def test_unknown_suite_trains_without_swaps_or_paraphrases(toy, tmp_path, caplog
 
 def test_two_process_gloo_keeps_replicas_in_sync(toy, tmp_path):
     run = tmp_path / "ddp"
-    args = ["--data", str(toy), "--out", str(run), *TINY, "optim.epochs=2", "features.source=synthetic",
-            f"data.relations={toy / 'toy_suite.yaml'}"]
+    args = [
+        "--data",
+        str(toy),
+        "--out",
+        str(run),
+        *TINY,
+        "optim.epochs=2",
+        "features.source=synthetic",
+        f"data.relations={toy / 'toy_suite.yaml'}",
+    ]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONWARNINGS": "ignore"}
-    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port", "29731",
-           "-m", "conditionnet.cli", "train", *args]
+    cmd = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--nproc-per-node",
+        "2",
+        "--master-port",
+        "29731",
+        "-m",
+        "conditionnet.cli",
+        "train",
+        *args,
+    ]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert proc.returncode == 0, proc.stderr[-3000:]
     sync = json.loads((run / "ddp_sync.json").read_text())

@@ -15,9 +15,26 @@ def test_real_encoders_train_evaluate_predict(tmp_path):
 
     data = write_toy_dataset(tmp_path / "toy", episodes=6, size=64)
     run = tmp_path / "run"
-    assert main(["train", "--data", str(data), "--out", str(run), "model.width=64", "model.num_heads=4",
-                 "model.head_hidden=64", "optim.epochs=2", "data.batch_size=8", "data.paraphrase_bank=bartending",
-                 f"data.relations={data / 'toy_suite.yaml'}", "progress=false"]) == 0
+    assert (
+        main(
+            [
+                "train",
+                "--data",
+                str(data),
+                "--out",
+                str(run),
+                "model.width=64",
+                "model.num_heads=4",
+                "model.head_hidden=64",
+                "optim.epochs=2",
+                "data.batch_size=8",
+                "data.paraphrase_bank=bartending",
+                f"data.relations={data / 'toy_suite.yaml'}",
+                "progress=false",
+            ]
+        )
+        == 0
+    )
     summary = json.loads((run / "train_summary.json").read_text())
     assert summary["backbone_parameters"] == 22_056_192 and summary["text_sentences"] > 2
     assert main(["evaluate", "--run", str(run)]) == 0

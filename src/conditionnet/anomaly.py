@@ -125,8 +125,10 @@ def segment_anomaly(
     `predictions` maps a frame index to the predicted class (a sequence is indexed by frame);
     frames missing from it are skipped (treated as unobserved, they neither count nor break a run).
     """
-    get = predictions.get if isinstance(predictions, Mapping) else (
-        lambda f: predictions[f] if 0 <= f < len(predictions) else None
+    get = (
+        predictions.get
+        if isinstance(predictions, Mapping)
+        else (lambda f: predictions[f] if 0 <= f < len(predictions) else None)
     )
     filt = ConsecutiveMismatchFilter(window)
     phases = [("pre", pre)] + ([("core", core)] if core is not None else []) + [("post", post)]

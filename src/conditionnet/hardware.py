@@ -23,8 +23,19 @@ from pathlib import Path
 
 #: oneDNN's ISA levels in increasing order (ONEDNN_MAX_CPU_ISA values; oneDNN 3.x names).
 ONEDNN_ISA_ORDER = (
-    "SSE41", "AVX", "AVX2", "AVX2_VNNI", "AVX2_VNNI_2", "AVX512_CORE", "AVX512_CORE_VNNI", "AVX512_CORE_BF16",
-    "AVX10_1_512", "AVX512_CORE_FP16", "AVX10_1_512_AMX", "AVX512_CORE_AMX", "AVX10_1_512_AMX_FP16",
+    "SSE41",
+    "AVX",
+    "AVX2",
+    "AVX2_VNNI",
+    "AVX2_VNNI_2",
+    "AVX512_CORE",
+    "AVX512_CORE_VNNI",
+    "AVX512_CORE_BF16",
+    "AVX10_1_512",
+    "AVX512_CORE_FP16",
+    "AVX10_1_512_AMX",
+    "AVX512_CORE_AMX",
+    "AVX10_1_512_AMX_FP16",
     "AVX512_CORE_AMX_FP16",
 )
 
@@ -79,8 +90,11 @@ class CpuInfo:
         if self.arch not in ("x86_64", "AMD64", "amd64"):
             return ()
         found = []
-        for flag, isa in (("amx_int8", "AVX512_CORE_AMX"), ("avx512_vnni", "AVX512_CORE_VNNI"),
-                          ("avx_vnni", "AVX2_VNNI")):
+        for flag, isa in (
+            ("amx_int8", "AVX512_CORE_AMX"),
+            ("avx512_vnni", "AVX512_CORE_VNNI"),
+            ("avx_vnni", "AVX2_VNNI"),
+        ):
             if flag in self.flags and self._onednn_allows(isa):
                 found.append(flag)
         return tuple(found)
@@ -110,14 +124,20 @@ class CpuInfo:
             f"{self.model} ({self.arch}; torch capability {self.torch_capability}; "
             f"bf16 units: {', '.join(self.bf16_units) or 'none'}; int8 units: {', '.join(self.int8_units) or 'none'}; "
             f"{self.physical_cores} physical core(s), {self.logical_cpus} logical"
-            + (f"; capped: {' '.join(caps)}" if caps else "") + ")"
+            + (f"; capped: {' '.join(caps)}" if caps else "")
+            + ")"
         )
 
     def to_dict(self) -> dict:
         return {
-            "model": self.model, "arch": self.arch, "torch_capability": self.torch_capability,
-            "cpu_class": self.cpu_class, "bf16_units": list(self.bf16_units), "int8_units": list(self.int8_units),
-            "onednn_max_isa": self.onednn_max_isa, "physical_cores": self.physical_cores,
+            "model": self.model,
+            "arch": self.arch,
+            "torch_capability": self.torch_capability,
+            "cpu_class": self.cpu_class,
+            "bf16_units": list(self.bf16_units),
+            "int8_units": list(self.int8_units),
+            "onednn_max_isa": self.onednn_max_isa,
+            "physical_cores": self.physical_cores,
             "logical_cpus": self.logical_cpus,
         }
 

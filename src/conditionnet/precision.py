@@ -50,8 +50,7 @@ class PrecisionChoice:
     reason: str
 
     def to_dict(self) -> dict:
-        return {"precision": self.precision, "requested": self.requested, "device": self.device,
-                "reason": self.reason}
+        return {"precision": self.precision, "requested": self.requested, "device": self.device, "reason": self.reason}
 
 
 def _device_type(device) -> str:
@@ -61,13 +60,20 @@ def _device_type(device) -> str:
 def check_precision(value: str, where: str = "precision") -> str:
     """``value`` if it is one of `PRECISIONS`, else a `PrecisionError` naming ``where``."""
     if value not in PRECISIONS:
-        raise PrecisionError(f"{where}: {value!r} is not a precision; use one of {', '.join(PRECISIONS)} "
-                             "(auto: bf16 where the hardware computes it natively, else fp32)")
+        raise PrecisionError(
+            f"{where}: {value!r} is not a precision; use one of {', '.join(PRECISIONS)} "
+            "(auto: bf16 where the hardware computes it natively, else fp32)"
+        )
     return value
 
 
-def choose_precision(requested: str = "auto", device="cpu", purpose: str = "inference",
-                     cpu: CpuInfo | None = None, cuda_bf16: bool | None = None) -> PrecisionChoice:
+def choose_precision(
+    requested: str = "auto",
+    device="cpu",
+    purpose: str = "inference",
+    cpu: CpuInfo | None = None,
+    cuda_bf16: bool | None = None,
+) -> PrecisionChoice:
     """Resolve ``requested`` for ``device``; ``cpu`` / ``cuda_bf16`` fake the hardware in tests."""
     check_precision(requested)
     dev = _device_type(device)
@@ -89,17 +95,29 @@ def choose_precision(requested: str = "auto", device="cpu", purpose: str = "infe
     if requested == "auto":
         if cpu.native_bf16:
             return PrecisionChoice("bf16", requested, dev, f"native bf16 ({', '.join(cpu.bf16_units)})")
-        return PrecisionChoice("fp32", requested, dev,
-                               f"no native bf16 on this CPU (torch capability {cpu.torch_capability}); "
-                               "bf16 would be emulated")
+        return PrecisionChoice(
+            "fp32",
+            requested,
+            dev,
+            f"no native bf16 on this CPU (torch capability {cpu.torch_capability}); bf16 would be emulated",
+        )
     if requested == "bf16" and not cpu.native_bf16:
-        log.warning("precision bf16 was asked for, but this CPU has no native bf16 (%s): it is emulated and "
-                    "several times slower than fp32; use --precision auto", cpu.describe())
+        log.warning(
+            "precision bf16 was asked for, but this CPU has no native bf16 (%s): it is emulated and "
+            "several times slower than fp32; use --precision auto",
+            cpu.describe(),
+        )
     return PrecisionChoice(requested, requested, dev, "explicit")
 
 
-def resolve_precision(requested: str = "auto", device="cpu", purpose: str = "inference",
-                      cpu: CpuInfo | None = None, cuda_bf16: bool | None = None, what: str = "") -> str:
+def resolve_precision(
+    requested: str = "auto",
+    device="cpu",
+    purpose: str = "inference",
+    cpu: CpuInfo | None = None,
+    cuda_bf16: bool | None = None,
+    what: str = "",
+) -> str:
     """The concrete precision (fp32 / bf16 / fp16) for ``requested``; logs the choice when it was ``auto``."""
     choice = choose_precision(requested, device, purpose, cpu, cuda_bf16)
     if requested == "auto":
@@ -117,8 +135,10 @@ def torch_dtype(precision: str):
 def autocast(precision: str, device="cpu"):
     """An autocast context for a concrete precision (a no-op for fp32)."""
     if precision not in CONCRETE:
-        raise PrecisionError(f"autocast needs a concrete precision ({', '.join(CONCRETE)}), got {precision!r}; "
-                             "resolve 'auto' first with resolve_precision")
+        raise PrecisionError(
+            f"autocast needs a concrete precision ({', '.join(CONCRETE)}), got {precision!r}; "
+            "resolve 'auto' first with resolve_precision"
+        )
     if precision == "fp32":
         return nullcontext()
     import torch

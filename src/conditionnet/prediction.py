@@ -45,7 +45,9 @@ class Predictor:
         self._text: dict[str, torch.Tensor] = {}
 
     @classmethod
-    def from_run(cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto") -> Predictor:
+    def from_run(
+        cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto"
+    ) -> Predictor:
         run = load_run(run_dir)
         return cls(run.model, run.config, text_encoder, image_encoder, amp)
 
@@ -98,8 +100,10 @@ class Predictor:
         if tokens.dim() == 2:
             tokens = tokens.unsqueeze(0)
         text = self.embed_actions(actions)
-        out = [self.condition(self.encode_state(tokens[i : i + batch_size]), text)
-               for i in range(0, tokens.shape[0], batch_size)]
+        out = [
+            self.condition(self.encode_state(tokens[i : i + batch_size]), text)
+            for i in range(0, tokens.shape[0], batch_size)
+        ]
         return np.concatenate(out) if out else np.zeros((0, len(actions), len(self.classes)), np.float32)
 
     def predict(self, images, actions: Sequence[str], batch_size: int = 32) -> np.ndarray:

@@ -114,9 +114,7 @@ class Segment:
                 or len(value) != 2
                 or not all(isinstance(v, int) and not isinstance(v, bool) for v in value)
             ):
-                raise DatasetFormatError(
-                    f"{where}.{name}: expected [start, end] integer frame indices, got {value!r}"
-                )
+                raise DatasetFormatError(f"{where}.{name}: expected [start, end] integer frame indices, got {value!r}")
             ranges[name] = (int(value[0]), int(value[1]))
         for flag in ("success", "precondition_met"):
             if flag in data and not isinstance(data[flag], bool):
@@ -214,12 +212,8 @@ class EpisodeMeta:
             episode_id=str(data["episode_id"]),
             num_frames=int(data["num_frames"]),
             fps=float(data["fps"]),
-            cameras={
-                str(k): CameraInfo.from_json(v, f"{where}.cameras.{k}") for k, v in data["cameras"].items()
-            },
-            segments=tuple(
-                Segment.from_json(s, f"{where}.segments[{i}]") for i, s in enumerate(data["segments"])
-            ),
+            cameras={str(k): CameraInfo.from_json(v, f"{where}.cameras.{k}") for k, v in data["cameras"].items()},
+            segments=tuple(Segment.from_json(s, f"{where}.segments[{i}]") for i, s in enumerate(data["segments"])),
             extra=dict(data.get("extra") or {}),
             conditions=conditions_from_json(data.get("conditions"), int(data["num_frames"]), f"{where}.conditions"),
         )

@@ -36,9 +36,7 @@ class Dataset:
         folder = self.root / "episodes"
         if not folder.is_dir():
             return []
-        return sorted(
-            p.name for p in folder.iterdir() if not p.name.startswith(".") and (p / "episode.json").exists()
-        )
+        return sorted(p.name for p in folder.iterdir() if not p.name.startswith(".") and (p / "episode.json").exists())
 
     def episode_dir(self, episode_id: str) -> Path:
         return self.root / "episodes" / episode_id
@@ -55,9 +53,7 @@ class Dataset:
     def camera_path(self, episode_id: str, camera: str) -> tuple[Path, str]:
         meta = self.meta(episode_id)
         if camera not in meta.cameras:
-            raise KeyError(
-                f"episode {episode_id}: no camera {camera!r} (has {', '.join(sorted(meta.cameras))})"
-            )
+            raise KeyError(f"episode {episode_id}: no camera {camera!r} (has {', '.join(sorted(meta.cameras))})")
         cam = meta.cameras[camera]
         return self.episode_dir(episode_id) / cam.file, cam.encoding
 

@@ -19,9 +19,7 @@ SPLIT_FILE = "split.json"
 
 def stratum(segments) -> str:
     """The stratification key of an episode: its actions and whether each succeeded."""
-    return "|".join(
-        f"{s.action}:{'fail' if s.anomalous else 'ok'}" for s in segments
-    ) or "empty"
+    return "|".join(f"{s.action}:{'fail' if s.anomalous else 'ok'}" for s in segments) or "empty"
 
 
 def make_split(dataset: Dataset, seed: int = 0, train_ratio: float = 0.7) -> dict[str, Any]:
@@ -59,9 +57,7 @@ def write_split(root: str | Path, split: dict[str, Any]) -> Path:
 def read_split(root: str | Path) -> dict[str, Any]:
     path = Path(root) / SPLIT_FILE
     if not path.exists():
-        raise FileNotFoundError(
-            f"{path}: no split; create one with `conditionnet data split {root}`"
-        )
+        raise FileNotFoundError(f"{path}: no split; create one with `conditionnet data split {root}`")
     data = read_json(path)
     for key in ("train", "val"):
         if not isinstance(data.get(key), list):

@@ -23,14 +23,14 @@ _COLOURS = ((220, 40, 40), (40, 180, 60), (40, 80, 220), (200, 180, 40), (160, 6
 def _draw(size: int, colour, y: float, lying: bool, present: bool, jitter: float, cam: int) -> np.ndarray:
     img = np.zeros((size, size, 3), np.uint8)
     img[:] = (90 + 30 * cam, 90, 100)
-    img[int(size * 0.75):, :] = (150, 120, 90)  # table
+    img[int(size * 0.75) :, :] = (150, 120, 90)  # table
     if present:
         w, h = (0.35, 0.12) if lying else (0.12, 0.3)
         cx = 0.5 + jitter
         x0, x1 = int((cx - w / 2) * size), int((cx + w / 2) * size)
         y1 = int(y * size)
         y0 = max(0, y1 - int(h * size))
-        img[y0:y1, max(0, x0):x1] = colour
+        img[y0:y1, max(0, x0) : x1] = colour
     return img
 
 
@@ -48,8 +48,9 @@ def make_synthetic_dataset(
 ) -> Path:
     """Write a small labelled dataset to `root` and return its path."""
     rng = np.random.default_rng(seed)
-    writer = DatasetWriter(root, suite="synthetic", fps=10, cameras=cameras,
-                           image_size=(image_size, image_size), video=video)
+    writer = DatasetWriter(
+        root, suite="synthetic", fps=10, cameras=cameras, image_size=(image_size, image_size), video=video
+    )
     n_pre, n_core, n_post = frames
     total = n_pre + n_core + n_post
     for e in range(episodes):
@@ -70,14 +71,23 @@ def make_synthetic_dataset(
                     y, lying = 0.75 - 0.4 * (f - n_pre + 1) / (n_core + 1), False
                 else:
                     y, lying = (0.35, False) if success else (0.75, True)
-                ep.add_frame({
-                    cam: _draw(image_size, colour, y, lying, precondition_met, jitter, c)
-                    for c, cam in enumerate(cameras)
-                })
-            ep.add_segment(Segment(
-                action=action, pre=(0, n_pre), core=(n_pre, n_pre + n_core), post=(n_pre + n_core, total),
-                success=success and precondition_met, precondition_met=precondition_met, failure=failure,
-            ))
+                ep.add_frame(
+                    {
+                        cam: _draw(image_size, colour, y, lying, precondition_met, jitter, c)
+                        for c, cam in enumerate(cameras)
+                    }
+                )
+            ep.add_segment(
+                Segment(
+                    action=action,
+                    pre=(0, n_pre),
+                    core=(n_pre, n_pre + n_core),
+                    post=(n_pre + n_core, total),
+                    success=success and precondition_met,
+                    precondition_met=precondition_met,
+                    failure=failure,
+                )
+            )
     if split:
         writer.write_split(seed=seed)
     return Path(root)

@@ -23,7 +23,11 @@ class FrameSink:
             import av
 
             self._container = av.open(str(self.path), mode="w")
-            rate = int(round(fps)) if float(fps).is_integer() else __import__("fractions").Fraction(fps).limit_denominator(1000)
+            rate = (
+                int(round(fps))
+                if float(fps).is_integer()
+                else __import__("fractions").Fraction(fps).limit_denominator(1000)
+            )
             self._stream = self._container.add_stream("libx264", rate=rate, options=_MP4_OPTIONS)
             self._stream.width, self._stream.height = width, height
             self._stream.pix_fmt = "yuv444p"

@@ -39,8 +39,7 @@ class EpisodeBuilder:
         suffix = ".mp4" if info.video == "mp4" else ""
         self._files = {cam: f"{cam}{suffix}" for cam in info.cameras}
         self._sinks = {
-            cam: FrameSink(tmp_dir / self._files[cam], info.video, info.fps, width, height)
-            for cam in info.cameras
+            cam: FrameSink(tmp_dir / self._files[cam], info.video, info.fps, width, height) for cam in info.cameras
         }
         self.segments: list[Segment] = []
         self.conditions: dict[str, list[int]] = {}  # optional, see EpisodeMeta.conditions
@@ -65,8 +64,9 @@ class EpisodeBuilder:
         for sink in self._sinks.values():
             sink.close()
         # the reader's check, before anything is committed
-        conditions = conditions_from_json({a: list(v) for a, v in self.conditions.items()}, self.num_frames,
-                                          f"episode {self.episode_id}: conditions")
+        conditions = conditions_from_json(
+            {a: list(v) for a, v in self.conditions.items()}, self.num_frames, f"episode {self.episode_id}: conditions"
+        )
         height, width = self._info.image_size
         return EpisodeMeta(
             episode_id=self.episode_id,

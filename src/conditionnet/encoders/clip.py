@@ -61,7 +61,9 @@ class ClipFeatures:
     def vision_parameters(self) -> int:
         """What runs every timestep: the vision tower and its projection (text is embedded once)."""
         m = self.model
-        return sum(p.numel() for p in m.vision_model.parameters()) + sum(p.numel() for p in m.visual_projection.parameters())
+        return sum(p.numel() for p in m.vision_model.parameters()) + sum(
+            p.numel() for p in m.visual_projection.parameters()
+        )
 
     @torch.inference_mode()
     def encode_images(self, frames: Sequence[np.ndarray], batch_size: int = 32) -> torch.Tensor:
@@ -75,8 +77,11 @@ class ClipFeatures:
 
     @torch.inference_mode()
     def encode_text(self, texts: Sequence[str]) -> torch.Tensor:
-        batch = self.tokenizer(list(texts), padding=True, truncation=True, max_length=self.max_length, return_tensors="pt")
-        emb = self.model.get_text_features(input_ids=batch["input_ids"].to(self.device),
-                                           attention_mask=batch["attention_mask"].to(self.device))
+        batch = self.tokenizer(
+            list(texts), padding=True, truncation=True, max_length=self.max_length, return_tensors="pt"
+        )
+        emb = self.model.get_text_features(
+            input_ids=batch["input_ids"].to(self.device), attention_mask=batch["attention_mask"].to(self.device)
+        )
         emb = getattr(emb, "pooler_output", emb)
         return torch.nn.functional.normalize(emb.float(), dim=-1).cpu()

@@ -159,7 +159,9 @@ def export_transformers(model: VisionTransformer, out_dir: str | os.PathLike) ->
     out.mkdir(parents=True, exist_ok=True)
     hf_config.save_pretrained(str(out))
     tensors = ours_to_hf({k: v.detach().contiguous() for k, v in model.state_dict().items()}, c.depth)
-    save_file({k: v.contiguous() for k, v in tensors.items()}, str(out / "model.safetensors"), metadata={"format": "pt"})
+    save_file(
+        {k: v.contiguous() for k, v in tensors.items()}, str(out / "model.safetensors"), metadata={"format": "pt"}
+    )
     return out
 
 

@@ -70,7 +70,9 @@ class LayerScale(nn.Module):
 class Block(nn.Module):
     """Pre-norm transformer block: x + ls1(attn(norm1(x))), then x + ls2(mlp(norm2(x)))."""
 
-    def __init__(self, dim: int, num_heads: int, mlp_ratio: float, layer_norm_eps: float, layerscale_init: float) -> None:
+    def __init__(
+        self, dim: int, num_heads: int, mlp_ratio: float, layer_norm_eps: float, layerscale_init: float
+    ) -> None:
         super().__init__()
         self.norm1 = nn.LayerNorm(dim, eps=layer_norm_eps)
         self.attn = Attention(dim, num_heads)

@@ -105,7 +105,9 @@ def load_onnx_weights(path: str | os.PathLike, root: Path | None = None) -> Visi
 def _load_explicit(path: Path, root: Path | None) -> VisionTransformer:
     if path.is_dir():
         if not (path / "config.json").exists():
-            raise WeightsNotFoundError(f"{path} is a directory without config.json (expected a transformers Dinov2Model dir)")
+            raise WeightsNotFoundError(
+                f"{path} is a directory without config.json (expected a transformers Dinov2Model dir)"
+            )
         return hf_io.load_transformers_dir(path)[0]
     if path.suffix == ".safetensors":
         return load_safetensors_weights(path)

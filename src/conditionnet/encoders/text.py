@@ -106,7 +106,11 @@ def _load_minilm(path: str | os.PathLike | None) -> TextEncoder:
     def embed(texts: list[str]) -> torch.Tensor:
         return st.encode(texts, convert_to_tensor=True, show_progress_bar=False, batch_size=64).cpu()
 
-    dim = int(st.get_embedding_dimension() if hasattr(st, "get_embedding_dimension") else st.get_sentence_embedding_dimension())
+    dim = int(
+        st.get_embedding_dimension()
+        if hasattr(st, "get_embedding_dimension")
+        else st.get_sentence_embedding_dimension()
+    )
     log.info("text encoder: all-MiniLM-L6-v2 from %s", model_dir)
     return TextEncoder("minilm", embed, dim, f"sentence-transformers:{model_dir}", _weights_digest(model_dir))
 

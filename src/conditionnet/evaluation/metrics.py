@@ -14,9 +14,16 @@ def classification_metrics(y_true: Sequence[int], y_pred: Sequence[int], class_n
     y_true, y_pred = np.asarray(y_true, dtype=int), np.asarray(y_pred, dtype=int)
     labels = list(range(len(class_names)))
     if len(y_true) == 0:
-        return {"accuracy": float("nan"), "precision": float("nan"), "recall": float("nan"), "f1": float("nan"),
-                "support": 0, "per_class": {}, "confusion_matrix": [[0] * len(labels) for _ in labels],
-                "classes": list(class_names)}
+        return {
+            "accuracy": float("nan"),
+            "precision": float("nan"),
+            "recall": float("nan"),
+            "f1": float("nan"),
+            "support": 0,
+            "per_class": {},
+            "confusion_matrix": [[0] * len(labels) for _ in labels],
+            "classes": list(class_names),
+        }
     p, r, f, _ = precision_recall_fscore_support(y_true, y_pred, labels=labels, average="weighted", zero_division=0)
     pc, rc, fc, sc = precision_recall_fscore_support(y_true, y_pred, labels=labels, average=None, zero_division=0)
     return {

@@ -30,8 +30,15 @@ def plot_confusion(matrix: Sequence[Sequence[int]], classes: Sequence[str], titl
     ax.imshow(norm, cmap="Blues", vmin=0, vmax=1)
     for i in range(m.shape[0]):
         for j in range(m.shape[1]):
-            ax.text(j, i, f"{int(m[i, j])}\n{norm[i, j]:.0%}", ha="center", va="center",
-                    color="white" if norm[i, j] > 0.6 else "black", fontsize=9)
+            ax.text(
+                j,
+                i,
+                f"{int(m[i, j])}\n{norm[i, j]:.0%}",
+                ha="center",
+                va="center",
+                color="white" if norm[i, j] > 0.6 else "black",
+                fontsize=9,
+            )
     ax.set_xticks(range(len(classes)), classes, rotation=20)
     ax.set_yticks(range(len(classes)), classes)
     ax.set_xlabel("predicted")
@@ -41,8 +48,9 @@ def plot_confusion(matrix: Sequence[Sequence[int]], classes: Sequence[str], titl
     return save_figure_atomic(fig, path, dpi=110)
 
 
-def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict], path: Path,
-                  class_names: Sequence[str]) -> Path:
+def plot_timeline(
+    episode_id: str, camera: str, num_frames: int, rows: list[dict], path: Path, class_names: Sequence[str]
+) -> Path:
     """One row per segment: phase bands (expected), predicted class per frame, anomaly marker.
 
     rows: [{"action", "pre", "core", "post", "predicted": {frame: class}, "expected": {frame: class},
@@ -59,12 +67,19 @@ def plot_timeline(episode_id: str, camera: str, num_frames: int, rows: list[dict
             ax.add_patch(plt.Rectangle((s - 0.5, y - 0.4), e - s, 0.8, color=PHASE_COLORS[phase], zorder=0))
         frames = sorted(row["predicted"])
         if frames:
-            ax.scatter(frames, [y + 0.12] * len(frames), c=[CLASS_COLORS[row["predicted"][f]] for f in frames],
-                       s=14, marker="s", zorder=2)
+            ax.scatter(
+                frames,
+                [y + 0.12] * len(frames),
+                c=[CLASS_COLORS[row["predicted"][f]] for f in frames],
+                s=14,
+                marker="s",
+                zorder=2,
+            )
         exp = sorted(row["expected"])
         if exp:
-            ax.scatter(exp, [y - 0.18] * len(exp), c=[CLASS_COLORS[row["expected"][f]] for f in exp],
-                       s=6, marker="|", zorder=2)
+            ax.scatter(
+                exp, [y - 0.18] * len(exp), c=[CLASS_COLORS[row["expected"][f]] for f in exp], s=6, marker="|", zorder=2
+            )
         if row.get("anomaly_frame") is not None:
             ax.scatter([row["anomaly_frame"]], [y + 0.3], marker="v", color="black", s=40, zorder=3)
         truth = "anomalous" if row["anomalous_truth"] else "ok"

@@ -53,13 +53,19 @@ def _md_table(metrics: dict) -> str:
     lines = ["| task | accuracy | precision | recall | F1 | support |", "|---|---|---|---|---|---|"]
     for task, name in (("anomaly_detection", "anomaly detection"), ("condition_learning", "condition learning")):
         m = metrics[task]
-        lines.append(f"| {name} | {m['accuracy']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} | {m['support']} |")
+        lines.append(
+            f"| {name} | {m['accuracy']:.3f} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} | {m['support']} |"
+        )
     return "\n".join(lines)
 
 
 def _md_per_class(m: dict, title: str) -> str:
-    lines = [f"**{title}** (rows: true, columns: predicted)", "",
-             "| class | precision | recall | F1 | support |", "|---|---|---|---|---|"]
+    lines = [
+        f"**{title}** (rows: true, columns: predicted)",
+        "",
+        "| class | precision | recall | F1 | support |",
+        "|---|---|---|---|---|",
+    ]
     for name, v in m["per_class"].items():
         lines.append(f"| {name} | {v['precision']:.3f} | {v['recall']:.3f} | {v['f1']:.3f} | {v['support']} |")
     lines += ["", "| true \\ predicted | " + " | ".join(m["classes"]) + " |", "|---" * (len(m["classes"]) + 1) + "|"]
@@ -94,7 +100,7 @@ def evaluate_run(
     cfg = run.config
     run_dir = Path(run_dir)
     if data_dir is None:
-        recorded = (run_dir / "train_summary.json")
+        recorded = run_dir / "train_summary.json"
         data_dir = json.loads(recorded.read_text()).get("data_dir") if recorded.exists() else None
         if not data_dir:
             raise FileNotFoundError(f"{run_dir}: no dataset recorded in train_summary.json; pass --data DIR")
@@ -104,7 +110,12 @@ def evaluate_run(
         raise FileNotFoundError(f"{run_dir / 'split.json'}: missing or has no {split!r} episodes")
     episode_ids = [e for e in run.split[split] if e in set(ds.episode_ids)]
     if len(episode_ids) < len(run.split[split]):
-        log.warning("%d %s episode(s) of the run's split are not in %s", len(run.split[split]) - len(episode_ids), split, data_dir)
+        log.warning(
+            "%d %s episode(s) of the run's split are not in %s",
+            len(run.split[split]) - len(episode_ids),
+            split,
+            data_dir,
+        )
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
     predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision)
     source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds)
@@ -147,12 +158,26 @@ def evaluate_run(
                     y_true.append(lab)
                     y_pred.append(pred[f])
                     pr = probs[(f, i)]
-                    frame_rows.append([eid, cam, i, seg.action, f, seg.phase_of(f), lab, pred[f], *(f"{v:.4f}" for v in pr)])
+                    frame_rows.append(
+                        [eid, cam, i, seg.action, f, seg.phase_of(f), lab, pred[f], *(f"{v:.4f}" for v in pr)]
+                    )
                 verdict = predict_segment_anomaly(pred, seg)
                 a_true.append(int(seg.anomalous))
                 a_pred.append(int(verdict.anomalous))
-                seg_rows.append([eid, cam, i, seg.action, seg.failure, int(seg.anomalous), int(verdict.anomalous),
-                                 verdict.phase or "", "" if verdict.frame is None else verdict.frame, texts[(eid, i, cam)]])
+                seg_rows.append(
+                    [
+                        eid,
+                        cam,
+                        i,
+                        seg.action,
+                        seg.failure,
+                        int(seg.anomalous),
+                        int(verdict.anomalous),
+                        verdict.phase or "",
+                        "" if verdict.frame is None else verdict.frame,
+                        texts[(eid, i, cam)],
+                    ]
+                )
                 timeline_data.append((eid, cam, meta.num_frames, i, seg, pred, labels, verdict))
             bar.update(1)
     bar.close()
@@ -175,26 +200,61 @@ def evaluate_run(
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["episode", "camera", "segment", "action", "frame", "phase", "label", "predicted", *(f"p_{c}" for c in CONDITION_CLASSES)])
+        w.writerow(
+            [
+                "episode",
+                "camera",
+                "segment",
+                "action",
+                "frame",
+                "phase",
+                "label",
+                "predicted",
+                *(f"p_{c}" for c in CONDITION_CLASSES),
+            ]
+        )
         w.writerows(frame_rows)
     with open(out_dir / "segments.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["episode", "camera", "segment", "action", "failure", "anomalous", "predicted_anomalous", "flagged_phase", "flagged_frame", "text"])
+        w.writerow(
+            [
+                "episode",
+                "camera",
+                "segment",
+                "action",
+                "failure",
+                "anomalous",
+                "predicted_anomalous",
+                "flagged_phase",
+                "flagged_frame",
+                "text",
+            ]
+        )
         w.writerows(seg_rows)
-    plot_confusion(metrics["condition_learning"]["confusion_matrix"], CONDITION_CLASSES,
-                   f"condition learning ({text} text)", out_dir / "confusion_condition.png")
-    plot_confusion(metrics["anomaly_detection"]["confusion_matrix"], ANOMALY_CLASSES,
-                   "anomaly detection", out_dir / "confusion_anomaly.png")
+    plot_confusion(
+        metrics["condition_learning"]["confusion_matrix"],
+        CONDITION_CLASSES,
+        f"condition learning ({text} text)",
+        out_dir / "confusion_condition.png",
+    )
+    plot_confusion(
+        metrics["anomaly_detection"]["confusion_matrix"],
+        ANOMALY_CLASSES,
+        "anomaly detection",
+        out_dir / "confusion_anomaly.png",
+    )
     pngs = _timelines(timeline_data, out_dir / "timelines", timelines)
-    report = "\n\n".join([
-        f"# Evaluation of `{run_dir}` on `{data_dir}` ({split} split, {text} action text)",
-        f"{len(episode_ids)} episodes, cameras {', '.join(cameras)}; weighted averages (scikit-learn `average='weighted'`).",
-        _md_table(metrics),
-        _md_per_class(metrics["condition_learning"], "Condition learning (frames)"),
-        _md_per_class(metrics["anomaly_detection"], "Anomaly detection (segments x cameras)"),
-        "![condition confusion](confusion_condition.png) ![anomaly confusion](confusion_anomaly.png)",
-        "\n".join(f"![timeline](timelines/{p.name})" for p in pngs),
-    ])
+    report = "\n\n".join(
+        [
+            f"# Evaluation of `{run_dir}` on `{data_dir}` ({split} split, {text} action text)",
+            f"{len(episode_ids)} episodes, cameras {', '.join(cameras)}; weighted averages (scikit-learn `average='weighted'`).",
+            _md_table(metrics),
+            _md_per_class(metrics["condition_learning"], "Condition learning (frames)"),
+            _md_per_class(metrics["anomaly_detection"], "Anomaly detection (segments x cameras)"),
+            "![condition confusion](confusion_condition.png) ![anomaly confusion](confusion_anomaly.png)",
+            "\n".join(f"![timeline](timelines/{p.name})" for p in pngs),
+        ]
+    )
     write_text_atomic(out_dir / "report.md", report + "\n")
     log.info("evaluation written to %s", out_dir)
     return metrics
@@ -216,8 +276,18 @@ def _timelines(data, folder: Path, count: int) -> list[Path]:
     paths = []
     for eid, cam in chosen:
         items = by_ep[(eid, cam)]
-        rows = [{"action": f"{it[3]}: {it[4].action}", "pre": it[4].pre, "core": it[4].core, "post": it[4].post,
-                 "predicted": it[5], "expected": it[6], "anomaly_frame": it[7].frame,
-                 "anomalous_truth": it[4].anomalous} for it in items]
+        rows = [
+            {
+                "action": f"{it[3]}: {it[4].action}",
+                "pre": it[4].pre,
+                "core": it[4].core,
+                "post": it[4].post,
+                "predicted": it[5],
+                "expected": it[6],
+                "anomaly_frame": it[7].frame,
+                "anomalous_truth": it[4].anomalous,
+            }
+            for it in items
+        ]
         paths.append(plot_timeline(eid, cam, items[0][2], rows, folder / f"{eid}__{cam}.png", CONDITION_CLASSES))
     return paths

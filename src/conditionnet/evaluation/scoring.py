@@ -62,9 +62,16 @@ def score_units(units: Sequence[UnitPrediction], window: int = DEFAULT_WINDOW, c
 
 # ---- the baselines' predictions on (segment, camera) units ------------------------------------------
 
+
 @torch.inference_mode()
-def predict_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatures, texts: TextTable,
-                        text_for: Callable[[FrameUnit], str] | None = None, batch_size: int = 512) -> list[UnitPrediction]:
+def predict_frame_model(
+    model,
+    units: Sequence[FrameUnit],
+    features: FrameFeatures,
+    texts: TextTable,
+    text_for: Callable[[FrameUnit], str] | None = None,
+    batch_size: int = 512,
+) -> list[UnitPrediction]:
     """Predicted class for each labelled frame of each unit; text defaults to the canonical action."""
     model.eval()
     out = []
@@ -82,15 +89,18 @@ def predict_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatur
 
 
 @torch.inference_mode()
-def predict_fino_net(model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConfig,
-                     batch_size: int = 16) -> list[UnitPrediction]:
+def predict_fino_net(
+    model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConfig, batch_size: int = 16
+) -> list[UnitPrediction]:
     """One anomaly verdict per window; frames stay empty (FINO-Net does not predict conditions)."""
     model.eval()
     out = []
     for s in range(0, len(windows), batch_size):
         chunk = windows[s : s + batch_size]
         pred = model(to_input(chunk, cfg, None)).argmax(-1).tolist()
-        out += [UnitPrediction(w.episode_id, w.segment_index, w.camera, w.segment, {}, bool(p)) for w, p in zip(chunk, pred)]
+        out += [
+            UnitPrediction(w.episode_id, w.segment_index, w.camera, w.segment, {}, bool(p)) for w, p in zip(chunk, pred)
+        ]
     return out
 
 

@@ -60,17 +60,43 @@ def default_rows() -> list[RowSpec]:
         RowSpec("fino_net", "FINO-Net", "fino_net"),
         RowSpec("tp_vqa", "TP-VQA", "tp_vqa", seeded=False),
         RowSpec("conditionnet", "ConditionNET", "triplet", tables=["quantitative", "ablation", "robustness"]),
-        RowSpec("no_state_transformer", "w/o State Transformer", "triplet", tables=["ablation"],
-                overrides=["model.use_state_transformer=false"]),
-        RowSpec("no_condition_transformer", "w/o Condition Transformer", "triplet", tables=["ablation"],
-                overrides=["model.use_condition_transformer=false"]),
-        RowSpec("no_consistency", "w/o L_consistency", "triplet", tables=["ablation"],
-                overrides=["model.use_consistency_loss=false"]),
-        RowSpec("no_paraphrase", "ConditionNET, no paraphrases in training", "triplet", tables=["robustness"],
-                overrides=["data.paraphrase=false"], paraphrase=False),
+        RowSpec(
+            "no_state_transformer",
+            "w/o State Transformer",
+            "triplet",
+            tables=["ablation"],
+            overrides=["model.use_state_transformer=false"],
+        ),
+        RowSpec(
+            "no_condition_transformer",
+            "w/o Condition Transformer",
+            "triplet",
+            tables=["ablation"],
+            overrides=["model.use_condition_transformer=false"],
+        ),
+        RowSpec(
+            "no_consistency",
+            "w/o L_consistency",
+            "triplet",
+            tables=["ablation"],
+            overrides=["model.use_consistency_loss=false"],
+        ),
+        RowSpec(
+            "no_paraphrase",
+            "ConditionNET, no paraphrases in training",
+            "triplet",
+            tables=["robustness"],
+            overrides=["data.paraphrase=false"],
+            paraphrase=False,
+        ),
         # our addition to the paper's training: measures what the other-action samples change offline
-        RowSpec("no_other_action", "w/o other-action samples (ours)", "triplet", tables=["ablation"],
-                overrides=["data.other_action_prob=0"]),
+        RowSpec(
+            "no_other_action",
+            "w/o other-action samples (ours)",
+            "triplet",
+            tables=["ablation"],
+            overrides=["data.other_action_prob=0"],
+        ),
     ]
 
 
@@ -152,12 +178,20 @@ def _build(cls, data: Any, where: str):
         raise ExperimentConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; valid: {', '.join(names)}")
     kwargs = {}
     for key, value in data.items():
-        default = names[key].default_factory() if names[key].default_factory is not dataclasses.MISSING else names[key].default
+        default = (
+            names[key].default_factory()
+            if names[key].default_factory is not dataclasses.MISSING
+            else names[key].default
+        )
         if key == "rows":
             if not isinstance(value, list):
                 raise ExperimentConfigError(f"{where}.rows: expected a list of rows")
-            kwargs[key] = [_build(RowSpec, r, f"{where}.rows[{i}]") if isinstance(r, dict) and "label" in r
-                           else _row_by_name(r, f"{where}.rows[{i}]") for i, r in enumerate(value)]
+            kwargs[key] = [
+                _build(RowSpec, r, f"{where}.rows[{i}]")
+                if isinstance(r, dict) and "label" in r
+                else _row_by_name(r, f"{where}.rows[{i}]")
+                for i, r in enumerate(value)
+            ]
         elif dataclasses.is_dataclass(default):
             kwargs[key] = _build(type(default), value, f"{where}.{key}")
         else:
@@ -173,10 +207,13 @@ def _row_by_name(entry: Any, where: str) -> RowSpec:
     rows = {r.name: r for r in default_rows()}
     name = entry.get("name") if isinstance(entry, dict) else entry
     if name not in rows:
-        raise ExperimentConfigError(f"{where}: unknown row {name!r}; default rows: {', '.join(rows)} "
-                                    "(a new row needs name, label and kind)")
+        raise ExperimentConfigError(
+            f"{where}: unknown row {name!r}; default rows: {', '.join(rows)} (a new row needs name, label and kind)"
+        )
     row = rows[name]
-    return dataclasses.replace(row, **{k: v for k, v in entry.items() if k != "name"}) if isinstance(entry, dict) else row
+    return (
+        dataclasses.replace(row, **{k: v for k, v in entry.items() if k != "name"}) if isinstance(entry, dict) else row
+    )
 
 
 def load_experiment_config(path: str | Path | None = None, overrides: dict | None = None) -> ExperimentConfig:

@@ -34,8 +34,13 @@ def _timings(step: Callable[[], object], runs: int, warmup: int, precision: str)
             if i >= warmup:
                 times.append((time.perf_counter() - t0) * 1000.0)
     a = np.asarray(times)
-    return {"median": float(np.median(a)), "p10": float(np.percentile(a, 10)), "p90": float(np.percentile(a, 90)),
-            "mean": float(a.mean()), "std": float(a.std())}
+    return {
+        "median": float(np.median(a)),
+        "p10": float(np.percentile(a, 10)),
+        "p90": float(np.percentile(a, 90)),
+        "mean": float(a.mean()),
+        "std": float(a.std()),
+    }
 
 
 def _params(module: torch.nn.Module) -> int:
@@ -45,7 +50,9 @@ def _params(module: torch.nn.Module) -> int:
 def _backbone(tiny: bool, image_size: int):
     from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 
-    cfg = ViTConfig(dim=32, depth=1, num_heads=2, pos_grid=4, image_size=56) if tiny else ViTConfig(image_size=image_size)
+    cfg = (
+        ViTConfig(dim=32, depth=1, num_heads=2, pos_grid=4, image_size=56) if tiny else ViTConfig(image_size=image_size)
+    )
     return VisionTransformer(cfg).eval(), cfg
 
 
@@ -62,7 +69,7 @@ def _triplet_step(row: RowSpec, s, actions: int):
     fields = {k: v for k, v in asdict(model).items() if f"model.{k}" in given}
     base = {"token_dim": vcfg.dim}
     if "num_patches" in {f for f in config_cls.__dataclass_fields__}:
-        base["num_patches"] = vcfg.grid ** 2
+        base["num_patches"] = vcfg.grid**2
     if "num_tokens" in {f for f in config_cls.__dataclass_fields__}:
         base["num_tokens"] = vcfg.num_tokens
     if s.tiny and "width" in config_cls.__dataclass_fields__:
@@ -92,8 +99,19 @@ def _clip_step(row: RowSpec, s, actions: int):
 
     from conditionnet.models.clip_mlp import ClipMLP, ClipMLPConfig
 
-    vc = CLIPVisionConfig(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
-                          image_size=32, patch_size=8, projection_dim=16) if s.tiny else CLIPVisionConfig(projection_dim=512)
+    vc = (
+        CLIPVisionConfig(
+            hidden_size=32,
+            intermediate_size=64,
+            num_hidden_layers=1,
+            num_attention_heads=2,
+            image_size=32,
+            patch_size=8,
+            projection_dim=16,
+        )
+        if s.tiny
+        else CLIPVisionConfig(projection_dim=512)
+    )
     vision = CLIPVisionModelWithProjection(vc).eval()
     mlp = ClipMLP(ClipMLPConfig(image_dim=vc.projection_dim, text_dim=vc.projection_dim)).eval()
     text = torch.randn(actions, vc.projection_dim)
@@ -115,12 +133,15 @@ def _fino_step(row: RowSpec, s, actions: int, cfg: ExperimentConfig, paper: bool
     elif s.tiny:
         mcfg = FinoNetConfig(image_size=40, filters=(4, 8, 8), head_hidden=16, num_frames=f.num_frames)
     else:
-        mcfg = FinoNetConfig(image_size=f.image_size, filters=tuple(f.filters), head_hidden=f.head_hidden,
-                             num_frames=f.num_frames)
+        mcfg = FinoNetConfig(
+            image_size=f.image_size, filters=tuple(f.filters), head_hidden=f.head_hidden, num_frames=f.num_frames
+        )
     model = FinoNet(mcfg).eval()
     x = torch.randn(1, mcfg.num_frames, 3, mcfg.image_size, mcfg.image_size)
-    note = (f"one {mcfg.num_frames}-frame window at {mcfg.image_size} px, filters {list(mcfg.filters)}; "
-            "not action-conditioned (1 pass for all actions)")
+    note = (
+        f"one {mcfg.num_frames}-frame window at {mcfg.image_size} px, filters {list(mcfg.filters)}; "
+        "not action-conditioned (1 pass for all actions)"
+    )
     return (lambda: model(x)), _params(model), 0, note
 
 
@@ -129,11 +150,28 @@ def _vqa_step(row: RowSpec, s, actions: int):
 
     from conditionnet.models.tp_vqa import ground
 
-    task = ["pick up bottle", "pour juice into cup", "place bottle on table", "pick up cloth", "wipe table",
-            "place cloth on table"]
+    task = [
+        "pick up bottle",
+        "pour juice into cup",
+        "place bottle on table",
+        "pick up cloth",
+        "wipe table",
+        "place cloth on table",
+    ]
     questions = sum(len(p) + len(e) for p, e in (ground(a) for a in (task * 2)[:actions]))
-    vc = ViltConfig(hidden_size=32, num_hidden_layers=1, num_attention_heads=2, intermediate_size=64,
-                    image_size=32, patch_size=8, num_labels=3) if s.tiny else ViltConfig(num_labels=3129)
+    vc = (
+        ViltConfig(
+            hidden_size=32,
+            num_hidden_layers=1,
+            num_attention_heads=2,
+            intermediate_size=64,
+            image_size=32,
+            patch_size=8,
+            num_labels=3,
+        )
+        if s.tiny
+        else ViltConfig(num_labels=3129)
+    )
     model = ViltForQuestionAnswering(vc).eval()
     side = 32 if s.tiny else 384
     ids = torch.randint(5, vc.vocab_size, (questions, 12))
@@ -147,8 +185,12 @@ def _vqa_step(row: RowSpec, s, actions: int):
 
 
 def _signature(cfg: ExperimentConfig, rows: list[RowSpec]) -> str:
-    data = {"latency": cfg.latency.__dict__, "fino": cfg.fino.__dict__,
-            "rows": [(r.name, r.kind, r.overrides) for r in rows], "threads": torch.get_num_threads()}
+    data = {
+        "latency": cfg.latency.__dict__,
+        "fino": cfg.fino.__dict__,
+        "rows": [(r.name, r.kind, r.overrides) for r in rows],
+        "threads": torch.get_num_threads(),
+    }
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -170,8 +212,14 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
     seen: dict[tuple, int] = {}
     for row in rows:
         # Rows that differ only in training (w/o L_consistency, no paraphrases) share an architecture.
-        arch = (row.kind, tuple(sorted(o for o in row.overrides
-                                       if o.startswith("model") and not o.startswith("model.use_consistency_loss"))))
+        arch = (
+            row.kind,
+            tuple(
+                sorted(
+                    o for o in row.overrides if o.startswith("model") and not o.startswith("model.use_consistency_loss")
+                )
+            ),
+        )
         if arch in seen:
             plan[seen[arch]] = (plan[seen[arch]][0] + f" = {row.label}",) + plan[seen[arch]][1:]
             continue
@@ -185,7 +233,9 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
         elif row.kind == "fino_net":
             plan.append((row.label, lambda r=row: _fino_step(r, s, s.actions, cfg), max(3, s.runs // 4)))
             if not s.tiny:
-                plan.append((f"{row.label} (authors' size)", lambda r=row: _fino_step(r, s, s.actions, cfg, paper=True), -3))
+                plan.append(
+                    (f"{row.label} (authors' size)", lambda r=row: _fino_step(r, s, s.actions, cfg, paper=True), -3)
+                )
         elif row.kind == "tp_vqa":
             plan.append((row.label, lambda r=row: _vqa_step(r, s, s.actions), -3))
     for label, build, runs in plan:
@@ -194,14 +244,28 @@ def measure_latency(out_dir: Path, cfg: ExperimentConfig, rows: list[RowSpec] | 
         runs = abs(runs)
         try:
             step, n_params, n_backbone, note = build()
-            item = {"label": label, "parameters": int(n_params), "backbone_parameters": int(n_backbone), "note": note,
-                    "runs": runs, "fp32": _timings(step, runs, warmup, "fp32"),
-                    "bf16": _timings(step, runs, warmup, "bf16") if cpu.native_bf16 else None}
+            item = {
+                "label": label,
+                "parameters": int(n_params),
+                "backbone_parameters": int(n_backbone),
+                "note": note,
+                "runs": runs,
+                "fp32": _timings(step, runs, warmup, "fp32"),
+                "bf16": _timings(step, runs, warmup, "bf16") if cpu.native_bf16 else None,
+            }
         except Exception as exc:  # noqa: BLE001 - one row's failure must not lose the others
             item = {"label": label, "error": f"{type(exc).__name__}: {exc}"}
         items.append(item)
-    out = {"signature": sig, "actions": s.actions, "runs": s.runs, "threads": torch.get_num_threads(),
-           "cpu": cpu.describe(), "cpu_info": cpu.to_dict(), "tiny": s.tiny, "rows": items}
+    out = {
+        "signature": sig,
+        "actions": s.actions,
+        "runs": s.runs,
+        "threads": torch.get_num_threads(),
+        "cpu": cpu.describe(),
+        "cpu_info": cpu.to_dict(),
+        "tiny": s.tiny,
+        "rows": items,
+    }
     from conditionnet.fileio import write_json_atomic
 
     write_json_atomic(path, out)

@@ -63,8 +63,10 @@ def split_bank(bank: ParaphraseBank, holdout: float = 0.3, seed: int = 0) -> Ban
         tr, ev = _split(list(variants[1:]), holdout, rng)
         train_objects[name] = (name, *tr)
         eval_objects[name] = tuple(ev) or (name,)
-    out = BankSplit(ParaphraseBank(f"{bank.name}-train", tuple(train_frames), train_objects),
-                    ParaphraseBank(f"{bank.name}-heldout", tuple(eval_frames), eval_objects))
+    out = BankSplit(
+        ParaphraseBank(f"{bank.name}-train", tuple(train_frames), train_objects),
+        ParaphraseBank(f"{bank.name}-heldout", tuple(eval_frames), eval_objects),
+    )
     out.check_disjoint()
     return out
 
@@ -73,10 +75,14 @@ def bank_to_dict(bank: ParaphraseBank) -> dict:
     """The YAML shape `ParaphraseBank.from_dict` reads (template first, then the other variants)."""
     return {
         "name": bank.name,
-        "note": ("written by conditionnet experiments; ParaphraseBank.load always re-adds the canonical "
-                 "wording, so the held-out half is sampled from memory, not from this file"),
-        "verbs": [{"verb": f.verb, "template": f.template, "variants": [v for v in f.variants if v != f.template]}
-                  for f in bank.frames],
+        "note": (
+            "written by conditionnet experiments; ParaphraseBank.load always re-adds the canonical "
+            "wording, so the held-out half is sampled from memory, not from this file"
+        ),
+        "verbs": [
+            {"verb": f.verb, "template": f.template, "variants": [v for v in f.variants if v != f.template]}
+            for f in bank.frames
+        ],
         "objects": {k: [v for v in vs if v != k] for k, vs in bank.objects.items()},
     }
 

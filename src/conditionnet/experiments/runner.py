@@ -95,7 +95,9 @@ class ExperimentContext:
             return action
         return heldout_sentence(self.bank.eval, action, self.unit_key(unit))
 
-    def train_variants(self, actions: Sequence[str], paraphrase: bool, max_per_action: int = 256) -> dict[str, list[str]]:
+    def train_variants(
+        self, actions: Sequence[str], paraphrase: bool, max_per_action: int = 256
+    ) -> dict[str, list[str]]:
         rng = np.random.default_rng(0)
         if not paraphrase or self.bank is None:
             return {a: [a] for a in actions}
@@ -105,8 +107,11 @@ class ExperimentContext:
     def feature_overrides(self) -> list[str]:
         """The experiment's feature settings as trainer overrides, so every row sees the same inputs."""
         c = self.cfg
-        out = [f"features.source={c.features}", f"features.text_encoder={c.text_encoder}",
-               f"features.image_dtype={c.image_dtype}"]
+        out = [
+            f"features.source={c.features}",
+            f"features.text_encoder={c.text_encoder}",
+            f"features.image_dtype={c.image_dtype}",
+        ]
         if c.text_path:
             out.append(f"features.text_path={c.text_path}")
         if c.image_weights:
@@ -122,8 +127,10 @@ class ExperimentContext:
 
         model_type = str(override_value(overrides, "model_type", "conditionnet"))
         per_model = list(self.cfg.model_overrides.get(model_type, []))
-        return load_config(self.cfg.train_config or None,
-                           [*self.feature_overrides(), *self.cfg.train_overrides, *per_model, *overrides])
+        return load_config(
+            self.cfg.train_config or None,
+            [*self.feature_overrides(), *self.cfg.train_overrides, *per_model, *overrides],
+        )
 
     def text_encoder(self):
         if self.text_encoder_override is not None:
@@ -144,7 +151,10 @@ class ExperimentContext:
 
 # ---- per-kind executors: (ctx, row, seed, run_dir) -> {"canonical": scores, "paraphrased": scores | None, ...}
 
-def _score_both(ctx: ExperimentContext, row: RowSpec, predict: Callable[[list, Callable | None], list[UnitPrediction]]) -> dict:
+
+def _score_both(
+    ctx: ExperimentContext, row: RowSpec, predict: Callable[[list, Callable | None], list[UnitPrediction]]
+) -> dict:
     units = ctx.units("val")
     out = {"canonical": score_units(predict(units, None), ctx.cfg.window)}
     out["paraphrased"] = score_units(predict(units, ctx.heldout_text), ctx.cfg.window) if row.paraphrased_eval else None
@@ -177,8 +187,14 @@ def run_triplet(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) 
     if not (run_dir / "model.safetensors").exists():
         resume = (run_dir / "config.yaml").exists()
         # The row's scoring below reads the same token source (one feature cache for every row).
-        train(cfg, ctx.data_dir, run_dir, resume=resume, token_source=ctx.token_source(),
-              text_encoder=ctx.text_encoder_override)
+        train(
+            cfg,
+            ctx.data_dir,
+            run_dir,
+            resume=resume,
+            token_source=ctx.token_source(),
+            text_encoder=ctx.text_encoder_override,
+        )
     from conditionnet.evaluation import evaluate_run
     from conditionnet.runs import load_run
 
@@ -187,8 +203,15 @@ def run_triplet(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) 
     source = ctx.token_source()
     # Canonical text: exactly `conditionnet evaluate RUN` (its report, confusion matrices, timelines
     # land in RUN/eval). Held-out paraphrases: the same scoring on the runner's disjoint wordings.
-    official = evaluate_run(run_dir, ctx.data_dir, text="canonical", token_source=source, text_encoder=txt,
-                            progress=False, timelines=ctx.cfg.eval_timelines)
+    official = evaluate_run(
+        run_dir,
+        ctx.data_dir,
+        text="canonical",
+        token_source=source,
+        text_encoder=txt,
+        progress=False,
+        timelines=ctx.cfg.eval_timelines,
+    )
     scores = {"canonical": {"anomaly": official["anomaly_detection"], "condition": official["condition_learning"]}}
     if row.paraphrased_eval:
         preds = predict_triplet_model(run.model, ctx.units("val"), source, txt.encode, ctx.heldout_text)
@@ -199,7 +222,9 @@ def run_triplet(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) 
     return scores
 
 
-def _frame_row(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path, model, features: FrameFeatures, encode_text) -> dict:
+def _frame_row(
+    ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path, model, features: FrameFeatures, encode_text
+) -> dict:
     s = ctx.cfg.frame
     train_units, val_units = ctx.units("train"), ctx.units("val")
     actions = sorted({u[3].action for u in train_units + val_units})
@@ -208,13 +233,22 @@ def _frame_row(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path, m
     if row.paraphrased_eval:
         sentences += [ctx.heldout_text(u) for u in val_units]
     texts = TextTable(encode_text, sentences)
-    tcfg = FrameTrainConfig(epochs=s.epochs, batch_segments=s.batch_segments, lr=s.lr, weight_decay=s.weight_decay,
-                            max_steps=s.max_steps or None, seed=seed)
+    tcfg = FrameTrainConfig(
+        epochs=s.epochs,
+        batch_segments=s.batch_segments,
+        lr=s.lr,
+        weight_decay=s.weight_decay,
+        max_steps=s.max_steps or None,
+        seed=seed,
+    )
     history = train_frame_model(model, train_units, features, texts, variants, tcfg)
     from conditionnet.training.checkpoints import save_safetensors_atomic
 
-    save_safetensors_atomic(model.state_dict(), run_dir / "model.safetensors",
-                            {"model_type": model.config.model_type, "config": json.dumps(model.config.to_dict())})
+    save_safetensors_atomic(
+        model.state_dict(),
+        run_dir / "model.safetensors",
+        {"model_type": model.config.model_type, "config": json.dumps(model.config.to_dict())},
+    )
     write_json_atomic(run_dir / "train_log.json", {"config": tcfg.to_dict(), "history": history[-50:]})
     scores = _score_both(ctx, row, lambda units, tf: predict_frame_model(model, units, features, texts, tf))
     scores["parameters"] = model.num_parameters()
@@ -232,7 +266,9 @@ def run_dino_frame(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Pat
     txt = ctx.text_encoder()
     s = ctx.cfg.frame
     torch.manual_seed(seed)
-    model = DinoMLP(DinoMLPConfig(token_dim=features.dim, text_dim=txt.dim, hidden=s.hidden, depth=s.depth, dropout=s.dropout))
+    model = DinoMLP(
+        DinoMLPConfig(token_dim=features.dim, text_dim=txt.dim, hidden=s.hidden, depth=s.depth, dropout=s.dropout)
+    )
     return _frame_row(ctx, row, seed, run_dir, model, features, txt.encode)
 
 
@@ -246,11 +282,18 @@ def run_clip_mlp(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path)
     clip = ClipFeatures(path)
     units = ctx.units("train") + ctx.units("val")
     digest = "".join(c if c.isalnum() else "_" for c in str(path.resolve()))[-60:]
-    features = FrameFeatures.build(ctx.ds, units, clip.encode_images, name=f"clip:{path.resolve()}",
-                                   cache=ctx.out_dir / "features" / f"clip_{digest}.safetensors")
+    features = FrameFeatures.build(
+        ctx.ds,
+        units,
+        clip.encode_images,
+        name=f"clip:{path.resolve()}",
+        cache=ctx.out_dir / "features" / f"clip_{digest}.safetensors",
+    )
     s = ctx.cfg.frame
     torch.manual_seed(seed)
-    model = ClipMLP(ClipMLPConfig(image_dim=clip.dim, text_dim=clip.dim, hidden=s.hidden, depth=s.depth, dropout=s.dropout))
+    model = ClipMLP(
+        ClipMLPConfig(image_dim=clip.dim, text_dim=clip.dim, hidden=s.hidden, depth=s.depth, dropout=s.dropout)
+    )
     return _frame_row(ctx, row, seed, run_dir, model, features, clip.encode_text)
 
 
@@ -263,8 +306,13 @@ def run_fino_net(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path)
     from conditionnet.training.fino_net import FinoTrainConfig, load_windows, train_fino_net
 
     f = ctx.cfg.fino
-    mcfg = FinoNetConfig(image_size=f.image_size, filters=tuple(f.filters), head_hidden=f.head_hidden,
-                         dropout=f.dropout, num_frames=f.num_frames)
+    mcfg = FinoNetConfig(
+        image_size=f.image_size,
+        filters=tuple(f.filters),
+        head_hidden=f.head_hidden,
+        dropout=f.dropout,
+        num_frames=f.num_frames,
+    )
     tcfg = FinoTrainConfig(epochs=f.epochs, batch_size=f.batch_size, lr=f.lr, max_steps=f.max_steps or None, seed=seed)
     cams = ctx.cfg.cameras or None
     # Training windows take one random position per bin (the authors sample frames randomly inside
@@ -276,13 +324,19 @@ def run_fino_net(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path)
     torch.manual_seed(seed)
     model = FinoNet(mcfg)
     history = train_fino_net(model, train_w, tcfg)
-    save_safetensors_atomic(model.state_dict(), run_dir / "model.safetensors",
-                            {"model_type": "fino_net", "config": json.dumps(mcfg.to_dict())})
+    save_safetensors_atomic(
+        model.state_dict(),
+        run_dir / "model.safetensors",
+        {"model_type": "fino_net", "config": json.dumps(mcfg.to_dict())},
+    )
     write_json_atomic(run_dir / "train_log.json", {"config": tcfg.to_dict(), "history": history[-50:]})
     canonical = score_units(predict_fino_net(model, val_w, tcfg), ctx.cfg.window, condition=False)
     # Not conditioned on text, so paraphrased validation text cannot change its verdicts.
-    return {"canonical": canonical, "paraphrased": canonical if row.paraphrased_eval else None,
-            "parameters": model.num_parameters()}
+    return {
+        "canonical": canonical,
+        "paraphrased": canonical if row.paraphrased_eval else None,
+        "parameters": model.num_parameters(),
+    }
 
 
 def run_tp_vqa(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -> dict:
@@ -299,7 +353,12 @@ def run_tp_vqa(ctx: ExperimentContext, row: RowSpec, seed: int, run_dir: Path) -
         raise RowNotRun(f"no TP-VQA skill template for action(s) {', '.join(unknown)} (add them to tp_vqa.SKILLS)")
     answerer = VQAAnswerer(path)
     canonical = score_units(predict_tp_vqa(ctx.ds, units, answerer), ctx.cfg.window)
-    return {"canonical": canonical, "paraphrased": None, "parameters": answerer.num_parameters(), "vqa_model": str(path)}
+    return {
+        "canonical": canonical,
+        "paraphrased": None,
+        "parameters": answerer.num_parameters(),
+        "vqa_model": str(path),
+    }
 
 
 def _no_skill(ground, action: str) -> bool:
@@ -321,8 +380,15 @@ EXECUTORS: dict[str, Callable[[ExperimentContext, RowSpec, int, Path], dict]] = 
 
 # ---- the loop --------------------------------------------------------------------------------------
 
-def run_experiments(data_dir: str | Path, out_dir: str | Path, cfg: ExperimentConfig, only: Sequence[str] | None = None,
-                    text_encoder=None, executors: dict | None = None) -> dict:
+
+def run_experiments(
+    data_dir: str | Path,
+    out_dir: str | Path,
+    cfg: ExperimentConfig,
+    only: Sequence[str] | None = None,
+    text_encoder=None,
+    executors: dict | None = None,
+) -> dict:
     """Run (or resume) every row x seed, then write results.json, tables.md, the plot and the latency table."""
     from tqdm.auto import tqdm
 
@@ -337,7 +403,9 @@ def run_experiments(data_dir: str | Path, out_dir: str | Path, cfg: ExperimentCo
     if only:
         missing = sorted(set(only) - {r.name for r in cfg.rows})
         if missing:
-            raise ValueError(f"--rows: unknown row(s) {', '.join(missing)}; rows: {', '.join(r.name for r in cfg.rows)}")
+            raise ValueError(
+                f"--rows: unknown row(s) {', '.join(missing)}; rows: {', '.join(r.name for r in cfg.rows)}"
+            )
     # Seed-major: every row gets its first seed before any row gets its second, so a run cut short
     # (or a --tables-only pass in between) already covers every row.
     jobs = sorted(((r, s) for r in rows for s in seeds_for(r, cfg.seeds)), key=lambda job: job[1])
@@ -370,10 +438,18 @@ def run_experiments(data_dir: str | Path, out_dir: str | Path, cfg: ExperimentCo
             not_run.add(row.name)
             continue
         (row_dir / STATUS).unlink(missing_ok=True)
-        write_json_atomic(run_dir / METRICS, {
-            "row": row.name, "label": row.label, "kind": row.kind, "seed": seed, "overrides": row.overrides,
-            "wall_seconds": round(time.perf_counter() - t0, 2), **scores,
-        })
+        write_json_atomic(
+            run_dir / METRICS,
+            {
+                "row": row.name,
+                "label": row.label,
+                "kind": row.kind,
+                "seed": seed,
+                "overrides": row.overrides,
+                "wall_seconds": round(time.perf_counter() - t0, 2),
+                **scores,
+            },
+        )
     results = collect_results(out_dir, cfg)
     latency = None
     if cfg.latency.enabled:

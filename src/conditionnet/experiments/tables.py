@@ -78,9 +78,16 @@ def collect_results(out_dir: Path, cfg: ExperimentConfig) -> dict:
         else:
             state = "done" if len(runs) == expected else "partial" if runs else "pending"
         results[row.name] = {
-            "label": row.label, "kind": row.kind, "tables": row.tables, "status": state, "paraphrase": row.paraphrase,
-            "reason": (status or {}).get("reason"), "seeds_done": len(runs), "seeds_expected": expected,
-            "summary": summary, "parameters": next((r.get("parameters") for r in runs if r.get("parameters")), None),
+            "label": row.label,
+            "kind": row.kind,
+            "tables": row.tables,
+            "status": state,
+            "paraphrase": row.paraphrase,
+            "reason": (status or {}).get("reason"),
+            "seeds_done": len(runs),
+            "seeds_expected": expected,
+            "summary": summary,
+            "parameters": next((r.get("parameters") for r in runs if r.get("parameters")), None),
         }
     return results
 
@@ -113,10 +120,15 @@ def render_table(results: dict, table: str) -> str:
     for c in cols:
         vals = [r["summary"][c]["mean"] for _, r in rows if c in r["summary"]]
         best[c] = max(vals) if vals else None
-    first = "Paraphrasing during training?" if table == "robustness" else ("Variant" if table == "ablation" else "Model")
-    lines = [f"### {TABLE_TITLES[table]}", "",
-             f"| {first} | Anomaly Acc | Anomaly Pre | Anomaly Rec | Anomaly F1 | Condition Acc | Condition Pre | Condition Rec | Condition F1 | seeds |",
-             "|---|" + "---:|" * 9]
+    first = (
+        "Paraphrasing during training?" if table == "robustness" else ("Variant" if table == "ablation" else "Model")
+    )
+    lines = [
+        f"### {TABLE_TITLES[table]}",
+        "",
+        f"| {first} | Anomaly Acc | Anomaly Pre | Anomaly Rec | Anomaly F1 | Condition Acc | Condition Pre | Condition Rec | Condition F1 | seeds |",
+        "|---|" + "---:|" * 9,
+    ]
     for name, r in rows:
         label = _robustness_label(name, r) if table == "robustness" else r["label"]
         if r["status"] in ("not_run", "failed"):
@@ -125,12 +137,21 @@ def render_table(results: dict, table: str) -> str:
         if not r["summary"]:
             lines.append(f"| {label} | {r['status']} |" + " |" * 8)
             continue
-        cells = [_fmt(r["summary"].get(c), best[c] is not None and c in r["summary"]
-                      and r["summary"][c]["mean"] >= best[c] - 1e-12) for c in cols]
+        cells = [
+            _fmt(
+                r["summary"].get(c),
+                best[c] is not None and c in r["summary"] and r["summary"][c]["mean"] >= best[c] - 1e-12,
+            )
+            for c in cols
+        ]
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {r['seeds_done']}/{r['seeds_expected']} |")
     paper = PAPER[table]
-    lines += ["", "Paper (F1, anomaly / condition): " + "; ".join(
-        f"{k} {a[3]:.2f} / {'–' if c is None else f'{c[3]:.2f}'}" for k, (a, c) in paper.items()) + "."]
+    lines += [
+        "",
+        "Paper (F1, anomaly / condition): "
+        + "; ".join(f"{k} {a[3]:.2f} / {'–' if c is None else f'{c[3]:.2f}'}" for k, (a, c) in paper.items())
+        + ".",
+    ]
     lines += ordering_lines(results, table)
     return "\n".join(lines) + "\n"
 
@@ -180,6 +201,7 @@ def ordering_lines(results: dict, table: str) -> list[str]:
             theirs.append((label, ref[t][3]))
         if len(ours) < 2:
             continue
+
         def fmt(items):
             ranked = sorted(items, key=lambda x: -x[1])
             text = ranked[0][0]
@@ -188,8 +210,9 @@ def ordering_lines(results: dict, table: str) -> list[str]:
             return text
 
         tau = kendall_tau([v for _, v in ours], [v for _, v in theirs], tie=TIE)
-        out.append(f"{task.capitalize()} F1 ordering — ours: {fmt(ours)}; paper: {fmt(theirs)} "
-                   f"(Kendall τ = {tau:+.2f}).")
+        out.append(
+            f"{task.capitalize()} F1 ordering — ours: {fmt(ours)}; paper: {fmt(theirs)} (Kendall τ = {tau:+.2f})."
+        )
     return [""] + out if out else []
 
 
@@ -205,24 +228,32 @@ def _runs_note(item: dict, latency: dict) -> str:
 def render_latency(latency: dict | None) -> str:
     if not latency:
         return ""
-    lines = ["### Size and speed (this CPU)", "",
-             f"Parameters that run every timestep (backbone + per-frame modules; text encoders excluded, "
-             f"text is embedded once) and milliseconds per monitoring step: 1 frame x {latency['actions']} actions, "
-             f"median (p10–p90) of {latency['runs']} runs, {latency['threads']} thread(s), {latency.get('cpu', 'CPU')}. "
-             "Weights are random where the real ones are not needed: speed depends only on the architecture.", "",
-             "| Model | Parameters / timestep | of which backbone | ms / step fp32 | ms / step bf16 | note |",
-             "|---|---:|---:|---:|---:|---|"]
+    lines = [
+        "### Size and speed (this CPU)",
+        "",
+        f"Parameters that run every timestep (backbone + per-frame modules; text encoders excluded, "
+        f"text is embedded once) and milliseconds per monitoring step: 1 frame x {latency['actions']} actions, "
+        f"median (p10–p90) of {latency['runs']} runs, {latency['threads']} thread(s), {latency.get('cpu', 'CPU')}. "
+        "Weights are random where the real ones are not needed: speed depends only on the architecture.",
+        "",
+        "| Model | Parameters / timestep | of which backbone | ms / step fp32 | ms / step bf16 | note |",
+        "|---|---:|---:|---:|---:|---|",
+    ]
     for item in latency["rows"]:
         if item.get("error"):
             lines.append(f"| {item['label']} | – | – | – | – | not measured: {item['error']} |")
             continue
+
         def ms(k):
             v = item.get(k)
             if not v:
                 return "emulated, not timed" if k == "bf16" and "bf16" in item else "–"
             return f"{v['median']:.1f} ({v['p10']:.1f}–{v['p90']:.1f})"
-        lines.append(f"| {item['label']} | {_count(item['parameters'])} | {_count(item['backbone_parameters'])} | "
-                     f"{ms('fp32')} | {ms('bf16')} | {item.get('note', '')}{_runs_note(item, latency)} |")
+
+        lines.append(
+            f"| {item['label']} | {_count(item['parameters'])} | {_count(item['backbone_parameters'])} | "
+            f"{ms('fp32')} | {ms('bf16')} | {item.get('note', '')}{_runs_note(item, latency)} |"
+        )
     lines += ["", "Paper: ConditionNET ≈30M parameters, 21 ± 18 ms per step with 6 actions on an RTX A4000 GPU."]
     return "\n".join(lines) + "\n"
 
@@ -284,8 +315,11 @@ def collect_val_curves(out_dir: Path, results: dict) -> dict[str, list[dict[int,
     curves: dict[str, list[dict[int, float]]] = {}
     for name, r in results.items():
         # finished runs only, as in the tables: a run in progress would cut every seed's curve short
-        runs = sorted(p for p in (Path(out_dir) / "runs" / name).glob("seed*/logs/val.csv")
-                      if (p.parent.parent / "metrics.json").exists())
+        runs = sorted(
+            p
+            for p in (Path(out_dir) / "runs" / name).glob("seed*/logs/val.csv")
+            if (p.parent.parent / "metrics.json").exists()
+        )
         found = [c for c in (_val_curve(p) for p in runs) if c]
         if found:
             curves[r["label"]] = found
@@ -313,7 +347,7 @@ def plot_val_curves(out_dir: Path, results: dict, path: Path) -> Path | None:
         if not steps:
             continue
         vals = np.array([[c[s] for s in steps] for c in runs])
-        line, = ax.plot(steps, vals.mean(0), label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
+        (line,) = ax.plot(steps, vals.mean(0), label=f"{label} ({len(runs)} seed{'s' if len(runs) > 1 else ''})")
         if len(runs) > 1:
             ax.fill_between(steps, vals.min(0), vals.max(0), color=line.get_color(), alpha=0.15)
     ax.set_xlabel("training step")
@@ -325,19 +359,30 @@ def plot_val_curves(out_dir: Path, results: dict, path: Path) -> Path | None:
     return save_figure_atomic(fig, path, dpi=120)
 
 
-def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: ExperimentConfig, data_dir: str = "") -> None:
+def write_outputs(
+    out_dir: Path, results: dict, latency: dict | None, cfg: ExperimentConfig, data_dir: str = ""
+) -> None:
 
     out_dir = Path(out_dir)
-    write_json_atomic(out_dir / "results.json", {"data": data_dir, "seeds": cfg.seeds, "rows": results, "latency": latency})
-    parts = [f"# Experiments on `{data_dir}`", "",
-             f"Seeds per trained row: {cfg.seeds} (mean ± sample std). Anomaly detection: one verdict per "
-             f"(segment, camera) from the {cfg.window}-consecutive-frame rule; condition learning: every pre/post "
-             "frame; weighted averages (scikit-learn). Best value per column in bold. Paraphrased validation "
-             f"text comes from a held-out {cfg.paraphrase_holdout:.0%} of each verb's and object's wordings "
-             "(never seen in training).", ""]
+    write_json_atomic(
+        out_dir / "results.json", {"data": data_dir, "seeds": cfg.seeds, "rows": results, "latency": latency}
+    )
+    parts = [
+        f"# Experiments on `{data_dir}`",
+        "",
+        f"Seeds per trained row: {cfg.seeds} (mean ± sample std). Anomaly detection: one verdict per "
+        f"(segment, camera) from the {cfg.window}-consecutive-frame rule; condition learning: every pre/post "
+        "frame; weighted averages (scikit-learn). Best value per column in bold. Paraphrased validation "
+        f"text comes from a held-out {cfg.paraphrase_holdout:.0%} of each verb's and object's wordings "
+        "(never seen in training).",
+        "",
+    ]
     if not (out_dir / "paraphrases" / "heldout.yaml").exists():
-        parts += ["**No paraphrase bank for this dataset's suite**: the paraphrased columns (Tables II–III) "
-                  "use the canonical text, and no row was trained with paraphrases.", ""]
+        parts += [
+            "**No paraphrase bank for this dataset's suite**: the paraphrased columns (Tables II–III) "
+            "use the canonical text, and no row was trained with paraphrases.",
+            "",
+        ]
     for table in ("quantitative", "ablation", "robustness"):
         text = render_table(results, table)
         if text:
@@ -347,8 +392,12 @@ def write_outputs(out_dir: Path, results: dict, latency: dict | None, cfg: Exper
         parts += [lat, ""]
     parts += ["![F1 per row](f1.png)", ""]
     if plot_val_curves(out_dir, results, out_dir / "val_accuracy.png") is not None:
-        parts += ["Validation accuracy during training (mean over seeds; band: min–max). A row still climbing "
-                  "at its last step measures how fast it learns on this schedule, not where it ends.", "",
-                  "![Validation accuracy per step](val_accuracy.png)", ""]
+        parts += [
+            "Validation accuracy during training (mean over seeds; band: min–max). A row still climbing "
+            "at its last step measures how fast it learns on this schedule, not where it ends.",
+            "",
+            "![Validation accuracy per step](val_accuracy.png)",
+            "",
+        ]
     write_text_atomic(out_dir / "tables.md", "\n".join(parts))
     plot_f1(results, out_dir / "f1.png")

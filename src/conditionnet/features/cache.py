@@ -94,7 +94,9 @@ class BuildStats:
         if self.frames_converted:
             parts.append(f"converted {self.frames_converted} frames from the version-1 cache layout")
         if self.frames_dropped or self.shards_removed:
-            parts.append(f"dropped {self.frames_dropped} frames no dataset needs ({self.shards_removed} shards removed)")
+            parts.append(
+                f"dropped {self.frames_dropped} frames no dataset needs ({self.shards_removed} shards removed)"
+            )
         return "; ".join(parts)
 
 
@@ -151,8 +153,12 @@ class FeatureCache:
                 cache = cls._open_key(data_dir, sibling, require)
             except FeaturesMissingError:
                 raise exc from None
-            log.warning("no usable features for %s in %s; serving the cache of the other dtype (%s)",
-                        cache_key, data_dir, sibling)
+            log.warning(
+                "no usable features for %s in %s; serving the cache of the other dtype (%s)",
+                cache_key,
+                data_dir,
+                sibling,
+            )
             return cache
 
     @classmethod
@@ -206,9 +212,13 @@ class FeatureCache:
         # whose new video has no tokens yet keeps its previous id: what it was encoded for, so that
         # `--check` and the next build can say the video changed.
         previous = (store.read_user(data_dir) or {}).get("videos", {})
-        store.register(data_dir, {
-            k: previous[k] if previous.get(k, vid) != vid and not store.frames(vid) else vid for k, vid in videos.items()
-        })
+        store.register(
+            data_dir,
+            {
+                k: previous[k] if previous.get(k, vid) != vid and not store.frames(vid) else vid
+                for k, vid in videos.items()
+            },
+        )
         cache = cls(root, cache_key, entries, index.get("encoder", {}))
         if require is not None:
             missing = cache.missing(ds, all_frames=(require == "all"), hashes=hashes)
@@ -216,8 +226,9 @@ class FeatureCache:
                 n = sum(len(v) for v in missing.values())
                 eids = sorted({eid for eid, _ in missing})
                 old = len(store.old_shards())
-                note = (f"; {old} shards in the version-1 layout wait in {root / 'shards'} to be converted"
-                        if old else "")
+                note = (
+                    f"; {old} shards in the version-1 layout wait in {root / 'shards'} to be converted" if old else ""
+                )
                 raise FeaturesMissingError(
                     f"features in {root} are incomplete or stale: {n} frames of {len(eids)} episodes missing "
                     f"(e.g. {', '.join(eids[:3])}){note}; {hint}"
@@ -252,8 +263,9 @@ class FeatureCache:
         store.root.mkdir(parents=True, exist_ok=True)
         store.remove_stale_temp_files()
         if (store.read_index() or {}).get("version") == 1:
-            log.info("features %s: converting the version-1 cache layout (tokens of unchanged episodes are kept)",
-                     store.root)
+            log.info(
+                "features %s: converting the version-1 cache layout (tokens of unchanged episodes are kept)", store.root
+            )
         store.write_index(encoder.describe())  # marks the dir as ours before any long work
 
         stats = BuildStats()
@@ -274,13 +286,24 @@ class FeatureCache:
                 needs.setdefault(vid, set()).update(want)
                 if previous.get(k) not in (None, vid):
                     stats.videos_changed.append(k)
-                    log.info("episode %s camera %s: video changed since its features were computed (%s -> %s); "
-                             "encoding this camera again", eid, camera, previous[k][:12], vid[:12])
+                    log.info(
+                        "episode %s camera %s: video changed since its features were computed (%s -> %s); "
+                        "encoding this camera again",
+                        eid,
+                        camera,
+                        previous[k][:12],
+                        vid[:12],
+                    )
         stats.videos_hashed = hashes.computed
         hashes.save(forget_missing=True)
         # Recorded before encoding, so a concurrent build pruning this cache keeps what we need.
-        store.register(data_dir, videos, all_frames=all_frames,
-                       replaced_episodes=eids if episode_ids is not None else None, existing_episodes=ds.episode_ids)
+        store.register(
+            data_dir,
+            videos,
+            all_frames=all_frames,
+            replaced_episodes=eids if episode_ids is not None else None,
+            existing_episodes=ds.episode_ids,
+        )
         cls._convert_v1(store, ds, videos, stats)
 
         plan = []
@@ -305,8 +328,11 @@ class FeatureCache:
                     todo = sorted(needs[vid] - held)
                     if not todo:
                         break
-                    log.info("video %s: %d frames were pruned by a concurrent build meanwhile; encoding them again",
-                             vid[:12], len(todo))
+                    log.info(
+                        "video %s: %d frames were pruned by a concurrent build meanwhile; encoding them again",
+                        vid[:12],
+                        len(todo),
+                    )
                 stats.shards_written += 1
         finally:
             bar.close()
@@ -342,9 +368,14 @@ class FeatureCache:
             stats.frames_converted += len(set(frames.tolist()) - before)
             s.path.unlink(missing_ok=True)
         if left:
-            log.info("features %s: %d version-1 shards do not match an unchanged episode of %s (edited since, or "
-                     "another dataset's); `conditionnet features` on their dataset converts them, or delete %s",
-                     store.root, left, ds.root, store.root / "shards")
+            log.info(
+                "features %s: %d version-1 shards do not match an unchanged episode of %s (edited since, or "
+                "another dataset's); `conditionnet features` on their dataset converts them, or delete %s",
+                store.root,
+                left,
+                ds.root,
+                store.root / "shards",
+            )
         else:
             try:
                 (store.root / "shards").rmdir()
@@ -461,7 +492,9 @@ class FeatureCache:
     def __len__(self) -> int:
         return sum(len(e.frames) for e in self._entries.values())
 
-    def missing(self, ds, all_frames: bool = False, hashes: VideoHashes | None = None) -> dict[tuple[str, str], list[int]]:
+    def missing(
+        self, ds, all_frames: bool = False, hashes: VideoHashes | None = None
+    ) -> dict[tuple[str, str], list[int]]:
         """(episode, camera) -> frames of dataset ``ds`` not cached for the camera's current video."""
         store = CacheDir(self.root, self.cache_key)
         hashes = hashes if hashes is not None else VideoHashes(features_dir(ds.root))
@@ -475,7 +508,9 @@ class FeatureCache:
                 except FileNotFoundError:
                     vid = None
                 e = self._entries.get((eid, camera))
-                have = set() if vid is None else set(e.frames) if e is not None and e.video == vid else store.frames(vid)
+                have = (
+                    set() if vid is None else set(e.frames) if e is not None and e.video == vid else store.frames(vid)
+                )
                 if needed - have:
                     out[(eid, camera)] = sorted(needed - have)
         hashes.save()

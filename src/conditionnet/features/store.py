@@ -82,7 +82,7 @@ def sibling_dtype_key(cache_key: str) -> str | None:
     if m is None:
         return None
     other = "bf16" if m.group(2) == "fp32" else "fp32"
-    return cache_key[: m.start()] + m.group(1) + other + m.group(3) + cache_key[m.end():]
+    return cache_key[: m.start()] + m.group(1) + other + m.group(3) + cache_key[m.end() :]
 
 
 def key_settings(cache_key: str) -> tuple[int, str] | None:
@@ -184,7 +184,9 @@ class VideoHashes:
         """The first 32 hex digits of the video's content hash (raises FileNotFoundError if absent)."""
         key = os.path.realpath(path)
         if not os.path.exists(key):
-            raise FileNotFoundError(f"{path}: camera video not found; check the episode with `conditionnet data validate`")
+            raise FileNotFoundError(
+                f"{path}: camera video not found; check the episode with `conditionnet data validate`"
+            )
         sig = _signature(Path(key))
         e = self._entries.get(key)
         if e is None or e.get("signature") != sig:
@@ -391,11 +393,18 @@ class CacheDir:
             if current is not None:
                 have = set(current[0].tolist())
                 new = np.array([f not in have for f in frames.tolist()], dtype=bool)
-                out = (np.concatenate([current[0], frames[new]]), np.concatenate([current[1], out[1][new]])) \
-                    if new.any() else None  # nothing new: identical content, no rewrite
+                out = (
+                    (np.concatenate([current[0], frames[new]]), np.concatenate([current[1], out[1][new]]))
+                    if new.any()
+                    else None
+                )  # nothing new: identical content, no rewrite
             if out is not None:
-                meta = {"format": FORMAT_NAME, "version": FORMAT_VERSION, "cache_key": self.cache_key,
-                        "video": video_id}
+                meta = {
+                    "format": FORMAT_NAME,
+                    "version": FORMAT_VERSION,
+                    "cache_key": self.cache_key,
+                    "video": video_id,
+                }
                 write_shard(self.shard_path(video_id), out[0], out[1], meta)
                 result = frozenset(int(f) for f in out[0])
             else:
@@ -414,8 +423,14 @@ class CacheDir:
     def read_user(self, data_dir) -> dict | None:
         return _read_json_or_none(self.user_path(data_dir))
 
-    def register(self, data_dir, videos: dict[str, str], all_frames: bool | None = None,
-                 replaced_episodes: Iterable[str] | None = None, existing_episodes: Iterable[str] | None = None) -> None:
+    def register(
+        self,
+        data_dir,
+        videos: dict[str, str],
+        all_frames: bool | None = None,
+        replaced_episodes: Iterable[str] | None = None,
+        existing_episodes: Iterable[str] | None = None,
+    ) -> None:
         """Record that ``data_dir`` uses this cache, with the video id of each episode-camera.
 
         ``replaced_episodes``: the episodes ``videos`` covers (others keep their previous record while
@@ -465,14 +480,26 @@ class CacheDir:
                 continue
             if meta.get("cache_key") != self.cache_key or "fingerprint" not in meta:
                 continue
-            out.append(OldShard(path, meta.get("episode_id", ""), meta.get("camera", ""), meta["fingerprint"],
-                                sorted(int(f) for f in frames)))
+            out.append(
+                OldShard(
+                    path,
+                    meta.get("episode_id", ""),
+                    meta.get("camera", ""),
+                    meta["fingerprint"],
+                    sorted(int(f) for f in frames),
+                )
+            )
         return out
 
     def remove_stale_temp_files(self, older_than_s: float = 600.0) -> None:
         """Temp files of a killed run; recent ones may belong to a concurrent build and are kept."""
         now = time.time()
-        for folder in (self.root, self.root / VIDEOS_DIRNAME, self.root / USERS_DIRNAME, self.root / OLD_SHARDS_DIRNAME):
+        for folder in (
+            self.root,
+            self.root / VIDEOS_DIRNAME,
+            self.root / USERS_DIRNAME,
+            self.root / OLD_SHARDS_DIRNAME,
+        ):
             for tmp in list(folder.glob(".*.tmp")) if folder.is_dir() else []:
                 try:
                     if now - tmp.stat().st_mtime > older_than_s:
@@ -500,8 +527,12 @@ class CacheDir:
         for path, rec in self.users():
             root = Path(rec["dataset"])
             if not (root / "dataset.json").exists() or not self.reaches_us(root):
-                log.info("features %s: dropping the record of %s (no dataset there, or its features/ is another "
-                         "directory, e.g. this one was copied)", self.root, root)
+                log.info(
+                    "features %s: dropping the record of %s (no dataset there, or its features/ is another "
+                    "directory, e.g. this one was copied)",
+                    self.root,
+                    root,
+                )
                 path.unlink(missing_ok=True)
                 continue
             try:
@@ -608,15 +639,24 @@ class CacheStatus:
 
     @property
     def complete(self) -> bool:
-        return self.index_version == FORMAT_VERSION and self.total("cached") == self.total("needed") and not any(
-            e.error for e in self.episodes)
+        return (
+            self.index_version == FORMAT_VERSION
+            and self.total("cached") == self.total("needed")
+            and not any(e.error for e in self.episodes)
+        )
 
     def incomplete_episodes(self) -> list[str]:
         return [e.episode_id for e in self.episodes if e.error or e.total("cached") < e.total("needed")]
 
 
-def check_cache(data_dir, cache_key: str, all_frames: bool = False, episode_ids: Iterable[str] | None = None,
-                ds=None, hashes: VideoHashes | None = None) -> CacheStatus:
+def check_cache(
+    data_dir,
+    cache_key: str,
+    all_frames: bool = False,
+    episode_ids: Iterable[str] | None = None,
+    ds=None,
+    hashes: VideoHashes | None = None,
+) -> CacheStatus:
     """What is cached, stale or missing for each episode-camera of a dataset; encodes nothing.
 
     Reads episode metadata, stats the videos (hashing those whose size or mtime changed) and reads
@@ -691,21 +731,30 @@ def format_status(status: CacheStatus, per_episode: bool = True) -> list[str]:
         if status.other_keys:
             lines.append(f"caches present for other encoder settings: {', '.join(status.other_keys)}")
     elif status.index_version != FORMAT_VERSION:
-        lines.append(f"{status.root}: cache format version {status.index_version} (this conditionnet reads "
-                     f"{FORMAT_VERSION}); `conditionnet features` converts it")
+        lines.append(
+            f"{status.root}: cache format version {status.index_version} (this conditionnet reads "
+            f"{FORMAT_VERSION}); `conditionnet features` converts it"
+        )
     show_old = status.total("old_format") > 0
     if per_episode:
         w = max([len("episode")] + [len(e.episode_id) for e in status.episodes])
-        lines.append(f"{'episode':<{w}}  cameras  needed  cached  stale  missing" + ("  old-format" if show_old else ""))
+        lines.append(
+            f"{'episode':<{w}}  cameras  needed  cached  stale  missing" + ("  old-format" if show_old else "")
+        )
         for e in status.episodes:
             if e.error:
                 lines.append(f"{e.episode_id:<{w}}  error: {e.error}")
                 continue
-            row = (f"{e.episode_id:<{w}}  {len(e.cameras):>7}  {e.total('needed'):>6}  {e.total('cached'):>6}  "
-                   f"{e.total('stale'):>5}  {e.total('missing'):>7}")
+            row = (
+                f"{e.episode_id:<{w}}  {len(e.cameras):>7}  {e.total('needed'):>6}  {e.total('cached'):>6}  "
+                f"{e.total('stale'):>5}  {e.total('missing'):>7}"
+            )
             errs = [f"{c.camera}: {c.error}" for c in e.cameras if c.error]
-            lines.append(row + (f"  {e.total('old_format'):>10}" if show_old else "")
-                         + (f"  ({'; '.join(errs)})" if errs else ""))
+            lines.append(
+                row
+                + (f"  {e.total('old_format'):>10}" if show_old else "")
+                + (f"  ({'; '.join(errs)})" if errs else "")
+            )
     n_inc = len(status.incomplete_episodes())
     lines.append(
         f"total: {len(status.episodes)} episodes ({n_inc} incomplete), {status.total('needed')} {what} needed "
@@ -734,23 +783,40 @@ def cache_problems(root: str | Path) -> list:
             header = read_json(index)
             key, version = header.get("cache_key", ""), header.get("version")
             if version != FORMAT_VERSION:
-                out.append(Problem("-", field, f"feature cache for {key} is in format version {version}; training "
-                                   f"will not read it", f"run `{features_command(root, key)}` once to convert it",
-                                   "warning"))
+                out.append(
+                    Problem(
+                        "-",
+                        field,
+                        f"feature cache for {key} is in format version {version}; training will not read it",
+                        f"run `{features_command(root, key)}` once to convert it",
+                        "warning",
+                    )
+                )
                 continue
             status = check_cache(root, key)
         except Exception as exc:  # noqa: BLE001 - the cache is optional; a broken one is worth a warning only
-            out.append(Problem("-", field, f"could not check the feature cache: {exc}",
-                               f"delete {index.parent} or re-run `conditionnet features`", "warning"))
+            out.append(
+                Problem(
+                    "-",
+                    field,
+                    f"could not check the feature cache: {exc}",
+                    f"delete {index.parent} or re-run `conditionnet features`",
+                    "warning",
+                )
+            )
             continue
         stale, missing = status.total("stale") + status.total("old_format"), status.total("missing")
         if stale or missing:
             eids = status.incomplete_episodes()
-            out.append(Problem(
-                "-", field,
-                f"feature cache for {key} lacks {stale + missing} of {status.total('needed')} labelled frames "
-                f"(per camera; {stale} stale: video changed or old layout, {missing} never encoded) in "
-                f"{len(eids)} episodes, e.g. {', '.join(eids[:3])}",
-                f"run `{features_command(root, key)}` (with the weights it was built with)", "warning",
-            ))
+            out.append(
+                Problem(
+                    "-",
+                    field,
+                    f"feature cache for {key} lacks {stale + missing} of {status.total('needed')} labelled frames "
+                    f"(per camera; {stale} stale: video changed or old layout, {missing} never encoded) in "
+                    f"{len(eids)} episodes, e.g. {', '.join(eids[:3])}",
+                    f"run `{features_command(root, key)}` (with the weights it was built with)",
+                    "warning",
+                )
+            )
     return out

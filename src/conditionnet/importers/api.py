@@ -65,7 +65,15 @@ def import_dataset(
         from . import folder
 
         plans, default_fps = folder.plan(src, seg, report)
-    opts = ImportOptions(out=out, fps=fps, cameras=cameras, size=size, video=video, suite=suite,
-                         keep_going=keep_going, split_seed=split_seed)
+    opts = ImportOptions(
+        out=out,
+        fps=fps,
+        cameras=cameras,
+        size=size,
+        video=video,
+        suite=suite,
+        keep_going=keep_going,
+        split_seed=split_seed,
+    )
     extra = {"segments_csv": str(seg) if seg else None}
     return run_import(plans, fmt, str(src), opts, report, extra, default_fps)

@@ -22,8 +22,9 @@ from .timing import map_range, source_frame_map
 CheckedPlan = tuple[EpisodePlan, list[int], list[Segment]]
 
 
-def usable_plans(plans: Sequence[EpisodePlan], wanted_cameras: Sequence[str] | None, report: ImportReport,
-                 source: str) -> tuple[list[EpisodePlan], list[str]]:
+def usable_plans(
+    plans: Sequence[EpisodePlan], wanted_cameras: Sequence[str] | None, report: ImportReport, source: str
+) -> tuple[list[EpisodePlan], list[str]]:
     """The plans to import and the dataset's cameras; episodes without segments or lacking a camera are
     skipped (reported), nothing left to import or a bad episode id is an error."""
     with_segments = []
@@ -33,8 +34,11 @@ def usable_plans(plans: Sequence[EpisodePlan], wanted_cameras: Sequence[str] | N
         else:
             report.skip(p.episode_id, "no action segments")
     if not with_segments:
-        raise ImportInputError(source, "nothing to import (no episode with action segments)",
-                               "check the layout against docs/import.md; the skipped items say why")
+        raise ImportInputError(
+            source,
+            "nothing to import (no episode with action segments)",
+            "check the layout against docs/import.md; the skipped items say why",
+        )
     _check_episode_ids(with_segments, source)
     cameras = choose_cameras(with_segments, wanted_cameras, report, source)
     kept = []
@@ -56,11 +60,14 @@ def _check_episode_ids(plans: Sequence[EpisodePlan], source: str) -> None:
         try:
             check_episode_id(p.episode_id)
         except DatasetFormatError as exc:
-            raise ImportInputError(p.source, str(exc), "rename the recording (letters, digits, '_', '-', '.')") from None
+            raise ImportInputError(
+                p.source, str(exc), "rename the recording (letters, digits, '_', '-', '.')"
+            ) from None
 
 
-def choose_cameras(plans: Sequence[EpisodePlan], wanted: Sequence[str] | None, report: ImportReport,
-                   source: str) -> list[str]:
+def choose_cameras(
+    plans: Sequence[EpisodePlan], wanted: Sequence[str] | None, report: ImportReport, source: str
+) -> list[str]:
     """`wanted` when every one exists somewhere, else (none wanted) the cameras every episode has."""
     found: list[str] = []
     for p in plans:
@@ -70,22 +77,31 @@ def choose_cameras(plans: Sequence[EpisodePlan], wanted: Sequence[str] | None, r
     if wanted:
         missing = [c for c in wanted if c not in found]
         if missing:
-            raise ImportInputError(source, f"camera(s) {', '.join(missing)} not found",
-                                   f"choose --cameras from {', '.join(found) or '(none)'}")
+            raise ImportInputError(
+                source,
+                f"camera(s) {', '.join(missing)} not found",
+                f"choose --cameras from {', '.join(found) or '(none)'}",
+            )
         return list(wanted)
     common = [c for c in found if all(c in p.cameras for p in plans)]
     if not common:
-        raise ImportInputError(source, f"no camera is present in every episode (found {', '.join(found)})",
-                               "choose cameras with --cameras; episodes lacking one are skipped")
+        raise ImportInputError(
+            source,
+            f"no camera is present in every episode (found {', '.join(found)})",
+            "choose cameras with --cameras; episodes lacking one are skipped",
+        )
     dropped = [c for c in found if c not in common]
     if dropped:
-        report.warn(f"camera(s) {', '.join(dropped)} are missing from some episodes and were not imported "
-                    "(name them with --cameras to import them and skip the episodes that lack them)")
+        report.warn(
+            f"camera(s) {', '.join(dropped)} are missing from some episodes and were not imported "
+            "(name them with --cameras to import them and skip the episodes that lack them)"
+        )
     return common
 
 
-def choose_fps(plans: Sequence[EpisodePlan], fps: float | None, default_fps: float | None, report: ImportReport,
-               source: str) -> float:
+def choose_fps(
+    plans: Sequence[EpisodePlan], fps: float | None, default_fps: float | None, report: ImportReport, source: str
+) -> float:
     """The dataset's frame rate: `fps` if given, else the lowest source rate, else the format's default."""
     out_fps = fps
     if out_fps is None:
@@ -93,8 +109,10 @@ def choose_fps(plans: Sequence[EpisodePlan], fps: float | None, default_fps: flo
         if rates:
             out_fps = rates[0]
             if len(rates) > 1:
-                report.warn(f"source frame rates differ ({', '.join(f'{r:g}' for r in rates)}); "
-                            f"all episodes are resampled to {out_fps:g} fps (set --fps to choose)")
+                report.warn(
+                    f"source frame rates differ ({', '.join(f'{r:g}' for r in rates)}); "
+                    f"all episodes are resampled to {out_fps:g} fps (set --fps to choose)"
+                )
         else:
             out_fps = default_fps or 10.0
             report.warn(f"the source does not say its frame rate; assumed {out_fps:g} fps (set --fps)")
@@ -106,8 +124,9 @@ def choose_fps(plans: Sequence[EpisodePlan], fps: float | None, default_fps: flo
     return out_fps
 
 
-def check_all(plans: Sequence[EpisodePlan], out_fps: float, keep_going: bool,
-              report: ImportReport) -> list[CheckedPlan]:
+def check_all(
+    plans: Sequence[EpisodePlan], out_fps: float, keep_going: bool, report: ImportReport
+) -> list[CheckedPlan]:
     """`check_plan` for every plan; with `keep_going` a bad plan is skipped (reported) instead of raising."""
     checked = []
     for p in plans:

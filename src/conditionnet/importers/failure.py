@@ -63,7 +63,9 @@ def _read_annotation(path: Path) -> dict[str, tuple[int, int, float | None]]:
         raise ImportInputError(path, "is empty", "write the header `name,label` and one row per bag", 1)
     header = [h.strip().lower() for h in rows[0]]
     if "name" not in header or "label" not in header:
-        raise ImportInputError(path, f"header {rows[0]} lacks 'name' and 'label'", "start the file with `name,label`", 1)
+        raise ImportInputError(
+            path, f"header {rows[0]} lacks 'name' and 'label'", "start the file with `name,label`", 1
+        )
     i_name, i_label = header.index("name"), header.index("label")
     i_start = header.index("start") if "start" in header else None
     out: dict[str, tuple[int, int, float | None]] = {}
@@ -78,18 +80,25 @@ def _read_annotation(path: Path) -> dict[str, tuple[int, int, float | None]]:
         except ValueError:
             label = -1
         if label not in (0, 1):
-            raise ImportInputError(path, f"label {row[i_label].strip()!r} for bag {name!r} is outside its range",
-                                   "write 1 for a failure or 0 for a success", line)
+            raise ImportInputError(
+                path,
+                f"label {row[i_label].strip()!r} for bag {name!r} is outside its range",
+                "write 1 for a failure or 0 for a success",
+                line,
+            )
         key = str(int(name)) if name.isdigit() else name
         if key in out:
-            raise ImportInputError(path, f"bag {key!r} is annotated twice (first on line {out[key][1]})",
-                                   "keep one row per bag", line)
+            raise ImportInputError(
+                path, f"bag {key!r} is annotated twice (first on line {out[key][1]})", "keep one row per bag", line
+            )
         start = None
         if i_start is not None and len(row) > i_start and row[i_start].strip():
             try:
                 start = float(row[i_start])
             except ValueError:
-                raise ImportInputError(path, f"start {row[i_start]!r} is not a time", "write the failure time in seconds", line) from None
+                raise ImportInputError(
+                    path, f"start {row[i_start]!r} is not a time", "write the failure time in seconds", line
+                ) from None
         out[key] = (label, line, start)
     return out
 
@@ -99,17 +108,23 @@ def _timestamps(bag: Path, n_frames: int) -> list[float] | None:
     if not files:
         return None
     if len(files) != n_frames:
-        raise ImportInputError(bag, f"has {n_frames} frames but {len(files)} timestamp files",
-                               "give every frame one .txt timestamp file (or remove all of them)")
+        raise ImportInputError(
+            bag,
+            f"has {n_frames} frames but {len(files)} timestamp files",
+            "give every frame one .txt timestamp file (or remove all of them)",
+        )
     out = []
     for f in files:
         try:
             out.append(float(f.read_text().strip().split()[0]))
         except (ValueError, IndexError, OSError):
-            raise ImportInputError(f, "timestamp file does not hold a number", "write the frame's time in seconds") from None
+            raise ImportInputError(
+                f, "timestamp file does not hold a number", "write the frame's time in seconds"
+            ) from None
     if any(b < a for a, b in zip(out, out[1:])):
-        raise ImportInputError(bag, "timestamps go backwards in file-name order",
-                               "name frames so that sorting by name sorts by time")
+        raise ImportInputError(
+            bag, "timestamps go backwards in file-name order", "name frames so that sorting by name sorts by time"
+        )
     return out
 
 
@@ -137,8 +152,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         action = action_dir.name
         ann = _annotation_file(src, action)
         if ann is None:
-            report.skip(f"imgs_awb/{action}", f"no annotation file (looked for annotation/{action}.csv, "
-                                              f"annotation/{action}_annotation.txt, imgs_awb/{action}/annotation.txt)")
+            report.skip(
+                f"imgs_awb/{action}",
+                f"no annotation file (looked for annotation/{action}.csv, "
+                f"annotation/{action}_annotation.txt, imgs_awb/{action}/annotation.txt)",
+            )
             continue
         labels = _read_annotation(ann)
         bags = sorted((p for p in action_dir.iterdir() if p.is_dir()), key=lambda p: natural_key(p.name))
@@ -155,22 +173,37 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 continue
             ts = _timestamps(bag_dir, len(frames))
             label, line, fail_start = labels[bag]
-            plans.append(EpisodePlan(
-                episode_id=episode_id(action, bag),
-                source=str(bag_dir),
-                cameras={CAMERA: CameraSource(str(bag_dir), lambda fr=frames: iter_images(fr))},
-                num_frames=len(frames),
-                segments=[],
-                timestamps=ts,
-                source_fps=estimate_fps(ts) if ts else None,
-                extra={"action_folder": action, "bag": bag, "failure_label": label,
-                       "annotation": f"{ann}:{line}", "failure_start_time": fail_start},
-            ))
+            plans.append(
+                EpisodePlan(
+                    episode_id=episode_id(action, bag),
+                    source=str(bag_dir),
+                    cameras={CAMERA: CameraSource(str(bag_dir), lambda fr=frames: iter_images(fr))},
+                    num_frames=len(frames),
+                    segments=[],
+                    timestamps=ts,
+                    source_fps=estimate_fps(ts) if ts else None,
+                    extra={
+                        "action_folder": action,
+                        "bag": bag,
+                        "failure_label": label,
+                        "annotation": f"{ann}:{line}",
+                        "failure_start_time": fail_start,
+                    },
+                )
+            )
         for bag in sorted(set(labels) - seen, key=natural_key):
             report.skip(f"{ann}:{labels[bag][1]}", f"bag {bag!r} has no folder imgs_awb/{action}/{bag}")
 
-    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
-                           f"{root} (episode names are <action>_<bag>)") if segments_csv else {}
+    rows = (
+        rows_by_episode(
+            read_segments_csv(segments_csv),
+            [p.episode_id for p in plans],
+            _resolve,
+            f"{root} (episode names are <action>_<bag>)",
+        )
+        if segments_csv
+        else {}
+    )
     placeholder_used = False
     for p in plans:
         action = p.extra["action_folder"]
@@ -188,9 +221,10 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 text = None
                 if not row.action and template:
                     if row.object1 is None or ("{o2}" in template and row.object2 is None):
-                        raise row.error(f"template {template!r} needs object1"
-                                        + (" and object2" if "{o2}" in template else ""),
-                                        "fill the object column(s) or give the whole 'action' text")
+                        raise row.error(
+                            f"template {template!r} needs object1" + (" and object2" if "{o2}" in template else ""),
+                            "fill the object column(s) or give the whole 'action' text",
+                        )
                     text = template.format(o1=row.object1, o2=row.object2)
                 elif not row.action:
                     text = action.replace("_", " ")
@@ -203,11 +237,16 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
             o1, o2 = PLACEHOLDERS.get(action, ("object", "surface"))
             text = template.format(o1=o1, o2=o2) if template else action.replace("_", " ")
             placeholder_used = True
-            p.segments.append(PlannedSegment(
-                action=text, ranges=default, success=success, failure="none" if success else "failure",
-                origin_file=p.extra["annotation"].rsplit(":", 1)[0],
-                origin_line=int(p.extra["annotation"].rsplit(":", 1)[1]),
-            ))
+            p.segments.append(
+                PlannedSegment(
+                    action=text,
+                    ranges=default,
+                    success=success,
+                    failure="none" if success else "failure",
+                    origin_file=p.extra["annotation"].rsplit(":", 1)[0],
+                    origin_line=int(p.extra["annotation"].rsplit(":", 1)[1]),
+                )
+            )
     if placeholder_used:
         report.warn(
             "no --segments row for some executions: their pre phase is the first third and their post phase the "

@@ -39,8 +39,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         raise ImportInputError(src, "folder not found", "pass the folder holding one sub-folder or video per episode")
     csv_path = segments_csv or src / "segments.csv"
     if not csv_path.is_file():
-        raise ImportInputError(csv_path, "segments CSV not found",
-                               "write SRC/segments.csv or pass --segments FILE (columns in docs/import.md)")
+        raise ImportInputError(
+            csv_path,
+            "segments CSV not found",
+            "write SRC/segments.csv or pass --segments FILE (columns in docs/import.md)",
+        )
     plans = []
     for entry in sorted(src.iterdir()):
         if entry.name.startswith(".") or entry == csv_path:
@@ -68,22 +71,34 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         counts = {c: v[0] for c, v in cams.items()}
         n = min(counts.values())
         if n == 0:
-            raise ImportInputError(entry, f"camera(s) {', '.join(c for c, k in counts.items() if k == 0)} have no frames",
-                                   "re-export the video or remove it")
+            raise ImportInputError(
+                entry,
+                f"camera(s) {', '.join(c for c, k in counts.items() if k == 0)} have no frames",
+                "re-export the video or remove it",
+            )
         if len(set(counts.values())) > 1:
             report.warn(f"{entry}: cameras have {counts} frames; the first {n} of each are imported")
         rates = {v[1] for v in cams.values() if v[1]}
-        plans.append(EpisodePlan(
-            eid, str(entry), {c: CameraSource(str(v[3]), v[2]) for c, v in cams.items()},
-            n, [], source_fps=min(rates) if rates else None,
-        ))
+        plans.append(
+            EpisodePlan(
+                eid,
+                str(entry),
+                {c: CameraSource(str(v[3]), v[2]) for c, v in cams.items()},
+                n,
+                [],
+                source_fps=min(rates) if rates else None,
+            )
+        )
     rows = rows_by_episode(read_segments_csv(csv_path), [p.episode_id for p in plans], None, str(src))
     for p in plans:
         for row in rows.get(p.episode_id, []):
             if row.success is None:
                 report.warn(f"{csv_path}: rows with an empty 'success' cell are taken as successful")
-            p.segments.append(segment_from_row(row, None, thirds(0, p.num_frames), None,
-                                               "fill the 'action' column with the action sentence"))
+            p.segments.append(
+                segment_from_row(
+                    row, None, thirds(0, p.num_frames), None, "fill the 'action' column with the action sentence"
+                )
+            )
     for p in plans:
         if not p.segments:
             report.skip(p.episode_id, f"no row in {csv_path}")

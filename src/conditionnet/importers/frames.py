@@ -84,7 +84,9 @@ def read_image(path: Path) -> np.ndarray:
             return np.asarray(im.convert("RGB"))
     except (OSError, UnidentifiedImageError, ValueError) as exc:
         raise ImportInputError(
-            path, f"unreadable image ({exc})", "re-export this frame as PNG or JPEG, or delete it and its timestamp file"
+            path,
+            f"unreadable image ({exc})",
+            "re-export this frame as PNG or JPEG, or delete it and its timestamp file",
         ) from None
 
 
@@ -168,7 +170,8 @@ def select_frames(frames: Iterator[np.ndarray], indices: Sequence[int], name: st
                 current = next(it)
             except StopIteration:
                 raise ImportInputError(
-                    name, f"ends after {pos + 1} frames, but frame {want} is needed",
+                    name,
+                    f"ends after {pos + 1} frames, but frame {want} is needed",
                     "the file is truncated: re-export it, or fix the frame count the metadata declares",
                 ) from None
             pos += 1

@@ -142,11 +142,17 @@ def _parquet_images(root: Path, path: Path, key: str, episode: int) -> Iterator:
             elif isinstance(cell, dict) and cell.get("path"):
                 yield read_image(root / cell["path"])
             else:
-                raise ImportInputError(path, f"episode {episode} frame {i} of {key} holds no image",
-                                       "re-write the frame table with LeRobot")
+                raise ImportInputError(
+                    path,
+                    f"episode {episode} frame {i} of {key} holds no image",
+                    "re-write the frame table with LeRobot",
+                )
         except (OSError, UnidentifiedImageError) as exc:
-            raise ImportInputError(path, f"episode {episode} frame {i} of {key}: unreadable image ({exc})",
-                                   "re-write the frame table with LeRobot") from None
+            raise ImportInputError(
+                path,
+                f"episode {episode} frame {i} of {key}: unreadable image ({exc})",
+                "re-write the frame table with LeRobot",
+            ) from None
 
 
 def _segments_from_table(table, tasks: dict[int, str], default_task: str, n: int, where: Path):
@@ -157,9 +163,12 @@ def _segments_from_table(table, tasks: dict[int, str], default_task: str, n: int
         idx = table["task_index"].to_pylist()
         bad = next((i for i, t in enumerate(idx) if t not in tasks), None) if tasks else None
         if bad is not None:
-            raise ImportInputError(where, f"task_index {idx[bad]} (frame {bad}) is outside the dataset's tasks "
-                                          f"({', '.join(map(str, sorted(tasks)))})",
-                                   "add the task to meta/tasks or correct the frame table")
+            raise ImportInputError(
+                where,
+                f"task_index {idx[bad]} (frame {bad}) is outside the dataset's tasks "
+                f"({', '.join(map(str, sorted(tasks)))})",
+                "add the task to meta/tasks or correct the frame table",
+            )
     else:
         idx = [None] * n
     out = []
@@ -184,8 +193,9 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
     version = str(info.get("codebase_version", ""))
     major = version.lstrip("v").split(".")[0]
     if major not in ("2", "3"):
-        raise ImportInputError(info_path, f"codebase_version {version!r} is not supported",
-                               "convert it with LeRobot to v2.1 or v3.0")
+        raise ImportInputError(
+            info_path, f"codebase_version {version!r} is not supported", "convert it with LeRobot to v2.1 or v3.0"
+        )
     fps = float(info.get("fps") or 0)
     if fps <= 0:
         raise ImportInputError(info_path, "no positive 'fps'", "set fps in info.json")
@@ -193,8 +203,9 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
     video_keys = [k for k, ft in features.items() if ft.get("dtype") == "video"]
     image_keys = [k for k, ft in features.items() if ft.get("dtype") == "image"]
     if not video_keys and not image_keys:
-        raise ImportInputError(info_path, "declares no feature with dtype 'video' or 'image'",
-                               "record the cameras as videos (or images)")
+        raise ImportInputError(
+            info_path, "declares no feature with dtype 'video' or 'image'", "record the cameras as videos (or images)"
+        )
     cams = {k: camera_name(k, video_keys + image_keys) for k in video_keys + image_keys}
     data_path, video_path = info.get("data_path"), info.get("video_path")
     if not data_path or (video_keys and not video_path):
@@ -210,12 +221,18 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         for row in _jsonl(meta / "episodes.jsonl"):
             ep = int(row["episode_index"])
             chunk = ep // chunks
-            episodes.append({
-                "index": ep, "tasks": list(row.get("tasks") or []), "length": int(row["length"]),
-                "data": src / data_path.format(episode_chunk=chunk, episode_index=ep),
-                "videos": {k: (src / video_path.format(episode_chunk=chunk, video_key=k, episode_index=ep), None, None)
-                           for k in video_keys},
-            })
+            episodes.append(
+                {
+                    "index": ep,
+                    "tasks": list(row.get("tasks") or []),
+                    "length": int(row["length"]),
+                    "data": src / data_path.format(episode_chunk=chunk, episode_index=ep),
+                    "videos": {
+                        k: (src / video_path.format(episode_chunk=chunk, video_key=k, episode_index=ep), None, None)
+                        for k in video_keys
+                    },
+                }
+            )
     else:
         tasks_file = meta / "tasks.parquet"
         if tasks_file.is_file():
@@ -225,25 +242,44 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 tasks = {int(i): str(s) for i, s in zip(t["task_index"], t[text_col])}
         files = sorted((meta / "episodes").glob("chunk-*/file-*.parquet"))
         if not files:
-            raise ImportInputError(meta / "episodes", "holds no chunk-*/file-*.parquet",
-                                   "a v3.0 dataset lists its episodes there; re-download the meta folder")
+            raise ImportInputError(
+                meta / "episodes",
+                "holds no chunk-*/file-*.parquet",
+                "a v3.0 dataset lists its episodes there; re-download the meta folder",
+            )
         for file in files:
             for row in _read_table(file).to_pylist():
                 ep = int(row["episode_index"])
                 try:
                     videos = {
-                        k: (src / video_path.format(video_key=k, chunk_index=int(row[f"videos/{k}/chunk_index"]),
-                                                    file_index=int(row[f"videos/{k}/file_index"])),
-                            float(row[f"videos/{k}/from_timestamp"]), float(row[f"videos/{k}/to_timestamp"]))
+                        k: (
+                            src
+                            / video_path.format(
+                                video_key=k,
+                                chunk_index=int(row[f"videos/{k}/chunk_index"]),
+                                file_index=int(row[f"videos/{k}/file_index"]),
+                            ),
+                            float(row[f"videos/{k}/from_timestamp"]),
+                            float(row[f"videos/{k}/to_timestamp"]),
+                        )
                         for k in video_keys
                     }
-                    data = src / data_path.format(chunk_index=int(row["data/chunk_index"]),
-                                                  file_index=int(row["data/file_index"]))
+                    data = src / data_path.format(
+                        chunk_index=int(row["data/chunk_index"]), file_index=int(row["data/file_index"])
+                    )
                 except KeyError as exc:
-                    raise ImportInputError(file, f"episode {ep} lacks column {exc}",
-                                           "re-create the episode metadata with LeRobot") from None
-                episodes.append({"index": ep, "tasks": list(row.get("tasks") or []), "length": int(row["length"]),
-                                 "data": data, "videos": videos})
+                    raise ImportInputError(
+                        file, f"episode {ep} lacks column {exc}", "re-create the episode metadata with LeRobot"
+                    ) from None
+                episodes.append(
+                    {
+                        "index": ep,
+                        "tasks": list(row.get("tasks") or []),
+                        "length": int(row["length"]),
+                        "data": data,
+                        "videos": videos,
+                    }
+                )
 
     plans = []
     natives: dict[str, list] = {}
@@ -260,8 +296,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
         sources = {}
         for key, (path, start, end) in ep["videos"].items():
             if not path.is_file():
-                raise ImportInputError(path, f"video of camera {key} for {eid} not found",
-                                       "restore the MP4 (or re-download the dataset's videos/ folder)")
+                raise ImportInputError(
+                    path,
+                    f"video of camera {key} for {eid} not found",
+                    "restore the MP4 (or re-download the dataset's videos/ folder)",
+                )
             name = str(path)
             if start is None:
                 opener = lambda p=path, nm=name, k=n: select_frames(iter_video(p, nm), range(k), nm)  # noqa: E731
@@ -270,41 +309,73 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
             sources[cams[key]] = CameraSource(name, opener)
         for key in image_keys:
             if not ep["data"].is_file():
-                raise ImportInputError(ep["data"], f"frame table with the images of {key} for {eid} not found",
-                                       "restore the parquet file (or re-download the dataset's data/ folder)")
+                raise ImportInputError(
+                    ep["data"],
+                    f"frame table with the images of {key} for {eid} not found",
+                    "restore the parquet file (or re-download the dataset's data/ folder)",
+                )
             sources[cams[key]] = CameraSource(
-                f"{ep['data']}:{key}", lambda p=ep["data"], k=key, e=ep["index"]: _parquet_images(src, p, k, e))
+                f"{ep['data']}:{key}", lambda p=ep["data"], k=key, e=ep["index"]: _parquet_images(src, p, k, e)
+            )
         if table is not None:
             natives[eid] = _segments_from_table(table, tasks, default_task, n, ep["data"])
             if table.num_rows != n:
-                report.warn(f"{eid}: {ep['data']} has {table.num_rows} frame rows, the episode metadata says {n}; "
-                            "task and success come from the episode metadata")
+                report.warn(
+                    f"{eid}: {ep['data']} has {table.num_rows} frame rows, the episode metadata says {n}; "
+                    "task and success come from the episode metadata"
+                )
         else:
             natives[eid] = [(default_task, 0, n, True, False)]
-        plans.append(EpisodePlan(eid, str(src), sources, n, [], source_fps=fps,
-                                 extra={"lerobot_episode_index": ep["index"], "tasks": ep["tasks"],
-                                        "codebase_version": version}))
+        plans.append(
+            EpisodePlan(
+                eid,
+                str(src),
+                sources,
+                n,
+                [],
+                source_fps=fps,
+                extra={"lerobot_episode_index": ep["index"], "tasks": ep["tasks"], "codebase_version": version},
+            )
+        )
 
-    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], _resolve,
-                           f"{src} (episode = episode_index or episode_NNNNNN)") if segments_csv else {}
+    rows = (
+        rows_by_episode(
+            read_segments_csv(segments_csv),
+            [p.episode_id for p in plans],
+            _resolve,
+            f"{src} (episode = episode_index or episode_NNNNNN)",
+        )
+        if segments_csv
+        else {}
+    )
     assumed = False
     for p in plans:
         if p.episode_id in rows:
             task = p.extra["tasks"][0] if p.extra["tasks"] else None
             for row in rows[p.episode_id]:
-                p.segments.append(segment_from_row(row, task, thirds(0, p.num_frames), None,
-                                                   "fill 'action' (the episode has no task text)"))
+                p.segments.append(
+                    segment_from_row(
+                        row, task, thirds(0, p.num_frames), None, "fill 'action' (the episode has no task text)"
+                    )
+                )
             continue
         for text, s, e, ok, _measured in natives[p.episode_id]:
             default = thirds(s, e)
             if not text or default is None:
-                report.skip(f"{p.episode_id} frames {s}-{e - 1}",
-                            "no task text" if not text else f"{e - s} frame(s): too few for pre/core/post")
+                report.skip(
+                    f"{p.episode_id} frames {s}-{e - 1}",
+                    "no task text" if not text else f"{e - s} frame(s): too few for pre/core/post",
+                )
                 continue
             assumed = True
-            p.segments.append(PlannedSegment(canonical_text(text), default, ok, True, "none" if ok else "failure",
-                                             str(src / "meta"), None))
+            p.segments.append(
+                PlannedSegment(
+                    canonical_text(text), default, ok, True, "none" if ok else "failure", str(src / "meta"), None
+                )
+            )
     if assumed:
-        report.warn("episodes without a --segments row: one segment per task, pre = first third, post = last "
-                    "third; success from next.success where recorded, else assumed")
+        report.warn(
+            "episodes without a --segments row: one segment per task, pre = first third, post = last "
+            "third; success from next.success where recorded, else assumed"
+        )
     return plans, fps

@@ -49,22 +49,33 @@ class EpisodePlan:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def segment_from_row(row: SegmentRow, action: str | None, default_ranges: PhaseRanges | None,
-                     success: bool | None, fix_action: str = "fill the 'action' column") -> PlannedSegment:
+def segment_from_row(
+    row: SegmentRow,
+    action: str | None,
+    default_ranges: PhaseRanges | None,
+    success: bool | None,
+    fix_action: str = "fill the 'action' column",
+) -> PlannedSegment:
     """A PlannedSegment from a CSV row, with the format's defaults for cells the row leaves empty."""
     text = row.action or action
     if not text:
         raise row.error("no action text", fix_action)
     ranges = row.ranges or default_ranges
     if ranges is None:
-        raise row.error("no phase boundaries and the segment is too short (< 3 frames) to split in thirds",
-                        "fill pre_start..post_end")
+        raise row.error(
+            "no phase boundaries and the segment is too short (< 3 frames) to split in thirds",
+            "fill pre_start..post_end",
+        )
     ok = row.success if row.success is not None else (True if success is None else success)
     failure = row.failure or ("none" if ok else "failure")
     return PlannedSegment(
-        action=canonical_text(text), ranges=ranges, success=ok,
+        action=canonical_text(text),
+        ranges=ranges,
+        success=ok,
         precondition_met=True if row.precondition_met is None else row.precondition_met,
-        failure=failure, origin_file=row.file, origin_line=row.line,
+        failure=failure,
+        origin_file=row.file,
+        origin_line=row.line,
     )
 
 

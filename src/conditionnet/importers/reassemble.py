@@ -53,8 +53,9 @@ def _blob(path: Path, key: str) -> bytes:
 
 def _scalar(group, name: str, file: Path) -> Any:
     if name not in group:
-        raise ImportInputError(file, f"{group.name}/{name} is missing",
-                               "every segment needs start, end, success and text datasets")
+        raise ImportInputError(
+            file, f"{group.name}/{name} is missing", "every segment needs start, end, success and text datasets"
+        )
     value = group[name][()]
     if isinstance(value, np.ndarray):
         value = value.reshape(-1)[0] if value.size else None
@@ -85,8 +86,9 @@ def _files(src: Path) -> list[Path]:
     return files
 
 
-def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Sequence[str] | None = None,
-         level: str = "low") -> tuple[list[EpisodePlan], float | None]:
+def plan(
+    src: Path, segments_csv: Path | None, report: ImportReport, cameras: Sequence[str] | None = None, level: str = "low"
+) -> tuple[list[EpisodePlan], float | None]:
     import h5py
 
     if level not in LEVELS:
@@ -97,11 +99,15 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
         try:
             f = h5py.File(path, "r")
         except OSError as exc:
-            raise ImportInputError(path, f"unreadable HDF5 file ({exc})", "re-download or re-export the recording") from None
+            raise ImportInputError(
+                path, f"unreadable HDF5 file ({exc})", "re-download or re-export the recording"
+            ) from None
         with f:
             videos = [k for k in f.keys() if not k.endswith("_audio") and _is_video(f[k])]
             if "timestamps" not in f or "segments_info" not in f:
-                raise ImportInputError(path, "lacks /timestamps or /segments_info", "this is not a REASSEMBLE recording")
+                raise ImportInputError(
+                    path, "lacks /timestamps or /segments_info", "this is not a REASSEMBLE recording"
+                )
             stamps = {}
             for cam in videos:
                 if cam not in f["timestamps"]:
@@ -110,7 +116,10 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                 stamps[cam] = np.asarray(f["timestamps"][cam][()], dtype=np.float64).reshape(-1)
             usable = [c for c in (cameras or sorted(stamps, key=lambda c: (c != "hama1", c))) if c in stamps]
             if not usable:
-                report.skip(str(path), f"none of the cameras {', '.join(cameras or videos) or '(none)'} has a video and timestamps")
+                report.skip(
+                    str(path),
+                    f"none of the cameras {', '.join(cameras or videos) or '(none)'} has a video and timestamps",
+                )
                 continue
             ref = usable[0]
             counts = {}
@@ -122,8 +131,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                 counts[cam] = n
             t_ref = stamps[ref][: counts[ref]]
             if t_ref.size == 0 or np.any(np.diff(t_ref) < 0):
-                raise ImportInputError(path, f"/timestamps/{ref} is empty or not increasing",
-                                       "repair the timestamps of the reference camera or pick another with --cameras")
+                raise ImportInputError(
+                    path,
+                    f"/timestamps/{ref} is empty or not increasing",
+                    "repair the timestamps of the reference camera or pick another with --cameras",
+                )
             sources = {}
             for cam in usable:
                 if cam == ref:
@@ -136,16 +148,19 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                     idx = np.maximum.accumulate(near).tolist()
                 name = f"{path}:/{cam}"
                 sources[cam] = CameraSource(
-                    name, lambda p=path, c=cam, i=idx, nm=name: select_frames(iter_video(_blob(p, c), nm), i, nm))
+                    name, lambda p=path, c=cam, i=idx, nm=name: select_frames(iter_video(_blob(p, c), nm), i, nm)
+                )
 
             def frames_of(start: float, end: float, where: str) -> tuple[int, int]:
                 s = int(np.searchsorted(t_ref, start, side="left"))
                 e = int(np.searchsorted(t_ref, end, side="right"))
                 if s >= t_ref.size or e <= s:
                     raise ImportInputError(
-                        path, f"{where}: [{start:.3f}, {end:.3f}] s is beyond the last frame of /{ref} "
-                              f"(frames span {t_ref[0]:.3f}..{t_ref[-1]:.3f} s)",
-                        "correct the segment times, or import another camera with --cameras")
+                        path,
+                        f"{where}: [{start:.3f}, {end:.3f}] s is beyond the last frame of /{ref} "
+                        f"(frames span {t_ref[0]:.3f}..{t_ref[-1]:.3f} s)",
+                        "correct the segment times, or import another camera with --cameras",
+                    )
                 return s, e
 
             eid = path.stem
@@ -167,29 +182,60 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
                 if level in ("low", "both") and low is not None:
                     for j in _sorted_keys(low):
                         sub_text = str(_scalar(low[j], "text", path))
-                        entries.append((f"{i}/{j}", f"{canonical_text(sub_text)} {obj}".strip(), low[j],
-                                        f"{where}/{low.name.rsplit('/', 1)[-1]}/{j}"))
+                        entries.append(
+                            (
+                                f"{i}/{j}",
+                                f"{canonical_text(sub_text)} {obj}".strip(),
+                                low[j],
+                                f"{where}/{low.name.rsplit('/', 1)[-1]}/{j}",
+                            )
+                        )
                 for key, action, grp, at in entries:
                     rng = frames_of(float(_scalar(grp, "start", path)), float(_scalar(grp, "end", path)), at)
                     ok = bool(_scalar(grp, "success", path))
                     default = thirds(*rng)
-                    seg = None if default is None else PlannedSegment(
-                        canonical_text(action), default, ok, True, "none" if ok else "failure", f"{path}:{at}", None)
+                    seg = (
+                        None
+                        if default is None
+                        else PlannedSegment(
+                            canonical_text(action), default, ok, True, "none" if ok else "failure", f"{path}:{at}", None
+                        )
+                    )
                     native.append((key, seg, rng))
             natives[eid] = native
-            plans.append(EpisodePlan(eid, str(path), sources, int(t_ref.size), [], timestamps=t_ref.tolist(),
-                                     source_fps=estimate_fps(t_ref), extra={"reference_camera": ref, "level": level}))
+            plans.append(
+                EpisodePlan(
+                    eid,
+                    str(path),
+                    sources,
+                    int(t_ref.size),
+                    [],
+                    timestamps=t_ref.tolist(),
+                    source_fps=estimate_fps(t_ref),
+                    extra={"reference_camera": ref, "level": level},
+                )
+            )
 
-    rows = rows_by_episode(read_segments_csv(segments_csv), [p.episode_id for p in plans], None,
-                           "the .h5 files (episode = file name without .h5)") if segments_csv else {}
+    rows = (
+        rows_by_episode(
+            read_segments_csv(segments_csv),
+            [p.episode_id for p in plans],
+            None,
+            "the .h5 files (episode = file name without .h5)",
+        )
+        if segments_csv
+        else {}
+    )
     assumed = False
     for p in plans:
         by_key = {key: (seg, rng) for key, seg, rng in natives[p.episode_id]}
         refined = {}
         for row in rows.get(p.episode_id, []):
             if not row.label or row.label not in by_key:
-                raise row.error(f"label {row.label!r} names no segment of {p.episode_id}",
-                                f"use a segment index such as {', '.join(list(by_key)[:4])} ('3/1' = low-level 1 of 3)")
+                raise row.error(
+                    f"label {row.label!r} names no segment of {p.episode_id}",
+                    f"use a segment index such as {', '.join(list(by_key)[:4])} ('3/1' = low-level 1 of 3)",
+                )
             seg, rng = by_key[row.label]
             base = seg.action if seg else None
             refined[row.label] = segment_from_row(row, base, thirds(*rng), seg.success if seg else None)
@@ -197,11 +243,15 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport, cameras: Se
             if key in refined:
                 p.segments.append(refined[key])
             elif seg is None:
-                report.skip(f"{p.source}:/segments_info/{key}", f"{rng[1] - rng[0]} frame(s): too few for pre/core/post")
+                report.skip(
+                    f"{p.source}:/segments_info/{key}", f"{rng[1] - rng[0]} frame(s): too few for pre/core/post"
+                )
             else:
                 assumed = True
                 p.segments.append(seg)
     if assumed:
-        report.warn("REASSEMBLE segments carry no phase boundaries: pre is the first third of each segment's "
-                    "frames and post the last third; give boundaries in a segments CSV (label = segment index)")
+        report.warn(
+            "REASSEMBLE segments carry no phase boundaries: pre is the first third of each segment's "
+            "frames and post the last third; give boundaries in a segments CSV (label = segment index)"
+        )
     return plans, None

@@ -44,8 +44,10 @@ class ImportReport:
     def summary(self) -> str:
         segs = sum(e["segments"] for e in self.imported)
         frames = sum(e["frames"] for e in self.imported)
-        lines = [f"imported {len(self.imported)} episode(s), {segs} segment(s), {frames} frame(s) per camera "
-                 f"from {self.source} ({self.format})"]
+        lines = [
+            f"imported {len(self.imported)} episode(s), {segs} segment(s), {frames} frame(s) per camera "
+            f"from {self.source} ({self.format})"
+        ]
         if self.skipped:
             lines.append(f"skipped {len(self.skipped)}:")
             lines += [f"  {s['item']}: {s['reason']}" for s in self.skipped]

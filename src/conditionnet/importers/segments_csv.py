@@ -20,7 +20,15 @@ PhaseRanges = tuple[tuple[int, int], tuple[int, int], tuple[int, int]]
 
 RANGE_COLUMNS = ("pre_start", "pre_end", "core_start", "core_end", "post_start", "post_end")
 SEGMENT_COLUMNS = (
-    "episode", "label", "action", "object1", "object2", *RANGE_COLUMNS, "success", "precondition_met", "failure",
+    "episode",
+    "label",
+    "action",
+    "object1",
+    "object2",
+    *RANGE_COLUMNS,
+    "success",
+    "precondition_met",
+    "failure",
 )
 _TRUE = {"1", "true", "yes", "y", "t"}
 _FALSE = {"0", "false", "no", "n", "f"}
@@ -53,7 +61,9 @@ def parse_bool(value: str, file: str, line: int, column: str) -> bool:
         return True
     if v in _FALSE:
         return False
-    raise ImportInputError(file, f"column {column!r} is {value!r}, outside its range", "write 1 or 0 (true/false)", line)
+    raise ImportInputError(
+        file, f"column {column!r} is {value!r}, outside its range", "write 1 or 0 (true/false)", line
+    )
 
 
 def read_segments_csv(path: str | os.PathLike) -> list[SegmentRow]:
@@ -73,8 +83,12 @@ def read_segments_csv(path: str | os.PathLike) -> list[SegmentRow]:
     return rows
 
 
-def rows_by_episode(rows: Sequence[SegmentRow], known: Iterable[str], resolve: Callable[[str], str] | None = None,
-                    source: str = "the source") -> dict[str, list[SegmentRow]]:
+def rows_by_episode(
+    rows: Sequence[SegmentRow],
+    known: Iterable[str],
+    resolve: Callable[[str], str] | None = None,
+    source: str = "the source",
+) -> dict[str, list[SegmentRow]]:
     """Rows per episode id; a row naming an episode the source does not have is an error on its line.
 
     `resolve` turns the spelling a row uses into the importer's episode id (e.g. `place/007` -> `place_7`).
@@ -86,8 +100,10 @@ def rows_by_episode(rows: Sequence[SegmentRow], known: Iterable[str], resolve: C
         eid = resolve(row.episode) if resolve else row.episode
         if eid not in known_set:
             sample = ", ".join(known[:5]) + (", ..." if len(known) > 5 else "")
-            raise row.error(f"episode {row.episode!r} is not in {source}",
-                            f"use one of the episode names {sample or '(none found)'} or delete the row")
+            raise row.error(
+                f"episode {row.episode!r} is not in {source}",
+                f"use one of the episode names {sample or '(none found)'} or delete the row",
+            )
         out.setdefault(eid, []).append(row)
     return out
 
@@ -105,30 +121,44 @@ def _check_header(path: Path, header: list[str]) -> None:
     unknown = [h for h in header if h not in SEGMENT_COLUMNS]
     if unknown:
         raise ImportInputError(
-            path, f"unknown column(s) {', '.join(map(repr, unknown))}",
-            f"use only the documented columns {', '.join(SEGMENT_COLUMNS)} (see docs/import.md)", 1,
+            path,
+            f"unknown column(s) {', '.join(map(repr, unknown))}",
+            f"use only the documented columns {', '.join(SEGMENT_COLUMNS)} (see docs/import.md)",
+            1,
         )
     if "episode" not in header:
         raise ImportInputError(path, "has no 'episode' column", "add an 'episode' column naming each row's episode", 1)
     present_ranges = [c for c in RANGE_COLUMNS if c in header]
     if present_ranges and len(present_ranges) != len(RANGE_COLUMNS):
         missing = [c for c in RANGE_COLUMNS if c not in header]
-        raise ImportInputError(path, f"has {', '.join(present_ranges)} but not {', '.join(missing)}",
-                               "give all six phase columns or none", 1)
+        raise ImportInputError(
+            path,
+            f"has {', '.join(present_ranges)} but not {', '.join(missing)}",
+            "give all six phase columns or none",
+            1,
+        )
 
 
 def _parse_row(path: Path, line: int, header: list[str], values: list[str]) -> SegmentRow:
     if len(values) != len(header):
-        raise ImportInputError(path, f"has {len(values)} cells, the header has {len(header)}",
-                               "give every row one cell per column (empty cells are allowed)", line)
+        raise ImportInputError(
+            path,
+            f"has {len(values)} cells, the header has {len(header)}",
+            "give every row one cell per column (empty cells are allowed)",
+            line,
+        )
     cell = {h: v.strip() for h, v in zip(header, values)}
     if not cell["episode"]:
         raise ImportInputError(path, "empty 'episode' cell", "name the episode this row belongs to", line)
     ranges = _parse_ranges(path, line, cell)
     failure = cell.get("failure") or None
     if failure is not None and not _FAILURE_RE.match(failure):
-        raise ImportInputError(path, f"failure={failure!r} is not a failure kind",
-                               "use a lowercase identifier such as none, grasp_miss, drop, spill, failure", line)
+        raise ImportInputError(
+            path,
+            f"failure={failure!r} is not a failure kind",
+            "use a lowercase identifier such as none, grasp_miss, drop, spill, failure",
+            line,
+        )
     name = str(path)
     return SegmentRow(
         file=name,
@@ -155,16 +185,26 @@ def _parse_ranges(path: Path, line: int, cell: dict[str, str]) -> PhaseRanges | 
     if not filled:
         return None
     if len(filled) != len(RANGE_COLUMNS):
-        raise ImportInputError(path, f"only {', '.join(filled)} given", "fill all six phase cells or leave all empty", line)
+        raise ImportInputError(
+            path, f"only {', '.join(filled)} given", "fill all six phase cells or leave all empty", line
+        )
     nums = [_frame_index(path, line, c, cell[c]) for c in RANGE_COLUMNS]
     ranges = ((nums[0], nums[1]), (nums[2], nums[3]), (nums[4], nums[5]))
     for (s, e), ph in zip(ranges, PHASES):
         if e <= s:
-            raise ImportInputError(path, f"{ph} phase [{s}, {e}) is empty or reversed",
-                                   f"ranges are half-open: {ph}_end must be greater than {ph}_start", line)
+            raise ImportInputError(
+                path,
+                f"{ph} phase [{s}, {e}) is empty or reversed",
+                f"ranges are half-open: {ph}_end must be greater than {ph}_start",
+                line,
+            )
     if ranges[0][1] > ranges[1][0] or ranges[1][1] > ranges[2][0]:
-        raise ImportInputError(path, f"phases overlap or are out of order (pre {ranges[0]}, core {ranges[1]}, post {ranges[2]})",
-                               "order them pre_end <= core_start and core_end <= post_start", line)
+        raise ImportInputError(
+            path,
+            f"phases overlap or are out of order (pre {ranges[0]}, core {ranges[1]}, post {ranges[2]})",
+            "order them pre_end <= core_start and core_end <= post_start",
+            line,
+        )
     return ranges
 
 
@@ -172,8 +212,9 @@ def _frame_index(path: Path, line: int, column: str, text: str) -> int:
     try:
         n = int(text)
     except ValueError:
-        raise ImportInputError(path, f"{column}={text!r} is not a frame index",
-                               "write a whole number >= 0", line) from None
+        raise ImportInputError(
+            path, f"{column}={text!r} is not a frame index", "write a whole number >= 0", line
+        ) from None
     if n < 0:
         raise ImportInputError(path, f"{column}={n} is negative", "frame indices start at 0", line)
     return n

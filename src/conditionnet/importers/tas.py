@@ -48,7 +48,9 @@ def read_mapping(path: Path) -> dict[int, str]:
             continue
         parts = text.split()
         if len(parts) != 2 or not parts[0].lstrip("-").isdigit():
-            raise ImportInputError(path, f"{text.strip()!r} is not `<index> <label>`", "write e.g. `0 pick_up_bottle`", line)
+            raise ImportInputError(
+                path, f"{text.strip()!r} is not `<index> <label>`", "write e.g. `0 pick_up_bottle`", line
+            )
         idx = int(parts[0])
         if idx in out or parts[1] in out.values():
             raise ImportInputError(path, f"index {idx} or label {parts[1]!r} appears twice", "make both unique", line)
@@ -66,15 +68,21 @@ def read_labels(path: Path, mapping: dict[int, str]) -> list[str]:
         label = text.strip()
         if not label:
             if any(t.strip() for t in lines[line:]):
-                raise ImportInputError(path, "empty line inside the labels", "write one label on every frame's line", line)
+                raise ImportInputError(
+                    path, "empty line inside the labels", "write one label on every frame's line", line
+                )
             break
         if label not in names:
             if label.lstrip("-").isdigit() and int(label) in mapping:
                 label = mapping[int(label)]
             else:
                 sample = ", ".join(sorted(names)[:6])
-                raise ImportInputError(path, f"label {label!r} is outside mapping.txt ({sample}, ...)",
-                                       "add it to mapping.txt or correct the label", line)
+                raise ImportInputError(
+                    path,
+                    f"label {label!r} is outside mapping.txt ({sample}, ...)",
+                    "add it to mapping.txt or correct the label",
+                    line,
+                )
         labels.append(label)
     if not labels:
         raise ImportInputError(path, "holds no labels", "write one label per frame")
@@ -102,27 +110,37 @@ def _camera_entries(entries: list[Path], recordings: list[str], name=lambda p: p
                 out[rec][SINGLE_CAMERA] = entry
                 break
             if name(entry).startswith(rec + "_"):
-                out[rec][name(entry)[len(rec) + 1:]] = entry
+                out[rec][name(entry)[len(rec) + 1 :]] = entry
                 break
     return out
 
 
-def plan(src: Path, segments_csv: Path | None, report: ImportReport,
-         background: tuple[str, ...] = DEFAULT_BACKGROUND) -> tuple[list[EpisodePlan], float | None]:
+def plan(
+    src: Path, segments_csv: Path | None, report: ImportReport, background: tuple[str, ...] = DEFAULT_BACKGROUND
+) -> tuple[list[EpisodePlan], float | None]:
     mapping = read_mapping(src / "mapping.txt")
     ann_dir, frames_root, videos_root = src / "annotations", src / "frames", src / "videos"
     if not ann_dir.is_dir():
-        raise ImportInputError(ann_dir, "folder not found", "pass the dataset root holding annotations/, frames/ and mapping.txt")
+        raise ImportInputError(
+            ann_dir, "folder not found", "pass the dataset root holding annotations/, frames/ and mapping.txt"
+        )
     if not frames_root.is_dir() and not videos_root.is_dir():
-        raise ImportInputError(frames_root, "folder not found (and no videos/ either)",
-                               "extract frames to frames/<recording>_<camera>/ or put the MP4s in videos/")
+        raise ImportInputError(
+            frames_root,
+            "folder not found (and no videos/ either)",
+            "extract frames to frames/<recording>_<camera>/ or put the MP4s in videos/",
+        )
     ann_files = sorted(ann_dir.glob("*.txt"))
     recordings = [f.stem for f in ann_files]
-    folders = _camera_entries(sorted(p for p in frames_root.iterdir() if p.is_dir()) if frames_root.is_dir() else [],
-                              recordings)
+    folders = _camera_entries(
+        sorted(p for p in frames_root.iterdir() if p.is_dir()) if frames_root.is_dir() else [], recordings
+    )
     # videos/<recording>_<camera>.mp4 stand in for a recording whose frames were not extracted
-    videos = _camera_entries(sorted(p for p in videos_root.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES)
-                             if videos_root.is_dir() else [], recordings, name=lambda p: p.stem)
+    videos = _camera_entries(
+        sorted(p for p in videos_root.glob("*") if p.suffix.lower() in VIDEO_SUFFIXES) if videos_root.is_dir() else [],
+        recordings,
+        name=lambda p: p.stem,
+    )
     background_set = {b.lower() for b in background}
     plans: list[EpisodePlan] = []
     for ann in ann_files:
@@ -143,8 +161,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
                 count, _ = probe_video(entry, str(entry))
                 opener = lambda p=entry, k=n: select_frames(iter_video(p, str(p)), range(k), str(p))  # noqa: E731
             if count < n:
-                raise ImportInputError(entry, f"has {count} frames but {ann} labels {n}",
-                                       "extract every frame, or cut the annotation to the frames that exist")
+                raise ImportInputError(
+                    entry,
+                    f"has {count} frames but {ann} labels {n}",
+                    "extract every frame, or cut the annotation to the frames that exist",
+                )
             if count > n:
                 report.warn(f"{entry}: {count - n} frame(s) after the last labelled one were dropped")
             cameras[cam] = CameraSource(str(entry), opener)
@@ -167,8 +188,11 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
             k = used.get(row.label, 0)
             candidates = by_label.get(row.label, [])
             if k >= len(candidates):
-                raise row.error(f"episode {p.episode_id} has {len(candidates)} run(s) of label {row.label!r}, "
-                                f"this is row {k + 1} for it", "delete the row or correct its label/episode")
+                raise row.error(
+                    f"episode {p.episode_id} has {len(candidates)} run(s) of label {row.label!r}, "
+                    f"this is row {k + 1} for it",
+                    "delete the row or correct its label/episode",
+                )
             used[row.label] = k + 1
             run = candidates[k]
             refined[run] = segment_from_row(row, canonical_text(row.label), thirds(run[1], run[2]), None)
@@ -178,13 +202,16 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport,
                 continue
             default = thirds(run[1], run[2])
             if default is None:
-                report.skip(f"{p.episode_id} frames {run[1]}-{run[2] - 1}",
-                            f"run of {run[0]!r} has {run[2] - run[1]} frame(s), too few for pre/core/post")
+                report.skip(
+                    f"{p.episode_id} frames {run[1]}-{run[2] - 1}",
+                    f"run of {run[0]!r} has {run[2] - run[1]} frame(s), too few for pre/core/post",
+                )
                 continue
             assumed = True
-            p.segments.append(PlannedSegment(canonical_text(run[0]), default, True, True, "none",
-                                             p.source, run[1] + 1))
+            p.segments.append(PlannedSegment(canonical_text(run[0]), default, True, True, "none", p.source, run[1] + 1))
     if assumed:
-        report.warn("label runs without a --segments row were imported as successful, with the first third of "
-                    "the run as pre and the last third as post; give success and phases in a segments CSV")
+        report.warn(
+            "label runs without a --segments row were imported as successful, with the first third of "
+            "the run as pre and the last third as post; give success and phases in a segments CSV"
+        )
     return plans, 15.0

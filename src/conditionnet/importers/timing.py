@@ -35,8 +35,9 @@ def sample_indices(timestamps: Sequence[float], out_fps: float) -> list[int]:
     return np.maximum.accumulate(nearest).astype(int).tolist()
 
 
-def source_frame_map(num_frames: int, timestamps: Sequence[float] | None, source_fps: float | None,
-                     out_fps: float) -> list[int]:
+def source_frame_map(
+    num_frames: int, timestamps: Sequence[float] | None, source_fps: float | None, out_fps: float
+) -> list[int]:
     """The source frame of each output frame.
 
     Every source frame is kept when the source runs at `out_fps`, or when it has neither timestamps nor a

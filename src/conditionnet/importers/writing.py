@@ -32,20 +32,32 @@ class ImportOptions:
     split_seed: int = 0
 
 
-def run_import(plans: Sequence[EpisodePlan], fmt: str, source: str, opts: ImportOptions,
-               report: ImportReport, dataset_extra: dict[str, Any] | None = None,
-               default_fps: float | None = None) -> ImportReport:
+def run_import(
+    plans: Sequence[EpisodePlan],
+    fmt: str,
+    source: str,
+    opts: ImportOptions,
+    report: ImportReport,
+    dataset_extra: dict[str, Any] | None = None,
+    default_fps: float | None = None,
+) -> ImportReport:
     """Check all plans, then write them episode by episode (each atomic) and a split; returns the report."""
     from conditionnet.datasets import Dataset, DatasetWriter
 
-    report.resize_rule = (f"shorter side scaled to {opts.size} px (bilinear, antialiased), centre crop "
-                          f"{opts.size}x{opts.size}")
+    report.resize_rule = (
+        f"shorter side scaled to {opts.size} px (bilinear, antialiased), centre crop {opts.size}x{opts.size}"
+    )
     plans, cameras = usable_plans(plans, opts.cameras, report, source)
     out_fps = choose_fps(plans, opts.fps, default_fps, report, source)
     checked = check_all(plans, out_fps, opts.keep_going, report)
     writer = DatasetWriter(
-        opts.out, suite=opts.suite or fmt, fps=out_fps, cameras=cameras, image_size=(opts.size, opts.size),
-        video=opts.video, extra={"import": {"format": fmt, "source": source, **(dataset_extra or {})}},
+        opts.out,
+        suite=opts.suite or fmt,
+        fps=out_fps,
+        cameras=cameras,
+        image_size=(opts.size, opts.size),
+        video=opts.video,
+        extra={"import": {"format": fmt, "source": source, **(dataset_extra or {})}},
     )
     _write_episodes(writer, checked, cameras, fmt, opts, report)
     if len(Dataset(opts.out)) > 0:
@@ -54,8 +66,9 @@ def run_import(plans: Sequence[EpisodePlan], fmt: str, source: str, opts: Import
     return report
 
 
-def _write_episodes(writer, checked: Sequence[CheckedPlan], cameras: Sequence[str], fmt: str,
-                    opts: ImportOptions, report: ImportReport) -> None:
+def _write_episodes(
+    writer, checked: Sequence[CheckedPlan], cameras: Sequence[str], fmt: str, opts: ImportOptions, report: ImportReport
+) -> None:
     from tqdm import tqdm
 
     try:
@@ -78,8 +91,9 @@ def _write_episodes(writer, checked: Sequence[CheckedPlan], cameras: Sequence[st
         raise
 
 
-def _write_episode(writer, plan: EpisodePlan, src_of_out: Sequence[int], segments: Sequence[Segment],
-                   cameras: Sequence[str], size: int) -> None:
+def _write_episode(
+    writer, plan: EpisodePlan, src_of_out: Sequence[int], segments: Sequence[Segment], cameras: Sequence[str], size: int
+) -> None:
     with writer.episode(plan.episode_id, extra={"source": plan.source, **plan.extra}) as ep:
         streams = {cam: select_frames(plan.cameras[cam].open(), src_of_out, plan.cameras[cam].name) for cam in cameras}
         for _ in src_of_out:
@@ -95,11 +109,15 @@ def _fitted(raw: np.ndarray, camera_name: str, size: int) -> np.ndarray:
         raise ImportInputError(camera_name, str(exc), "store colour frames (H x W x 3)") from None
 
 
-def _imported_entry(plan: EpisodePlan, src_of_out: Sequence[int], segments: Sequence[Segment],
-                    cameras: Sequence[str]) -> dict[str, Any]:
+def _imported_entry(
+    plan: EpisodePlan, src_of_out: Sequence[int], segments: Sequence[Segment], cameras: Sequence[str]
+) -> dict[str, Any]:
     return {
-        "episode": plan.episode_id, "source": plan.source, "frames": len(src_of_out),
-        "segments": len(segments), "cameras": list(cameras),
+        "episode": plan.episode_id,
+        "source": plan.source,
+        "frames": len(src_of_out),
+        "segments": len(segments),
+        "cameras": list(cameras),
         "actions": sorted({s.action for s in segments}),
         "failed_segments": sum(1 for s in segments if s.anomalous),
     }

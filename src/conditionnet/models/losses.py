@@ -37,7 +37,7 @@ def symmetric_info_nce(
     neg_inf = torch.finfo(sim.dtype).min
     sim = sim.masked_fill(~mask[None, :], neg_inf)  # drop k with 1(k) = 0 from row denominators
     row = torch.diagonal(sim) - torch.logsumexp(sim, dim=1)
-    sim_t = (F.normalize(e.float(), dim=-1) @ F.normalize(s.float(), dim=-1).T * logit_scale)
+    sim_t = F.normalize(e.float(), dim=-1) @ F.normalize(s.float(), dim=-1).T * logit_scale
     sim_t = sim_t.masked_fill(~mask[:, None], neg_inf)  # column denominators: over k with 1(k) = 1
     col = torch.diagonal(sim_t) - torch.logsumexp(sim_t, dim=0)
     zero = torch.zeros((), dtype=sim.dtype, device=sim.device)

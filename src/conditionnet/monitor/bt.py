@@ -61,7 +61,7 @@ def default_recoveries(actions: Sequence[str]) -> dict[str, Recovery]:
     out: dict[str, Recovery] = {}
     for a in actions:
         if a.startswith("pick up "):
-            out[a] = Recovery(f"re-grasp {a[len('pick up '):]}", (a,), tries=2)
+            out[a] = Recovery(f"re-grasp {a[len('pick up ') :]}", (a,), tries=2)
         elif a.startswith("pour "):
             cleanup = tuple(x for x in ("place bottle on table", "pick up cloth", "wipe table") if x in actions)
             out[a] = Recovery("wipe spill", cleanup, tries=1) if cleanup else Recovery("retry", (a,), 1)
@@ -212,8 +212,11 @@ class CheckPrecondition(py_trees.behaviour.Behaviour):
 
     def update(self) -> Status:
         st, a = self.ctx.state, self.slot.action
-        refusal = st.start_refusal(a) if self.top_level else (
-            "halted earlier; waits for progress" if self.slot.top in st.blocked else None)
+        refusal = (
+            st.start_refusal(a)
+            if self.top_level
+            else ("halted earlier; waits for progress" if self.slot.top in st.blocked else None)
+        )
         if refusal is not None:
             self.feedback_message = refusal
             return Status.FAILURE
@@ -233,8 +236,15 @@ class CheckPrecondition(py_trees.behaviour.Behaviour):
                 st.log.append({"event": "commit", "action": a, "tick": self.ctx.tick})
             st.committed = a
         self.slot.attempt = st.new_attempt(a, self.slot.top, self.slot.role, self.ctx.tick)
-        st.log.append({"event": "start", "action": a, "tick": self.ctx.tick, "role": self.slot.role,
-                       "attempt": self.slot.attempt.id})
+        st.log.append(
+            {
+                "event": "start",
+                "action": a,
+                "tick": self.ctx.tick,
+                "role": self.slot.role,
+                "attempt": self.slot.attempt.id,
+            }
+        )
         self.slot.attempt.phase = "pre"
         return Status.SUCCESS
 
@@ -371,8 +381,9 @@ class ActionBranch(py_trees.composites.Sequence):
                 st.recovered[a] = self.recovery.name
                 st.done.add(a)
                 st.blocked.clear()
-                st.log.append({"event": "recovered", "action": a, "tick": self.ctx.tick,
-                               "recovery": self.recovery.name})
+                st.log.append(
+                    {"event": "recovered", "action": a, "tick": self.ctx.tick, "recovery": self.recovery.name}
+                )
         else:
             for x in [x for x in st.active if x.top == a]:
                 st.close_attempt(x, "halted" if x.halted else "cancelled")
@@ -396,26 +407,38 @@ class Idle(py_trees.behaviour.Behaviour):
 
 
 def _execution(ctx: TreeContext, slot: _Slot, top_level: bool) -> list[py_trees.behaviour.Behaviour]:
-    pre = py_trees.composites.Sequence("Pre-Motion Execution", memory=True, children=[
-        CheckPrecondition(ctx, slot, top_level),
-        Approach(_approach_name(slot.action), ctx, slot),
-        PreMotionFinished(ctx, slot),
-    ])
-    core = py_trees.composites.Sequence("Transition-Motion Execution", memory=True, children=[
-        HasFlag("Has Pre-Motion finished?", slot, "pre_finished"),
-        CoreMotion(_core_name(slot.action), ctx, slot),
-        SetFlag("Transition-Motion finished", slot, "transition_finished"),
-    ])
+    pre = py_trees.composites.Sequence(
+        "Pre-Motion Execution",
+        memory=True,
+        children=[
+            CheckPrecondition(ctx, slot, top_level),
+            Approach(_approach_name(slot.action), ctx, slot),
+            PreMotionFinished(ctx, slot),
+        ],
+    )
+    core = py_trees.composites.Sequence(
+        "Transition-Motion Execution",
+        memory=True,
+        children=[
+            HasFlag("Has Pre-Motion finished?", slot, "pre_finished"),
+            CoreMotion(_core_name(slot.action), ctx, slot),
+            SetFlag("Transition-Motion finished", slot, "transition_finished"),
+        ],
+    )
     return [pre, core]
 
 
 def _sub_action(ctx: TreeContext, action: str, top: str, role: str) -> py_trees.behaviour.Behaviour:
     """A recovery step: the same three phases, its precondition checked but no commitment."""
     slot = _Slot(action, top, role)
-    effect = py_trees.composites.Sequence("Effect check", memory=True, children=[
-        HasFlag("Has Transition-Motion finished?", slot, "transition_finished"),
-        CheckEffect(ctx, slot),
-    ])
+    effect = py_trees.composites.Sequence(
+        "Effect check",
+        memory=True,
+        children=[
+            HasFlag("Has Transition-Motion finished?", slot, "transition_finished"),
+            CheckEffect(ctx, slot),
+        ],
+    )
     return py_trees.composites.Sequence(action, memory=True, children=_execution(ctx, slot, False) + [effect])
 
 
@@ -427,11 +450,16 @@ def action_branch(ctx: TreeContext, action: str, recovery: Recovery | None) -> A
             label = f"Recovery: {recovery.name}" + (f" (try {i + 1})" if recovery.tries > 1 else "")
             steps = [_sub_action(ctx, a, action, recovery.name) for a in recovery.actions]
             outcome.append(py_trees.composites.Sequence(label, memory=True, children=steps))
-    effect = py_trees.composites.Sequence("Effect check", memory=True, children=[
-        HasFlag("Has Transition-Motion finished?", slot, "transition_finished"),
-        py_trees.composites.Selector("Effect or recovery", memory=True, children=outcome)
-        if len(outcome) > 1 else outcome[0],
-    ])
+    effect = py_trees.composites.Sequence(
+        "Effect check",
+        memory=True,
+        children=[
+            HasFlag("Has Transition-Motion finished?", slot, "transition_finished"),
+            py_trees.composites.Selector("Effect or recovery", memory=True, children=outcome)
+            if len(outcome) > 1
+            else outcome[0],
+        ],
+    )
     return ActionBranch(action, ctx, slot, _execution(ctx, slot, True) + [effect], recovery)
 
 

@@ -86,8 +86,12 @@ class Result:
 class VirtualLatencyEvaluator:
     """One inference at a time; results become visible `latency` seconds of world time after capture."""
 
-    def __init__(self, source: ConditionSource, latency_s: float | None = 0.0,
-                 wall_clock: Callable[[], float] = time.perf_counter):
+    def __init__(
+        self,
+        source: ConditionSource,
+        latency_s: float | None = 0.0,
+        wall_clock: Callable[[], float] = time.perf_counter,
+    ):
         self.source, self.latency_s, self.wall_clock = source, latency_s, wall_clock
         self._pending: tuple[float, Result] | None = None
 
@@ -228,9 +232,14 @@ class MonitorRun:
         return {
             "task_result": self.task_result,
             "anomalies": [asdict(a) for a in self.anomalies],
-            "done": self.done, "failed": self.failed, "recovered": self.recovered, "halted": self.halted,
-            "ticks": self.ticks, "frames_captured": self.frames_captured,
-            "frames_evaluated": self.frames_evaluated, "frames_dropped": self.frames_dropped,
+            "done": self.done,
+            "failed": self.failed,
+            "recovered": self.recovered,
+            "halted": self.halted,
+            "ticks": self.ticks,
+            "frames_captured": self.frames_captured,
+            "frames_evaluated": self.frames_evaluated,
+            "frames_dropped": self.frames_dropped,
             "frames_skipped": self.frames_skipped,
         }
 
@@ -238,11 +247,18 @@ class MonitorRun:
 class Monitor:
     """Runs a task on a world with a condition source; see the module docstring for the tick order."""
 
-    def __init__(self, world: MonitorWorld, source: ConditionSource, config: MonitorConfig = MonitorConfig(),
-                 triggers: Sequence[Trigger] = (), recoveries: dict[str, Recovery] | None = None,
-                 evaluator=None, predecessors: dict[str, tuple[str, ...]] | None = None,
-                 on_event: Callable[[dict], None] | None = None,
-                 on_frame: Callable[[np.ndarray | None, dict], None] | None = None):
+    def __init__(
+        self,
+        world: MonitorWorld,
+        source: ConditionSource,
+        config: MonitorConfig = MonitorConfig(),
+        triggers: Sequence[Trigger] = (),
+        recoveries: dict[str, Recovery] | None = None,
+        evaluator=None,
+        predecessors: dict[str, tuple[str, ...]] | None = None,
+        on_event: Callable[[dict], None] | None = None,
+        on_frame: Callable[[np.ndarray | None, dict], None] | None = None,
+    ):
         if tuple(source.actions) != tuple(world.actions):
             raise ValueError(f"source actions {source.actions} differ from the world's task {world.actions}")
         self.world, self.source, self.config = world, source, config
@@ -251,10 +267,15 @@ class Monitor:
         self.triggers = list(triggers)
         self.recoveries = default_recoveries(self.actions) if recoveries is None else recoveries
         # whose effect is each action's precondition (default: the previous action of the task)
-        self.predecessors = predecessors if predecessors is not None else {
-            a: ((self.actions[i - 1],) if i > 0 else ()) for i, a in enumerate(self.actions)}
+        self.predecessors = (
+            predecessors
+            if predecessors is not None
+            else {a: ((self.actions[i - 1],) if i > 0 else ()) for i, a in enumerate(self.actions)}
+        )
         if evaluator is None:
-            evaluator = ThreadedEvaluator(source) if config.threaded else VirtualLatencyEvaluator(source, config.latency_s)
+            evaluator = (
+                ThreadedEvaluator(source) if config.threaded else VirtualLatencyEvaluator(source, config.latency_s)
+            )
         self.evaluator = evaluator
         self.on_event, self.on_frame = on_event, on_frame
 
@@ -354,8 +375,9 @@ class Monitor:
                     st.committed = None
                 self.halted.append(top)
                 decision = f"halt {top}"
-                lost = [p for p in self.predecessors.get(top, ())
-                        if p in st.done and self.latest.get(p) == PRECONDITION]
+                lost = [
+                    p for p in self.predecessors.get(top, ()) if p in st.done and self.latest.get(p) == PRECONDITION
+                ]
                 if lost:
                     # The world is back in the pre-state of the action that provided this precondition
                     # (e.g. the bottle was dropped): its effect is lost, so it is pending again and,
@@ -392,10 +414,19 @@ class Monitor:
         self.latest_probs = res.probs
         self.latest = {a: int(np.argmax(res.probs[i])) for i, a in enumerate(self.actions)}
         ctx = obs.context
-        rec = {"frame": obs.frame, "tick": tick, "latency_ms": round(res.latency_s * 1e3, 3),
-               "action": ctx.get("action"), "phase": ctx.get("phase"), "attempt": ctx.get("attempt"),
-               "probs": {a: [round(float(p), 4) for p in res.probs[i]] for i, a in enumerate(self.actions)},
-               "predicted": None, "expected": None, "mismatches": 0, "anomaly": None}
+        rec = {
+            "frame": obs.frame,
+            "tick": tick,
+            "latency_ms": round(res.latency_s * 1e3, 3),
+            "action": ctx.get("action"),
+            "phase": ctx.get("phase"),
+            "attempt": ctx.get("attempt"),
+            "probs": {a: [round(float(p), 4) for p in res.probs[i]] for i, a in enumerate(self.actions)},
+            "predicted": None,
+            "expected": None,
+            "mismatches": 0,
+            "anomaly": None,
+        }
         rec.update(self._measured(obs))
         att_id = ctx.get("attempt")
         if att_id is not None:
@@ -473,9 +504,15 @@ class Monitor:
                 node = self.tree.tip().name if self.tree.tip() is not None else None
                 # 4. perturbations, capture
                 applied = self._check_triggers(cur)
-                label = {"frame": tick, "tick": tick, "action": cur.action if cur else None,
-                         "phase": cur.phase if cur else None, "attempt": cur.id if cur else None,
-                         "role": cur.role if cur else None, "top": st.committed}
+                label = {
+                    "frame": tick,
+                    "tick": tick,
+                    "action": cur.action if cur else None,
+                    "phase": cur.phase if cur else None,
+                    "attempt": cur.id if cur else None,
+                    "role": cur.role if cur else None,
+                    "top": st.committed,
+                }
                 self.frame_labels.append(label)
                 skip = self._skip_reason(cur)
                 evaluate = skip is None
@@ -484,23 +521,42 @@ class Monitor:
                 # 5. evaluate the newest frame, or drop it (evaluator busy), or skip it (nothing reads it)
                 accepted = False
                 if evaluate:
-                    oracle = (self.world.measure(self.actions)
-                              if self.source.needs_oracle or cfg.record_truth else None)
-                    obs = Observation(tick, tick, tick * period, image, oracle,
-                                      {"attempt": label["attempt"], "action": label["action"], "phase": label["phase"]})
+                    oracle = self.world.measure(self.actions) if self.source.needs_oracle or cfg.record_truth else None
+                    obs = Observation(
+                        tick,
+                        tick,
+                        tick * period,
+                        image,
+                        oracle,
+                        {"attempt": label["attempt"], "action": label["action"], "phase": label["phase"]},
+                    )
                     accepted = self.evaluator.submit(obs, self._now(tick))
                     dropped += 0 if accepted else 1
                 else:
                     skipped += 1
-                event = {**label, "node": node, "dropped": evaluate and not accepted, "skipped": skip,
-                         "perturbation": applied or None,
-                         "results": received, "decisions": [r["anomaly"]["decision"] for r in received if r.get("anomaly")],
-                         "tree": [e for e in st.log if e["tick"] == tick]}
+                event = {
+                    **label,
+                    "node": node,
+                    "dropped": evaluate and not accepted,
+                    "skipped": skip,
+                    "perturbation": applied or None,
+                    "results": received,
+                    "decisions": [r["anomaly"]["decision"] for r in received if r.get("anomaly")],
+                    "tree": [e for e in st.log if e["tick"] == tick],
+                }
                 self._emit(event)
                 if self.on_frame is not None:
-                    self.on_frame(image, {**label, "results": received, "latest": self.latest,
-                                          "latest_probs": self.latest_probs, "anomalies": self.anomalies,
-                                          "expected": expectation(cur.phase, cur.repeat) if cur else None})
+                    self.on_frame(
+                        image,
+                        {
+                            **label,
+                            "results": received,
+                            "latest": self.latest,
+                            "latest_probs": self.latest_probs,
+                            "anomalies": self.anomalies,
+                            "expected": expectation(cur.phase, cur.repeat) if cur else None,
+                        },
+                    )
                 # stop conditions
                 if st.all_closed() and st.committed is None:
                     if st.failed:
@@ -519,21 +575,43 @@ class Monitor:
                     if delay > 0:
                         time.sleep(delay)
             for r in self.evaluator.drain():  # the last frame in flight: recorded, no decision taken
-                self.results.append({"frame": r.obs.frame, "tick": tick, "latency_ms": round(r.latency_s * 1e3, 3),
-                                     "probs": {a: [round(float(p), 4) for p in r.probs[i]] for i, a in enumerate(self.actions)},
-                                     "action": r.obs.context.get("action"), "phase": r.obs.context.get("phase"),
-                                     "attempt": r.obs.context.get("attempt"), "predicted": None, "expected": None,
-                                     "mismatches": 0, "anomaly": None, "after_stop": True,
-                                     **self._measured(r.obs)})
+                self.results.append(
+                    {
+                        "frame": r.obs.frame,
+                        "tick": tick,
+                        "latency_ms": round(r.latency_s * 1e3, 3),
+                        "probs": {a: [round(float(p), 4) for p in r.probs[i]] for i, a in enumerate(self.actions)},
+                        "action": r.obs.context.get("action"),
+                        "phase": r.obs.context.get("phase"),
+                        "attempt": r.obs.context.get("attempt"),
+                        "predicted": None,
+                        "expected": None,
+                        "mismatches": 0,
+                        "anomaly": None,
+                        "after_stop": True,
+                        **self._measured(r.obs),
+                    }
+                )
                 evaluated += 1
         finally:
             self.evaluator.close()
         return MonitorRun(
-            actions=self.actions, fps=self.world.fps, ticks=tick + 1, frames_captured=captured,
-            frames_evaluated=evaluated, frames_dropped=dropped, frames_skipped=skipped, anomalies=self.anomalies,
-            done=[a for a in self.actions if a in st.done], failed=[a for a in self.actions if a in st.failed],
-            recovered=dict(st.recovered), halted=self.halted, task_result=task_result,
-            frame_labels=self.frame_labels, results=self.results, tree_log=list(st.log),
+            actions=self.actions,
+            fps=self.world.fps,
+            ticks=tick + 1,
+            frames_captured=captured,
+            frames_evaluated=evaluated,
+            frames_dropped=dropped,
+            frames_skipped=skipped,
+            anomalies=self.anomalies,
+            done=[a for a in self.actions if a in st.done],
+            failed=[a for a in self.actions if a in st.failed],
+            recovered=dict(st.recovered),
+            halted=self.halted,
+            task_result=task_result,
+            frame_labels=self.frame_labels,
+            results=self.results,
+            tree_log=list(st.log),
             latency_ms=[r["latency_ms"] for r in self.results],
         )
 

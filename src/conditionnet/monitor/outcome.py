@@ -50,10 +50,26 @@ class ScenarioResult:
 
     def row(self) -> dict:
         """The one-line summary (what the lead tabulates)."""
-        keys = ("scenario", "source", "seed", "passed", "anomaly_frame", "perturbation_frame",
-                "detection_delay_frames", "decision", "next_action", "task_result", "expected_task_result",
-                "false_alarms", "false_alarms_real", "truth_agreement", "frames", "frames_dropped",
-                "frames_skipped", "latency_ms_median")
+        keys = (
+            "scenario",
+            "source",
+            "seed",
+            "passed",
+            "anomaly_frame",
+            "perturbation_frame",
+            "detection_delay_frames",
+            "decision",
+            "next_action",
+            "task_result",
+            "expected_task_result",
+            "false_alarms",
+            "false_alarms_real",
+            "truth_agreement",
+            "frames",
+            "frames_dropped",
+            "frames_skipped",
+            "latency_ms_median",
+        )
         return {k: getattr(self, k) for k in keys}
 
 
@@ -79,7 +95,9 @@ def check_outcome(spec: ScenarioSpec, run: MonitorRun) -> tuple[bool, list[str],
             remaining.remove(hit)
     false_alarms = [asdict(a) for a in remaining]
     if false_alarms:
-        problems.append(f"{len(false_alarms)} unexpected anomaly(ies): {[(a['action'], a['phase']) for a in false_alarms]}")
+        problems.append(
+            f"{len(false_alarms)} unexpected anomaly(ies): {[(a['action'], a['phase']) for a in false_alarms]}"
+        )
     if matched:
         problems += _first_anomaly_problems(spec, run, matched[0])
     if run.task_result != exp.task_result:
@@ -98,7 +116,8 @@ def _first_anomaly_problems(spec: ScenarioSpec, run: MonitorRun, first) -> list[
     if exp.next_action:
         want = exp.next_action
         if exp.next_action_if_done is not None and any(
-                e["event"] == "done" and e["action"] == want and e["tick"] < first.tick for e in run.tree_log):
+            e["event"] == "done" and e["action"] == want and e["tick"] < first.tick for e in run.tree_log
+        ):
             want = exp.next_action_if_done
         nxt = next_action_after(run, first.tick)
         if nxt != want:
@@ -128,8 +147,15 @@ def truth_check(results: Sequence[dict]) -> tuple[float | None, dict[tuple[int, 
     return (round(agree / total, 4) if total else None), per_frame
 
 
-def score_run(spec: ScenarioSpec, run: MonitorRun, events: Sequence[dict], source: str, seed: int,
-              actions: Sequence[str], wall_s: float) -> ScenarioResult:
+def score_run(
+    spec: ScenarioSpec,
+    run: MonitorRun,
+    events: Sequence[dict],
+    source: str,
+    seed: int,
+    actions: Sequence[str],
+    wall_s: float,
+) -> ScenarioResult:
     """The result of one finished run: its check against the expectation, timing and the sim's view."""
     passed, problems, false_alarms = check_outcome(spec, run)
     pert_frame = next((e["frame"] for e in events if e.get("perturbation")), None)
@@ -139,19 +165,31 @@ def score_run(spec: ScenarioSpec, run: MonitorRun, events: Sequence[dict], sourc
     agreement, truth = truth_check(run.results)
     real = sum(1 for f in false_alarms if (truth.get((f["frame"], f["attempt"])) or {}).get("sim_mismatch"))
     return ScenarioResult(
-        scenario=spec.name, source=source, seed=seed, passed=passed, problems=problems,
-        task_result=run.task_result, expected_task_result=spec.expected.task_result,
+        scenario=spec.name,
+        source=source,
+        seed=seed,
+        passed=passed,
+        problems=problems,
+        task_result=run.task_result,
+        expected_task_result=spec.expected.task_result,
         perturbation_frame=pert_frame,
         anomaly_frame=first.frame if first else None,
         detection_delay_frames=(first.frame - pert_frame) if (first and pert_frame is not None) else None,
         decision=first.decision if first else (run.anomalies[0].decision if run.anomalies else None),
         next_action=next_action_after(run, first.tick) if first else None,
-        false_alarms=len(false_alarms), anomalies=_anomalies_with_truth(run, truth),
-        done=run.done, not_done=[a for a in actions if a not in run.done],
-        frames=run.frames_captured, frames_evaluated=run.frames_evaluated, frames_dropped=run.frames_dropped,
+        false_alarms=len(false_alarms),
+        anomalies=_anomalies_with_truth(run, truth),
+        done=run.done,
+        not_done=[a for a in actions if a not in run.done],
+        frames=run.frames_captured,
+        frames_evaluated=run.frames_evaluated,
+        frames_dropped=run.frames_dropped,
         frames_skipped=run.frames_skipped,
-        latency_ms_median=_percentile(lat, 50), latency_ms_p95=_percentile(lat, 95), wall_s=round(wall_s, 2),
-        truth_agreement=agreement, false_alarms_real=real,
+        latency_ms_median=_percentile(lat, 50),
+        latency_ms_p95=_percentile(lat, 95),
+        wall_s=round(wall_s, 2),
+        truth_agreement=agreement,
+        false_alarms_real=real,
     )
 
 
@@ -160,8 +198,13 @@ def _anomalies_with_truth(run: MonitorRun, truth: dict[tuple[int, int], dict]) -
     anomalies = []
     for a in run.anomalies:
         seen = truth.get((a.frame, a.attempt))
-        anomalies.append({**asdict(a), "measured": seen["measured"] if seen else None,
-                          "sim_mismatch": seen["sim_mismatch"] if seen else None})
+        anomalies.append(
+            {
+                **asdict(a),
+                "measured": seen["measured"] if seen else None,
+                "sim_mismatch": seen["sim_mismatch"] if seen else None,
+            }
+        )
     return anomalies
 
 

@@ -140,15 +140,22 @@ def _default_source(run_dir, actions: Sequence[str], oracle: bool, precision: st
     return OracleSource(actions) if oracle else ModelSource.from_run(run_dir, actions, precision)
 
 
-def _sim_world(trained_on: str | os.PathLike | None, seed: int, actions: Sequence[str],
-               image_size: tuple[int, int], camera: str, renderer: str | None):
+def _sim_world(
+    trained_on: str | os.PathLike | None,
+    seed: int,
+    actions: Sequence[str],
+    image_size: tuple[int, int],
+    camera: str,
+    renderer: str | None,
+):
     """A fresh SimWorld; `renderer` None draws like the training data of the run `trained_on`."""
     from .simworld import SimWorld, SimWorldConfig
 
     if renderer is None:
         renderer = training_renderer(trained_on)
-    return SimWorld(seed=seed, actions=actions, config=SimWorldConfig(
-        image_size=image_size, camera=camera, renderer=renderer))
+    return SimWorld(
+        seed=seed, actions=actions, config=SimWorldConfig(image_size=image_size, camera=camera, renderer=renderer)
+    )
 
 
 def _run_config(config: MonitorConfig | None, source_name: str, render: bool) -> MonitorConfig:
@@ -159,8 +166,9 @@ def _run_config(config: MonitorConfig | None, source_name: str, render: bool) ->
     return MonitorConfig(**{**asdict(config), "render": render})
 
 
-def _run_monitor(world, source, config: MonitorConfig, spec: ScenarioSpec, actions: Sequence[str], writer,
-                 bar) -> tuple[Monitor, MonitorRun, list[dict]]:
+def _run_monitor(
+    world, source, config: MonitorConfig, spec: ScenarioSpec, actions: Sequence[str], writer, bar
+) -> tuple[Monitor, MonitorRun, list[dict]]:
     """The monitor's run of one scenario, every event kept (and counted on `bar`), every frame to `writer`."""
     events: list[dict] = []
 
@@ -173,14 +181,29 @@ def _run_monitor(world, source, config: MonitorConfig, spec: ScenarioSpec, actio
         if writer is not None and image is not None:
             writer.write(image, info)
 
-    mon = Monitor(world, source, config, triggers=spec.triggers, on_event=on_event,
-                  predecessors=task_predecessors(actions),
-                  on_frame=on_frame if writer is not None else None)
+    mon = Monitor(
+        world,
+        source,
+        config,
+        triggers=spec.triggers,
+        on_event=on_event,
+        predecessors=task_predecessors(actions),
+        on_frame=on_frame if writer is not None else None,
+    )
     return mon, mon.run(), events
 
 
-def _write_artefacts(out: Path, spec: ScenarioSpec, source_name: str, run: MonitorRun, events: list[dict],
-                     mon: Monitor, result: ScenarioResult, video_written: bool, timeline: bool) -> None:
+def _write_artefacts(
+    out: Path,
+    spec: ScenarioSpec,
+    source_name: str,
+    run: MonitorRun,
+    events: list[dict],
+    mon: Monitor,
+    result: ScenarioResult,
+    video_written: bool,
+    timeline: bool,
+) -> None:
     """events.jsonl, timeline.png, the tree and summary.json (the video is already written); their paths
     go into `result.files`."""
     write_jsonl(out / "events.jsonl", events)
@@ -190,8 +213,12 @@ def _write_artefacts(out: Path, spec: ScenarioSpec, source_name: str, run: Monit
     if timeline:
         from .timeline import plot_timeline
 
-        plot_timeline(run, out / "timeline.png", title=f"{spec.name} ({source_name})",
-                      perturbation_frames=[e["frame"] for e in events if e.get("perturbation")])
+        plot_timeline(
+            run,
+            out / "timeline.png",
+            title=f"{spec.name} ({source_name})",
+            perturbation_frames=[e["frame"] for e in events if e.get("perturbation")],
+        )
         result.files["timeline"] = str(out / "timeline.png")
     from .bt import render_tree
 
@@ -212,8 +239,9 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
         kwargs["source"] = ModelSource.from_run(run_dir, task_actions(), kwargs.get("precision", "auto"))
 
 
-def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0,
-                  **kwargs) -> list[ScenarioResult]:
+def run_scenarios(
+    run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0, **kwargs
+) -> list[ScenarioResult]:
     """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -228,8 +256,9 @@ def run_scenarios(run_dir, names: Sequence[str], out_dir, oracle: bool = False, 
     return results
 
 
-def run_seeds(run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], oracle: bool = False,
-              **kwargs) -> list[ScenarioResult]:
+def run_seeds(
+    run_dir, names: Sequence[str], out_dir, seeds: Sequence[int], oracle: bool = False, **kwargs
+) -> list[ScenarioResult]:
     """Every scenario on every scene seed (out_dir/seed-<s>/<name>/), then pass_rate.md and summary.json.
 
     One seed is one scene (layout, colours, light, camera jitter); a pass rate over several says more

@@ -62,15 +62,25 @@ class SimWorldConfig:
 class SimWorld:
     """The bartending scene, its skill library and its oracle behind the monitor's world protocol."""
 
-    def __init__(self, seed: int = 0, config: SimWorldConfig | None = None,
-                 actions: Sequence[str] | None = None, present: Sequence[str] | None = None):
+    def __init__(
+        self,
+        seed: int = 0,
+        config: SimWorldConfig | None = None,
+        actions: Sequence[str] | None = None,
+        present: Sequence[str] | None = None,
+    ):
         config = config if config is not None else SimWorldConfig()
         from conditionnet.sim.config import SCENE_OBJECTS, Scenario, SceneConfig
         from conditionnet.sim.scene import BartendingScene
         from conditionnet.sim.skills import SkillLibrary
 
-        scene_cfg = SceneConfig(image_size=tuple(config.image_size), cameras=(config.camera,),
-                                randomize=config.randomize, renderer=config.renderer, **config.scene_overrides)
+        scene_cfg = SceneConfig(
+            image_size=tuple(config.image_size),
+            cameras=(config.camera,),
+            randomize=config.randomize,
+            renderer=config.renderer,
+            **config.scene_overrides,
+        )
         scenario = Scenario(stage=0, present=tuple(present) if present is not None else SCENE_OBJECTS)
         from conditionnet.sim.pybullet_output import suppress_c_stdout
 

@@ -8,13 +8,17 @@ from collections.abc import Sequence
 from .outcome import ScenarioResult
 from .scenarios import SCENARIOS
 
-_TRUTH_NOTE = ("\n*model = sim*: share of the checked (pre/post) frames on which the answer for the running "
-               "action equals the sim's measurement; a false alarm is *real* when the sim, too, measured a "
-               "mismatch at its frame.\n")
+_TRUTH_NOTE = (
+    "\n*model = sim*: share of the checked (pre/post) frames on which the answer for the running "
+    "action equals the sim's measurement; a false alarm is *real* when the sim, too, measured a "
+    "mismatch at its frame.\n"
+)
 
-_FRAMES_NOTE = ("*skipped*: frames no node of the tree reads (core motion; idle with no precondition to check), "
-                "never evaluated, out of all frames; *dropped*: frames the tree needed that came while the "
-                "evaluator was still busy, out of the frames not skipped.\n")
+_FRAMES_NOTE = (
+    "*skipped*: frames no node of the tree reads (core motion; idle with no precondition to check), "
+    "never evaluated, out of all frames; *dropped*: frames the tree needed that came while the "
+    "evaluator was still busy, out of the frames not skipped.\n"
+)
 
 
 def _share(x: float | None) -> str:
@@ -28,8 +32,10 @@ def _false_alarms(r: ScenarioResult) -> str:
 
 
 def summary_markdown(results: Sequence[ScenarioResult]) -> str:
-    head = ("| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
-            "expected | false alarms | model = sim | skipped | dropped | pass |")
+    head = (
+        "| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
+        "expected | false alarms | model = sim | skipped | dropped | pass |"
+    )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
         anomaly = "none" if r.anomaly_frame is None else str(r.anomaly_frame)
@@ -55,8 +61,10 @@ def _false_alarms_sum(rs: Sequence[ScenarioResult]) -> str:
 
 def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
     """One line per scenario over every seed run: how often it reached its expected outcome, and why not."""
-    head = ("| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms "
-            "| model = sim |")
+    head = (
+        "| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms "
+        "| model = sim |"
+    )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     by_name: dict[str, list[ScenarioResult]] = {}
     for r in results:
@@ -64,13 +72,16 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
     for name, rs in by_name.items():
         lines.append(_pass_rate_line(name, rs))
     total = sum(r.passed for r in results)
-    return ("\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n"
-            + _TRUTH_NOTE)
+    return (
+        "\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n" + _TRUTH_NOTE
+    )
 
 
 def _pass_rate_line(name: str, rs: Sequence[ScenarioResult]) -> str:
     # a scenario not in the catalogue (a spec passed in directly) expects an anomaly if any run found one
-    expects = bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame is not None for r in rs)
+    expects = (
+        bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame is not None for r in rs)
+    )
     detected = [r for r in rs if r.anomaly_frame is not None]
     delays = sorted(r.detection_delay_frames for r in rs if r.detection_delay_frames is not None)
     delay = f"{delays[len(delays) // 2]}" if delays else "-"

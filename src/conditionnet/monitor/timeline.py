@@ -55,8 +55,9 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
     actions = list(run.actions)
     colour = {a: action_colour(i) for i, a in enumerate(actions)}
     n = max(1, len(run.frame_labels))
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 5.2), sharex=True,
-                                   gridspec_kw={"height_ratios": [1.4, 1.0], "hspace": 0.12})
+    fig, (ax1, ax2) = plt.subplots(
+        2, 1, figsize=(10, 5.2), sharex=True, gridspec_kw={"height_ratios": [1.4, 1.0], "hspace": 0.12}
+    )
     for ax in (ax1, ax2):
         for start, end, action, phase in _runs(run.frame_labels):
             if action is None:
@@ -79,7 +80,7 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
     # anomaly signal: 1 from each anomaly's frame for a short stretch, so single events stay visible
     sig = np.zeros(n)
     for a in run.anomalies:
-        sig[max(0, a.frame): min(n, a.frame + 6)] = 1
+        sig[max(0, a.frame) : min(n, a.frame + 6)] = 1
     ax2.step(np.arange(n), sig, where="post", color="black", lw=1.8)
     # Labels of anomalies close together go on lower lines, so they do not print over each other.
     near = max(1, n // 6)  # frames one 7-pt label of ~38 characters spans on a ~9-inch axis
@@ -88,13 +89,25 @@ def plot_timeline(run, path, title: str | None = None, perturbation_frames: Sequ
         level = (level + 1) % 4 if last is not None and a.frame - last < near else 0
         last = a.frame
         ax2.plot([a.frame], [1.0], marker="v", color="red", ms=8)
-        ax2.annotate(a.decision.split(";")[0][:38], (a.frame, 1.0), xytext=(3, -16 - 9 * level),
-                     textcoords="offset points", fontsize=7, color="darkred")
+        ax2.annotate(
+            a.decision.split(";")[0][:38],
+            (a.frame, 1.0),
+            xytext=(3, -16 - 9 * level),
+            textcoords="offset points",
+            fontsize=7,
+            color="darkred",
+        )
     ax2.set_ylim(-0.2, 1.3)
     ax2.set_yticks([0, 1], ["No anomaly", "Anomaly"], rotation=30)
     ax2.set_xlabel("Frame number")
     handles = [Patch(color=colour[a], label=a) for a in actions]
-    fig.legend(handles=handles, loc="upper center", ncol=min(6, len(actions)), fontsize=7, frameon=True,
-               bbox_to_anchor=(0.5, 1.0))
+    fig.legend(
+        handles=handles,
+        loc="upper center",
+        ncol=min(6, len(actions)),
+        fontsize=7,
+        frameon=True,
+        bbox_to_anchor=(0.5, 1.0),
+    )
     fig.subplots_adjust(top=0.86 if not title else 0.84, left=0.12, right=0.98, bottom=0.1)
     return save_figure_atomic(fig, path, dpi=130)

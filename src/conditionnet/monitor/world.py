@@ -41,6 +41,7 @@ BARTENDING_ACTIONS: tuple[str, ...] = (
     "place cloth on table",
 )
 
+
 @runtime_checkable
 class SkillHandle(Protocol):
     action: str
@@ -129,8 +130,9 @@ class SymbolicBartending:
     """Discrete-fact bartending world: an action's effect happens at the end of its core motion,
     unless the world state no longer allows it (object missing, grasp armed to miss, arm pushed)."""
 
-    def __init__(self, fps: float = 10.0, timing: SkillTiming = SkillTiming(),
-                 actions: Sequence[str] = BARTENDING_ACTIONS):
+    def __init__(
+        self, fps: float = 10.0, timing: SkillTiming = SkillTiming(), actions: Sequence[str] = BARTENDING_ACTIONS
+    ):
         self.fps = float(fps)
         self.timing = timing
         self.actions = tuple(actions)

@@ -102,17 +102,26 @@ class TrainConfig:
             (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),
             (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
             (self.optim.lr > 0, "optim.lr must be > 0"),
-            (len(self.optim.betas) == 2 and all(0 <= b < 1 for b in self.optim.betas),
-             "optim.betas must be two numbers in [0, 1)"),
+            (
+                len(self.optim.betas) == 2 and all(0 <= b < 1 for b in self.optim.betas),
+                "optim.betas must be two numbers in [0, 1)",
+            ),
             (self.optim.warmup_epochs >= 0, "optim.warmup_epochs must be >= 0"),
-            (self.amp in PRECISIONS, f"amp must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)"),
-            (self.features.image_dtype in PRECISIONS,
-             f"features.image_dtype must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)"),
+            (
+                self.amp in PRECISIONS,
+                f"amp must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)",
+            ),
+            (
+                self.features.image_dtype in PRECISIONS,
+                f"features.image_dtype must be one of {', '.join(PRECISIONS)} (auto: bf16 where native, else fp32)",
+            ),
             (self.num_threads >= 0, "num_threads must be >= 0 (0: one per physical core)"),
             (self.data.unit in ("segment_camera", "segment"), "data.unit must be 'segment_camera' or 'segment'"),
             (self.features.source in ("cache", "synthetic"), "features.source must be 'cache' or 'synthetic'"),
-            (self.features.image_size >= 14 and self.features.image_size % 14 == 0,
-             f"features.image_size must be a positive multiple of the patch size 14, got {self.features.image_size}"),
+            (
+                self.features.image_size >= 14 and self.features.image_size % 14 == 0,
+                f"features.image_size must be a positive multiple of the patch size 14, got {self.features.image_size}",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -121,6 +130,7 @@ class TrainConfig:
 
 
 # ---- generic typed (de)serialisation ------------------------------------------------------------
+
 
 def _model_config_class(model_type: str):
     from conditionnet.models import get_model_classes

@@ -72,5 +72,3 @@ def load_run(run_dir: str | os.PathLike, weights: str = "model.safetensors") -> 
     split_path = run_dir / "split.json"
     split = json.loads(split_path.read_text()) if split_path.exists() else None
     return LoadedRun(run_dir, cfg, model, split)
-
-

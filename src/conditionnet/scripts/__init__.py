@@ -6,13 +6,19 @@ behave the same everywhere.
 
 from __future__ import annotations
 
-PRECISION_HELP = ("compute precision: auto (default) = bf16 only where the CPU computes it natively (AVX512-BF16, "
-                  "AMX), else fp32; fp32 / bf16 force one (docs/performance.md)")
+PRECISION_HELP = (
+    "compute precision: auto (default) = bf16 only where the CPU computes it natively (AVX512-BF16, "
+    "AMX), else fp32; fp32 / bf16 force one (docs/performance.md)"
+)
 
 
 def add_threads_argument(p) -> None:
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch intra-op threads (default 0: one per physical core; 1 helps when sharing a busy CPU)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="torch intra-op threads (default 0: one per physical core; 1 helps when sharing a busy CPU)",
+    )
 
 
 def add_precision_argument(p, *aliases: str) -> None:

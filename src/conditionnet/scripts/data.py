@@ -35,7 +35,7 @@ def _add_import_parser(sub) -> None:
         "import",
         help="import real recordings (FAILURE, INVERSE_TAS, REASSEMBLE, LeRobot, a folder) as a dataset",
         description="Import robot recordings into a conditionnet dataset. Layouts and the segments CSV: "
-                    "docs/import.md. Frames are scaled (shorter side to --size) and centre-cropped square.",
+        "docs/import.md. Frames are scaled (shorter side to --size) and centre-cropped square.",
     )
     p.add_argument("src", help="source folder (REASSEMBLE: an .h5 file or a folder of them)")
     p.add_argument("--format", required=True, choices=FORMATS, help="source layout")
@@ -46,12 +46,19 @@ def _add_import_parser(sub) -> None:
     p.add_argument("--size", type=int, default=ENCODER_SIZE, help="square frame size (default: %(default)s)")
     p.add_argument("--video", choices=("mp4", "png"), default="mp4", help="frame storage (default: %(default)s)")
     p.add_argument("--suite", help="suite name written to dataset.json (default: the format name)")
-    p.add_argument("--level", choices=("low", "high", "both"), default="low",
-                   help="reassemble: which segments become actions (default: %(default)s = low-level skills)")
-    p.add_argument("--background", help="tas: comma-separated labels that are not actions "
-                                        "(default: no_action,background,idle,none,sil,null,bg)")
-    p.add_argument("--keep-going", action="store_true",
-                   help="skip (and report) an episode with bad frames instead of stopping")
+    p.add_argument(
+        "--level",
+        choices=("low", "high", "both"),
+        default="low",
+        help="reassemble: which segments become actions (default: %(default)s = low-level skills)",
+    )
+    p.add_argument(
+        "--background",
+        help="tas: comma-separated labels that are not actions (default: no_action,background,idle,none,sil,null,bg)",
+    )
+    p.add_argument(
+        "--keep-going", action="store_true", help="skip (and report) an episode with bad frames instead of stopping"
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the train/val split written after importing")
     p.set_defaults(func=_import)
 
@@ -65,9 +72,19 @@ def _import(args: argparse.Namespace) -> int:
     split = lambda s: [x.strip() for x in s.split(",") if x.strip()] if s else None  # noqa: E731
     try:
         report = import_dataset(
-            args.format, args.src, args.out, segments=args.segments, fps=args.fps, cameras=split(args.cameras),
-            size=args.size, video=args.video, suite=args.suite, keep_going=args.keep_going, level=args.level,
-            background=split(args.background), split_seed=args.seed,
+            args.format,
+            args.src,
+            args.out,
+            segments=args.segments,
+            fps=args.fps,
+            cameras=split(args.cameras),
+            size=args.size,
+            video=args.video,
+            suite=args.suite,
+            keep_going=args.keep_going,
+            level=args.level,
+            background=split(args.background),
+            split_seed=args.seed,
         )
     except (ImportInputError, DatasetFormatError) as exc:
         raise CLIError(str(exc)) from None
@@ -113,8 +130,10 @@ def _info(args: argparse.Namespace) -> int:
             outcome[ok] += 1
             kinds[seg.failure] += 1
     info = ds.info
-    print(f"dataset {ds.root}  suite={info.suite}  fps={info.fps:g}  cameras={','.join(info.cameras)}  "
-          f"image={info.image_size[0]}x{info.image_size[1]}  format v{info.version}")
+    print(
+        f"dataset {ds.root}  suite={info.suite}  fps={info.fps:g}  cameras={','.join(info.cameras)}  "
+        f"image={info.image_size[0]}x{info.image_size[1]}  format v{info.version}"
+    )
     print(f"episodes: {len(ds)}  frames per camera: {frames}  segments: {sum(outcome.values())}")
     print(f"success: {outcome['success']}  failure: {outcome['failure']}")
     print("\n| action | success | failure |\n|---|---:|---:|")

@@ -17,16 +17,26 @@ DEMO_SCENARIOS = ("nominal", "push_spill")
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("demo", help="run the end-to-end demo (sim data, train, evaluate, monitor) and write a report")
+    p = subparsers.add_parser(
+        "demo", help="run the end-to-end demo (sim data, train, evaluate, monitor) and write a report"
+    )
     p.add_argument("--out", default="demo_out", help="output directory (default: demo_out)")
     p.add_argument("--episodes", type=int, default=None, help="demonstrations to simulate (default: the quick preset)")
     p.add_argument("--workers", type=int, default=2, help="simulation processes (default 2)")
-    p.add_argument("--scenarios", default=",".join(DEMO_SCENARIOS),
-                   help=f"monitoring scenarios (default {','.join(DEMO_SCENARIOS)})")
-    p.add_argument("--threads", type=int, default=0,
-                   help="torch intra-op threads for every stage (default 0: one per physical core)")
-    p.add_argument("train_overrides", nargs="*", metavar="key=value",
-                   help="training config overrides, e.g. optim.epochs=10")
+    p.add_argument(
+        "--scenarios",
+        default=",".join(DEMO_SCENARIOS),
+        help=f"monitoring scenarios (default {','.join(DEMO_SCENARIOS)})",
+    )
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=0,
+        help="torch intra-op threads for every stage (default 0: one per physical core)",
+    )
+    p.add_argument(
+        "train_overrides", nargs="*", metavar="key=value", help="training config overrides, e.g. optim.epochs=10"
+    )
     p.set_defaults(func=_demo)
 
 
@@ -63,8 +73,10 @@ def _demo(args: argparse.Namespace) -> int:
             call(["sim", "generate", *size, "--seed", "0", "--workers", str(args.workers), "--out", str(data)])
         except CLIError as exc:
             # the usual cause: OUT was made by an older version, and its model was trained on that data too
-            raise CLIError(f"{exc}. If the errors above say the data was made differently (another "
-                           f"simulator version or other settings), start afresh: delete {out} or pass --out NEW_DIR") from exc
+            raise CLIError(
+                f"{exc}. If the errors above say the data was made differently (another "
+                f"simulator version or other settings), start afresh: delete {out} or pass --out NEW_DIR"
+            ) from exc
         call(["data", "validate", "--no-frames", str(data)])
 
     def features():
@@ -90,8 +102,13 @@ def _demo(args: argparse.Namespace) -> int:
         return "" if rc == 0 else "(some scenarios differ from their expected outcome: see the table)"
 
     t_all = time.perf_counter()
-    for name, fn in (("simulate", simulate), ("features", features), ("train", train),
-                     ("evaluate", evaluate), ("monitor", monitor)):
+    for name, fn in (
+        ("simulate", simulate),
+        ("features", features),
+        ("train", train),
+        ("evaluate", evaluate),
+        ("monitor", monitor),
+    ):
         _stage(name, stages, fn)
     total = time.perf_counter() - t_all
     report = write_report(out, data, run, monitor_dir, scenarios, stages, total)
@@ -106,6 +123,7 @@ def _num(value) -> str:
 
 def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios, stages, total: float) -> Path:
     """Collect the stages' outputs into OUT/report.md (links are relative to OUT)."""
+
     def rel(p: Path) -> str:
         return str(Path(p).relative_to(out))
 
@@ -114,8 +132,12 @@ def write_report(out: Path, data: Path, run: Path, monitor_dir: Path, scenarios,
 
     cpu = cpu_info()
     choice = choose_precision("auto", "cpu", cpu=cpu)
-    lines = ["# conditionnet demo report", "",
-             f"Machine: {cpu.describe()}. Precision policy: auto -> {choice.precision} ({choice.reason}).", ""]
+    lines = [
+        "# conditionnet demo report",
+        "",
+        f"Machine: {cpu.describe()}. Precision policy: auto -> {choice.precision} ({choice.reason}).",
+        "",
+    ]
     lines += ["## Stages", "", "| stage | seconds | note |", "|---|---:|---|"]
     lines += [f"| {n} | {s:.1f} | {note} |" for n, s, note in stages]
     lines += [f"| **total** | **{total:.1f}** | |", ""]

@@ -14,11 +14,18 @@ def register(subparsers) -> None:
     )
     p.add_argument("--run", required=True, help="run directory from `conditionnet train`")
     p.add_argument("--data", default=None, help="dataset directory (default: the one the run was trained on)")
-    p.add_argument("--text", choices=("canonical", "paraphrased"), default="canonical",
-                   help="action text at evaluation: canonical (paper) or one seeded paraphrase per segment")
-    p.add_argument("--paraphrase-bank", default=None,
-                   help="with --text paraphrased: a paraphrase bank YAML to draw from (used as written; default: "
-                   "the run's bank after its meaning check); one deterministic paraphrase per (segment, camera)")
+    p.add_argument(
+        "--text",
+        choices=("canonical", "paraphrased"),
+        default="canonical",
+        help="action text at evaluation: canonical (paper) or one seeded paraphrase per segment",
+    )
+    p.add_argument(
+        "--paraphrase-bank",
+        default=None,
+        help="with --text paraphrased: a paraphrase bank YAML to draw from (used as written; default: "
+        "the run's bank after its meaning check); one deterministic paraphrase per (segment, camera)",
+    )
     p.add_argument("--split", default="val", help="split part to evaluate")
     p.add_argument("--out", default=None, help="output folder (default RUN_DIR/eval or RUN_DIR/eval-paraphrased)")
     p.add_argument("--timelines", type=int, default=4, help="number of episode timeline PNGs")
@@ -35,9 +42,16 @@ def run(args) -> int:
 
     apply_threads(args)
     try:
-        metrics = evaluate_run(args.run, args.data, text=args.text, out_dir=args.out, split=args.split,
-                               timelines=args.timelines, paraphrase_bank=args.paraphrase_bank,
-                               precision=args.precision)
+        metrics = evaluate_run(
+            args.run,
+            args.data,
+            text=args.text,
+            out_dir=args.out,
+            split=args.split,
+            timelines=args.timelines,
+            paraphrase_bank=args.paraphrase_bank,
+            precision=args.precision,
+        )
     except RunError as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))

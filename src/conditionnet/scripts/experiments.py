@@ -27,8 +27,13 @@ def register(subparsers) -> None:
     p.add_argument("--no-latency", action="store_true", help="skip the size/latency measurement")
     add_threads_argument(p)
     p.add_argument("--tables-only", action="store_true", help="only rewrite tables.md / f1.png from finished runs")
-    p.add_argument("--train-override", action="append", default=[], metavar="KEY=VALUE",
-                   help="`conditionnet train` override for every ConditionNET-trainer row (repeatable)")
+    p.add_argument(
+        "--train-override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="`conditionnet train` override for every ConditionNET-trainer row (repeatable)",
+    )
     p.set_defaults(func=handle)
 
 
@@ -58,8 +63,10 @@ def handle(args: argparse.Namespace) -> int:
     # every trained row uses the same threads (0 in the experiment's own overrides keeps the rule)
     cfg.train_overrides = [*cfg.train_overrides, f"num_threads={args.threads}"] if args.threads else cfg.train_overrides
     if not (Path(args.data) / "dataset.json").exists():
-        raise CLIError(f"--data {args.data}: no dataset.json; create one with `conditionnet sim generate` "
-                       "or `conditionnet data import`")
+        raise CLIError(
+            f"--data {args.data}: no dataset.json; create one with `conditionnet sim generate` "
+            "or `conditionnet data import`"
+        )
     only = [r.strip() for r in args.rows.split(",") if r.strip()] if args.rows else None
     out = Path(args.out)
     if args.tables_only:

@@ -63,8 +63,10 @@ def run_info(run_dir: Path) -> dict:
         path = run_dir / name / "metrics.json"
         if path.exists():
             m = json.loads(path.read_text())
-            info["eval"][name] = {t: {k: m[t][k] for k in ("accuracy", "precision", "recall", "f1")}
-                                  for t in ("anomaly_detection", "condition_learning")}
+            info["eval"][name] = {
+                t: {k: m[t][k] for k in ("accuracy", "precision", "recall", "f1")}
+                for t in ("anomaly_detection", "condition_learning")
+            }
     return info
 
 
@@ -78,15 +80,25 @@ def run(args) -> int:
             print(json.dumps(info, indent=2))
             return 0
         m, p = info["model"], info["parameters"]
-        variants = [k for k in ("use_state_transformer", "use_condition_transformer", "use_consistency_loss") if not m.get(k, True)]
-        print(f"run {info['run']}: {info['model_type']} width {m.get('width')} depth {m.get('state_depth')}+{m.get('condition_depth')}"
-              + (f" (ablation: {', '.join(v.replace('use_', 'no ') for v in variants)})" if variants else ""))
-        print(f"parameters: {p['trainable']:,} trainable; {p['backbone_frozen']:,} frozen backbone; "
-              f"{p['per_timestep']:,} per timestep (≈{p['per_timestep'] / 1e6:.1f}M)")
+        variants = [
+            k
+            for k in ("use_state_transformer", "use_condition_transformer", "use_consistency_loss")
+            if not m.get(k, True)
+        ]
+        print(
+            f"run {info['run']}: {info['model_type']} width {m.get('width')} depth {m.get('state_depth')}+{m.get('condition_depth')}"
+            + (f" (ablation: {', '.join(v.replace('use_', 'no ') for v in variants)})" if variants else "")
+        )
+        print(
+            f"parameters: {p['trainable']:,} trainable; {p['backbone_frozen']:,} frozen backbone; "
+            f"{p['per_timestep']:,} per timestep (≈{p['per_timestep'] / 1e6:.1f}M)"
+        )
         s = info["train_summary"]
         state = "finished" if info["finished"] else f"in progress/stopped at {info['progress']}"
-        print(f"training: {state}; {info['epochs']} epochs"
-              + (f"; {s.get('triplets_per_second', 0):.1f} triplets/s" if s else ""))
+        print(
+            f"training: {state}; {info['epochs']} epochs"
+            + (f"; {s.get('triplets_per_second', 0):.1f} triplets/s" if s else "")
+        )
         for name, tasks in info["eval"].items():
             for task, v in tasks.items():
                 print(f"{name} {task}: " + ", ".join(f"{k} {x:.3f}" for k, x in v.items()))
@@ -96,8 +108,14 @@ def run(args) -> int:
 
         ds = Dataset(path)
         segs = [s for _, _, s in ds.segments()]
-        info = {"dataset": str(path), "suite": ds.info.suite, "episodes": len(ds), "segments": len(segs),
-                "anomalous_segments": sum(s.anomalous for s in segs), "cameras": list(ds.info.cameras)}
+        info = {
+            "dataset": str(path),
+            "suite": ds.info.suite,
+            "episodes": len(ds),
+            "segments": len(segs),
+            "anomalous_segments": sum(s.anomalous for s in segs),
+            "cameras": list(ds.info.cameras),
+        }
         print(json.dumps(info, indent=2) if args.json else "\n".join(f"{k}: {v}" for k, v in info.items()))
         return 0
     raise CLIError(f"{path}: neither a run (no config.yaml) nor a dataset (no dataset.json)")

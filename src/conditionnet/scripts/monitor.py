@@ -18,26 +18,43 @@ from conditionnet.scripts import add_precision_argument, add_threads_argument, a
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("monitor", help="execution monitoring on the simulated robot (behaviour tree + ConditionNET)")
+    p = subparsers.add_parser(
+        "monitor", help="execution monitoring on the simulated robot (behaviour tree + ConditionNET)"
+    )
     p.add_argument("--run", help="trained run directory (model.safetensors + config); omit with --oracle")
     p.add_argument("--oracle", action="store_true", help="use labels measured from the sim state instead of the model")
-    p.add_argument("--scenario", default="nominal",
-                   help="scenario name, comma-separated names, or 'all' (see --list)")
+    p.add_argument("--scenario", default="nominal", help="scenario name, comma-separated names, or 'all' (see --list)")
     p.add_argument("--out", default="monitor_out", help="output directory (default: monitor_out)")
-    p.add_argument("--seed", default="0",
-                   help="scene seed, or several: 0,3,7 or 0-4 (then OUT/seed-N/ per seed and OUT/pass_rate.md)")
+    p.add_argument(
+        "--seed",
+        default="0",
+        help="scene seed, or several: 0,3,7 or 0-4 (then OUT/seed-N/ per seed and OUT/pass_rate.md)",
+    )
     p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
-    p.add_argument("--latency-ms", type=float, default=None,
-                   help="virtual inference latency per frame in ms (default: 0 for the oracle, measured for the model)")
-    p.add_argument("--realtime", action="store_true",
-                   help="run inference in a worker thread against the wall clock, pacing ticks at the camera rate")
-    p.add_argument("--evaluate-all", action="store_true",
-                   help="evaluate every frame, also those no tree node reads (core motion, idle with nothing "
-                        "to check; skipped by default), e.g. to compare dropped frames")
+    p.add_argument(
+        "--latency-ms",
+        type=float,
+        default=None,
+        help="virtual inference latency per frame in ms (default: 0 for the oracle, measured for the model)",
+    )
+    p.add_argument(
+        "--realtime",
+        action="store_true",
+        help="run inference in a worker thread against the wall clock, pacing ticks at the camera rate",
+    )
+    p.add_argument(
+        "--evaluate-all",
+        action="store_true",
+        help="evaluate every frame, also those no tree node reads (core motion, idle with nothing "
+        "to check; skipped by default), e.g. to compare dropped frames",
+    )
     p.add_argument("--image-size", type=int, default=224, help="camera image side in pixels (default 224)")
     p.add_argument("--camera", default="front", choices=("front", "side"), help="sim camera the monitor sees")
-    p.add_argument("--renderer", choices=("tiny", "egl", "auto"),
-                   help="sim camera renderer (default: the one the run's training data was generated with, else tiny)")
+    p.add_argument(
+        "--renderer",
+        choices=("tiny", "egl", "auto"),
+        help="sim camera renderer (default: the one the run's training data was generated with, else tiny)",
+    )
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
     add_threads_argument(p)
     add_precision_argument(p)
@@ -112,10 +129,23 @@ def _monitor(args: argparse.Namespace) -> int:
     latency = None if args.latency_ms is None else args.latency_ms / 1e3
     if latency is None and args.oracle:
         latency = 0.0
-    cfg = MonitorConfig(window=args.window, max_ticks=args.max_ticks, latency_s=latency,
-                        threaded=args.realtime, pace=args.realtime, skip_unread=not args.evaluate_all)
-    kwargs = dict(config=cfg, image_size=(args.image_size, args.image_size), camera=args.camera,
-                  video=not args.no_video, progress=True, renderer=args.renderer, precision=args.precision)
+    cfg = MonitorConfig(
+        window=args.window,
+        max_ticks=args.max_ticks,
+        latency_s=latency,
+        threaded=args.realtime,
+        pace=args.realtime,
+        skip_unread=not args.evaluate_all,
+    )
+    kwargs = dict(
+        config=cfg,
+        image_size=(args.image_size, args.image_size),
+        camera=args.camera,
+        video=not args.no_video,
+        progress=True,
+        renderer=args.renderer,
+        precision=args.precision,
+    )
     run_dir = None if args.oracle else args.run
     if len(seeds) > 1:
         results = run_seeds(run_dir, names, Path(args.out), seeds, oracle=args.oracle, **kwargs)

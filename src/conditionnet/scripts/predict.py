@@ -44,11 +44,21 @@ def run(args) -> int:
     probs = np.concatenate([predictor.predict(im, args.action) for im in images])  # sizes may differ
     classes = predictor.classes
     if args.json:
-        print(json.dumps([
-            {"image": img, "action": act, **{c: float(probs[i, j, k]) for k, c in enumerate(classes)},
-             "predicted": classes[int(probs[i, j].argmax())]}
-            for i, img in enumerate(args.image) for j, act in enumerate(args.action)
-        ], indent=2))
+        print(
+            json.dumps(
+                [
+                    {
+                        "image": img,
+                        "action": act,
+                        **{c: float(probs[i, j, k]) for k, c in enumerate(classes)},
+                        "predicted": classes[int(probs[i, j].argmax())],
+                    }
+                    for i, img in enumerate(args.image)
+                    for j, act in enumerate(args.action)
+                ],
+                indent=2,
+            )
+        )
         return 0
     print(f"{'image':<28} {'action':<32} " + " ".join(f"{c:>12}" for c in classes) + "  predicted")
     for i, img in enumerate(args.image):

@@ -16,11 +16,17 @@ def register(subparsers) -> None:
         description="Deterministic for a seed and resumable: re-running skips finished episodes.",
     )
     p.add_argument("--suite", default="bartending", help="task suite (built-in simulator: bartending)")
-    p.add_argument("--preset", choices=("paper", "quick"),
-                   help="paper: 544 single-action demonstrations + 30 whole-task episodes; quick: 36 single-action")
+    p.add_argument(
+        "--preset",
+        choices=("paper", "quick"),
+        help="paper: 544 single-action demonstrations + 30 whole-task episodes; quick: 36 single-action",
+    )
     p.add_argument("--episodes", type=int, help="single-action episodes (overrides the preset; 0: none)")
-    p.add_argument("--task-episodes", type=int,
-                   help="whole 6-action task episodes, one failure injected in about half (overrides the preset)")
+    p.add_argument(
+        "--task-episodes",
+        type=int,
+        help="whole 6-action task episodes, one failure injected in about half (overrides the preset)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
     p.add_argument("--out", required=True, help="dataset directory (created, or resumed)")
@@ -28,8 +34,12 @@ def register(subparsers) -> None:
     p.add_argument("--image-size", type=int, default=224, help="square frame size in pixels")
     p.add_argument("--fps", type=float, default=10.0, help="frames (control ticks) per second of sim time")
     p.add_argument("--cameras", default="front,side", help="comma-separated: front,side")
-    p.add_argument("--renderer", choices=("tiny", "egl", "auto"), default="tiny",
-                   help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL")
+    p.add_argument(
+        "--renderer",
+        choices=("tiny", "egl", "auto"),
+        default="tiny",
+        help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL",
+    )
     p.add_argument("--no-preview", action="store_true", help="skip the contact sheet (preview.png)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_generate)
@@ -37,8 +47,11 @@ def register(subparsers) -> None:
     p = sub.add_parser("preview", help="contact sheet PNG of a few episodes with phase and outcome labels")
     p.add_argument("dir", nargs="?", help="dataset directory (omit with --showcase)")
     p.add_argument("--out", help="PNG path (default DIR/preview.png, or showcase.png)")
-    p.add_argument("--showcase", action="store_true",
-                   help="simulate one nominal pour and one episode per failure kind instead of reading DIR")
+    p.add_argument(
+        "--showcase",
+        action="store_true",
+        help="simulate one nominal pour and one episode per failure kind instead of reading DIR",
+    )
     p.add_argument("--seed", type=int, default=0, help="--showcase: scene seed")
     p.add_argument("--episodes", type=int, default=8)
     p.add_argument("--camera", help="camera name (default: the dataset's first)")
@@ -85,8 +98,10 @@ def _generate(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         import sys
 
-        print(f"\ninterrupted: finished episodes are kept in {cfg.out}; re-run the same command to resume",
-              file=sys.stderr)
+        print(
+            f"\ninterrupted: finished episodes are kept in {cfg.out}; re-run the same command to resume",
+            file=sys.stderr,
+        )
         return 130
     total = report.outcomes["success"] + report.outcomes["failure"]
     print(
@@ -95,7 +110,9 @@ def _generate(args: argparse.Namespace) -> int:
     )
     if total:
         kinds = ", ".join(f"{k} {n}" for k, n in sorted(report.kinds.items(), key=lambda kv: -kv[1]))
-        print(f"segments written: {report.outcomes['success']} success / {report.outcomes['failure']} failure ({kinds})")
+        print(
+            f"segments written: {report.outcomes['success']} success / {report.outcomes['failure']} failure ({kinds})"
+        )
     if report.split:
         print(f"split: train {len(report.split['train'])}, val {len(report.split['val'])}")
     if report.preview:

@@ -21,10 +21,18 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="run directory to create (or continue with --resume)")
     p.add_argument("--config", default=None, help="YAML config (e.g. configs/train_default.yaml); defaults otherwise")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
-    p.add_argument("--threads", type=int, default=None,
-                   help="torch intra-op threads (same as num_threads=N; default: the config's, 0 = one per physical core)")
-    p.add_argument("--precision", default=None, choices=PRECISIONS,
-                   help="training precision (same as amp=P; default: the config's, auto = bf16 only where native)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch intra-op threads (same as num_threads=N; default: the config's, 0 = one per physical core)",
+    )
+    p.add_argument(
+        "--precision",
+        default=None,
+        choices=PRECISIONS,
+        help="training precision (same as amp=P; default: the config's, auto = bf16 only where native)",
+    )
     p.add_argument("overrides", nargs="*", metavar="key=value", help="config overrides")
     p.set_defaults(func=run)
 
@@ -36,7 +44,8 @@ def run(args) -> int:
 
     try:
         extra = ([f"num_threads={args.threads}"] if args.threads is not None else []) + (
-            [f"amp={args.precision}"] if args.precision else [])
+            [f"amp={args.precision}"] if args.precision else []
+        )
         cfg = load_config(args.config, [*args.overrides, *extra])
         result = train(cfg, args.data, args.out, resume=args.resume)
     except (ConfigError, TrainingError) as exc:
@@ -45,6 +54,10 @@ def run(args) -> int:
 
     if int(os.environ.get("RANK", "0")) != 0:
         return 0  # one summary line per run, from rank 0
-    state = "finished" if result.finished else f"stopped at step {result.global_step}/{result.total_steps} (continue with --resume)"
+    state = (
+        "finished"
+        if result.finished
+        else f"stopped at step {result.global_step}/{result.total_steps} (continue with --resume)"
+    )
     print(f"{result.run_dir}: {state}; {result.triplets_per_second:.1f} triplets/s; {result.wall_seconds:.0f} s")
     return 0

@@ -159,9 +159,7 @@ def make_cup(p, client: int, rgba, pos, quat) -> int:
 def make_cloth(p, client: int, rgba, pos, quat) -> int:
     g = CLOTH
     half = [g.length / 2, g.width / 2, g.thickness / 2]
-    col = p.createCollisionShape(
-        p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, 0], physicsClientId=client
-    )
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, collisionFramePosition=[0, 0, 0], physicsClientId=client)
     vis = p.createVisualShape(
         p.GEOM_BOX,
         halfExtents=half,

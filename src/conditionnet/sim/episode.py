@@ -71,8 +71,13 @@ class SegmentRecord:
         from ..datasets import Segment  # the dataset package is torch-free too
 
         return Segment(
-            action=self.action, pre=self.pre, core=self.core, post=self.post, success=self.success,
-            precondition_met=self.precondition_met, failure=self.failure,
+            action=self.action,
+            pre=self.pre,
+            core=self.core,
+            post=self.post,
+            success=self.success,
+            precondition_met=self.precondition_met,
+            failure=self.failure,
         )
 
 
@@ -131,8 +136,9 @@ def _execute(scene: BartendingScene, spec: EpisodeSpec, on_frame) -> EpisodeResu
     for k in range(len(spec.actions)):
         segments.append(run.action(k, pre_start))
         pre_start = segments[-1].post[0]  # the next action's pre segment starts with this effect
-    return EpisodeResult(spec, run.frame, segments, run.phases, list(scene.state.events), _episode_info(scene),
-                         run.conditions)
+    return EpisodeResult(
+        spec, run.frame, segments, run.phases, list(scene.state.events), _episode_info(scene), run.conditions
+    )
 
 
 class _EpisodeRun:
@@ -167,8 +173,13 @@ class _EpisodeRun:
         success = met and measure.effect(scene, action)
         failure = "none" if success else measure.diagnose(scene, action, met, since_tick=start_tick)
         return SegmentRecord(
-            action=action, pre=(pre_start, ranges["pre"][1]), core=ranges["core"], post=ranges["post"],
-            success=success, precondition_met=met, failure=failure,
+            action=action,
+            pre=(pre_start, ranges["pre"][1]),
+            core=ranges["core"],
+            post=ranges["post"],
+            success=success,
+            precondition_met=met,
+            failure=failure,
             intended_failure=plan.kind if is_failing else "none",
         )
 

@@ -21,13 +21,23 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
     # A model needs more than a handful of examples of a kind: at weight 0.1-0.15 a kind appears only 1-3
     # times in the 544 paper-preset episodes. The kinds that leave the pour's world wrong (cup gone, bottle
     # dropped, juice on the table), which the monitoring scenarios test, get more weight.
-    "pick up bottle": (("grasp_miss", 0.25), ("drop", 0.25), ("missing_object", 0.2), ("knocked_over", 0.15),
-                       ("pushed", 0.15)),
+    "pick up bottle": (
+        ("grasp_miss", 0.25),
+        ("drop", 0.25),
+        ("missing_object", 0.2),
+        ("knocked_over", 0.15),
+        ("pushed", 0.15),
+    ),
     # missing_object for pour and wipe: the robot starts with an empty gripper (the bottle / cloth it
     # should hold is gone), so the model sees these actions' precondition unmet, not only their effect.
     # pushed: a person shoves the arm mid-pour, the monitor's spill scenario
-    "pour juice into cup": (("spill", 0.2), ("pushed", 0.35), ("cup_missing", 0.25), ("drop", 0.1),
-                            ("missing_object", 0.1)),
+    "pour juice into cup": (
+        ("spill", 0.2),
+        ("pushed", 0.35),
+        ("cup_missing", 0.25),
+        ("drop", 0.1),
+        ("missing_object", 0.1),
+    ),
     "place bottle on table": (("topple", 1.0),),
     "pick up cloth": (("grasp_miss", 0.45), ("missing_object", 0.3), ("pushed", 0.25)),
     "wipe table": (("dirt_left", 0.5), ("drop", 0.2), ("missing_object", 0.3)),
@@ -75,9 +85,15 @@ class ScheduledPerturbation:
     def to_json(self) -> dict[str, Any]:
         # episode.json's keys: resuming a dataset compares the stored plan with this one, key by key
         params = self.perturbation.params
-        return {"phase": self.phase, "tick": self.tick, "method": self.perturbation.kind,
-                "kwargs": {k: (np.asarray(v).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v)
-                           for k, v in params.items()}}
+        return {
+            "phase": self.phase,
+            "tick": self.tick,
+            "method": self.perturbation.kind,
+            "kwargs": {
+                k: (np.asarray(v).tolist() if isinstance(v, (tuple, list, np.ndarray)) else v)
+                for k, v in params.items()
+            },
+        }
 
 
 def at(phase: str, tick: int, kind: str, **params) -> ScheduledPerturbation:
@@ -139,11 +155,17 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
     if kind == "grasp_miss":
         if obj == "bottle":
             # stop short of the bottle, or close above its neck
-            off = (-float(rng.uniform(0.05, 0.07)), 0.0, 0.0) if rng.random() < 0.5 else (
-                0.0, 0.0, float(rng.uniform(0.165, 0.19)))
+            off = (
+                (-float(rng.uniform(0.05, 0.07)), 0.0, 0.0)
+                if rng.random() < 0.5
+                else (0.0, 0.0, float(rng.uniform(0.165, 0.19)))
+            )
         else:
-            off = (0.0, 0.0, float(rng.uniform(0.04, 0.06))) if rng.random() < 0.5 else (
-                *(float(v) for v in _horizontal(rng, float(rng.uniform(0.085, 0.1)))[:2]), 0.0)
+            off = (
+                (0.0, 0.0, float(rng.uniform(0.04, 0.06)))
+                if rng.random() < 0.5
+                else (*(float(v) for v in _horizontal(rng, float(rng.uniform(0.085, 0.1)))[:2]), 0.0)
+            )
         return FailurePlan(kind, params={"grasp_offset": off})
     if kind == "pushed":
         if action == "pour juice into cup":
@@ -157,8 +179,7 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
         force = (-float(rng.uniform(30, 40)), float(rng.uniform(-5, 5)), float(rng.uniform(0, 15)))
         return FailurePlan(kind, perturbations=(at("core", 1, "push_arm", force=force, ticks=16),))
     if kind == "drop":
-        where = {"pick up bottle": ("core", 13), "pour juice into cup": ("core", 3),
-                 "wipe table": ("core", 8)}[action]
+        where = {"pick up bottle": ("core", 13), "pour juice into cup": ("core", 3), "wipe table": ("core", 8)}[action]
         return FailurePlan(kind, perturbations=(at(*where, "drop_held"),))
     if kind == "knocked_over":
         return FailurePlan(kind, perturbations=(at("core", 0, "knock_over", name="bottle"),))
@@ -168,11 +189,21 @@ def plan(action: str, kind: str, rng: np.random.Generator) -> FailurePlan:
         return FailurePlan(kind, params={"pour_offset": (r * math.cos(a), r * math.sin(a))})
     if kind == "topple":
         if rng.random() < 0.6:  # let go while the bottle is still tilted
-            return FailurePlan(kind, params={"release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(35, 50)),
-                                             "release_height": float(rng.uniform(0.03, 0.05))})
+            return FailurePlan(
+                kind,
+                params={
+                    "release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(35, 50)),
+                    "release_height": float(rng.uniform(0.03, 0.05)),
+                },
+            )
         # let go too high, slightly tilted
-        return FailurePlan(kind, params={"release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(20, 30)),
-                                         "release_height": float(rng.uniform(0.12, 0.16))})
+        return FailurePlan(
+            kind,
+            params={
+                "release_tilt_deg": float(rng.choice([-1, 1]) * rng.uniform(20, 30)),
+                "release_height": float(rng.uniform(0.12, 0.16)),
+            },
+        )
     if kind == "dirt_left":
         # the strokes run beside the stains (or only over part of them)
         return FailurePlan(kind, params={"wipe_offset": (float(rng.choice([-1, 1]) * rng.uniform(0.075, 0.095)), 0.0)})

@@ -40,8 +40,9 @@ class EpisodeDraw:
     noise_seed: int  # seeds the draws made while the episode runs (juice jitter, knock direction)
 
 
-def draw_episode(config: SceneConfig, randomization: Randomization, scenario: Scenario,
-                 rng: np.random.Generator) -> EpisodeDraw:
+def draw_episode(
+    config: SceneConfig, randomization: Randomization, scenario: Scenario, rng: np.random.Generator
+) -> EpisodeDraw:
     """Every random draw of an episode's set-up, in a fixed order, so that seeds reproduce worlds."""
     r = randomization if config.randomize else Randomization(0, 0, 0, 0, 0, 0)
     layout = _draw_layout(r, rng)

@@ -51,8 +51,13 @@ class Juice:
             physicsClientId=c,
         )
         p.changeDynamics(
-            body, -1, lateralFriction=0.3, restitution=0.0, rollingFriction=0.002,
-            linearDamping=0.1, physicsClientId=c,
+            body,
+            -1,
+            lateralFriction=0.3,
+            restitution=0.0,
+            rollingFriction=0.002,
+            linearDamping=0.1,
+            physicsClientId=c,
         )
         p.resetBaseVelocity(body, list(vel), [0, 0, 0], physicsClientId=c)
         s.state.particles.append(body)
@@ -91,7 +96,9 @@ class Juice:
         glass = s.colours["bottle"]
         for k in range(assets.BOTTLE_BANDS):
             s.p.changeVisualShape(
-                s.bodies["bottle"], -1, shapeIndex=k,
+                s.bodies["bottle"],
+                -1,
+                shapeIndex=k,
                 rgbaColor=assets.bottle_band_colour(glass, s.colours["juice"], k < bands),
                 physicsClientId=s.client,
             )
@@ -119,6 +126,4 @@ class Juice:
         s = self.scene
         if not s.state.particles:
             return np.zeros((0, 3))
-        return np.array([
-            s.p.getBasePositionAndOrientation(b, physicsClientId=s.client)[0] for b in s.state.particles
-        ])
+        return np.array([s.p.getBasePositionAndOrientation(b, physicsClientId=s.client)[0] for b in s.state.particles])

@@ -110,8 +110,9 @@ def _pour_ok(scene, t: Thresholds) -> bool:
 
 PRECONDITIONS = {
     "pick up bottle": lambda s, t: upright(s, "bottle", t) and resting(s, "bottle", t) and s.held is None,
-    "pour juice into cup": lambda s, t: held(s, "bottle") and _juice_enough(s, t) and upright(s, "cup", t)
-    and resting(s, "cup", t),
+    "pour juice into cup": lambda s, t: (
+        held(s, "bottle") and _juice_enough(s, t) and upright(s, "cup", t) and resting(s, "cup", t)
+    ),
     "place bottle on table": lambda s, t: held(s, "bottle"),
     "pick up cloth": lambda s, t: resting(s, "cloth", t) and s.held is None,
     "wipe table": lambda s, t: held(s, "cloth") and dirt_left(s) > 0,

@@ -46,8 +46,10 @@ class Perturbation:
         unknown = sorted(set(self.params) - set(required) - set(optional))
         missing = [k for k in required if k not in self.params]
         if unknown or missing:
-            raise ValueError(f"perturbation {self.kind!r} takes {list(required) + list(optional)} "
-                             f"(required: {list(required)}); unknown {unknown}, missing {missing}")
+            raise ValueError(
+                f"perturbation {self.kind!r} takes {list(required) + list(optional)} "
+                f"(required: {list(required)}); unknown {unknown}, missing {missing}"
+            )
 
     def arguments(self) -> dict[str, Any]:
         """All parameters, the defaults filled in."""

@@ -112,9 +112,7 @@ def pour_pose(scene, fraction: float, offset=(0.0, 0.0), cup=None) -> Pose:
     """
     d = pour_direction(scene)
     cup = cup_position(scene) if cup is None else np.asarray(cup, float)
-    mouth_target = np.array(
-        [cup[0] + offset[0], cup[1] + offset[1] - d * 0.018, TABLE_TOP_Z + CUP.height + 0.055]
-    )
+    mouth_target = np.array([cup[0] + offset[0], cup[1] + offset[1] - d * 0.018, TABLE_TOP_Z + CUP.height + 0.055])
     r = np.array([0.0, 0.0, BOTTLE.mouth_height - BOTTLE.grasp_height])
     sign = -d  # rotating about +x by a positive angle sends the bottle's top to -y
 

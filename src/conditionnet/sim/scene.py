@@ -38,8 +38,17 @@ from .wiping import Wiping
 GRAVITY = -9.81
 
 # the scene's constants and types, defined in its parts, are importable from here too
-__all__ = ["DEFAULT_CAMERAS", "FINGER_OPEN", "HOME_Q", "PUSH_STIFFNESS", "SIDE_Q", "WIPE_HALF",
-           "BartendingScene", "CameraPose", "SceneState"]
+__all__ = [
+    "DEFAULT_CAMERAS",
+    "FINGER_OPEN",
+    "HOME_Q",
+    "PUSH_STIFFNESS",
+    "SIDE_Q",
+    "WIPE_HALF",
+    "BartendingScene",
+    "CameraPose",
+    "SceneState",
+]
 
 
 class BartendingScene:
@@ -102,8 +111,9 @@ class BartendingScene:
         self.bodies = {}
         self._load_table_and_robot()
         self._use_draw(draw_episode(self.config, self.randomization, self.scenario, self.rng))
-        self.p.changeVisualShape(self.table, -1, rgbaColor=list(self.colours["table"]) + [1],
-                                 physicsClientId=self.client)
+        self.p.changeVisualShape(
+            self.table, -1, rgbaColor=list(self.colours["table"]) + [1], physicsClientId=self.client
+        )
         self.arm.motors_off()
         self.juice = Juice(self)
         build_stage(self, self.scenario)
@@ -172,8 +182,9 @@ class BartendingScene:
     def place(self, name: str, pos, quat) -> None:
         """Place an object by its base frame (PyBullet itself positions bodies by their centre of mass)."""
         com_pos = np.asarray(pos, float) + rotate(quat, COM_OFFSET[name])
-        self.p.resetBasePositionAndOrientation(self.bodies[name], list(com_pos), list(quat),
-                                               physicsClientId=self.client)
+        self.p.resetBasePositionAndOrientation(
+            self.bodies[name], list(com_pos), list(quat), physicsClientId=self.client
+        )
 
     def velocity(self, name: str) -> np.ndarray:
         lin, _ = self.p.getBaseVelocity(self.bodies[name], physicsClientId=self.client)

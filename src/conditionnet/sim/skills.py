@@ -256,8 +256,13 @@ def _pick_bottle(prm: SkillParams):
     def pre(scene):
         grasp = poses.bottle_side_grasp(scene)
         # a redo after a drop starts with the hand over the dropped bottle: out of its way first
-        clear = [Leg(2, waypoint, rest=SIDE_Q, finger=FINGER_OPEN) for waypoint in poses.clear_of_bottle(scene, scene.ee_pose())]
-        return clear + [Leg(prm.approach_ticks, poses.backed_off(grasp), rest=SIDE_Q, finger=FINGER_OPEN, joint_space=True)]
+        clear = [
+            Leg(2, waypoint, rest=SIDE_Q, finger=FINGER_OPEN)
+            for waypoint in poses.clear_of_bottle(scene, scene.ee_pose())
+        ]
+        return clear + [
+            Leg(prm.approach_ticks, poses.backed_off(grasp), rest=SIDE_Q, finger=FINGER_OPEN, joint_space=True)
+        ]
 
     def core(scene):
         grasp = poses.bottle_side_grasp(scene)

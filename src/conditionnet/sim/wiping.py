@@ -20,7 +20,7 @@ class Wiping:
     def lay_dirt(self, spots) -> None:
         """Put a stain at each ((x, y), radius) of `spots`."""
         s = self.scene
-        for (xy, radius) in spots:
+        for xy, radius in spots:
             body = assets.make_dirt(s.p, s.client, list(s.colours["dirt"]) + [1], xy, radius)
             s.state.dirt.append(DirtPatch(body, xy, radius))
 

@@ -1,8 +1,8 @@
 """Task suites: an action vocabulary, a task order and pre/post relations, declared in YAML (no torch).
 
-    suite = load_suite("bartending")           # packaged suites/bartending.yaml
-    suite = load_suite("path/to/my_suite.yaml")
-    suite.relations[0].post_of, suite.relations[0].pre_of
+suite = load_suite("bartending")           # packaged suites/bartending.yaml
+suite = load_suite("path/to/my_suite.yaml")
+suite.relations[0].post_of, suite.relations[0].pre_of
 """
 
 from __future__ import annotations
@@ -132,7 +132,9 @@ def load_suite(name_or_path: str | os.PathLike) -> Suite:
         r = Relation(_norm(rel["post_of"]), _norm(rel["pre_of"]))
         for side in ("post_of", "pre_of"):
             if getattr(r, side) not in texts:
-                raise SuiteError(f"{path}: relations[{i}].{side} {getattr(r, side)!r} is not one of the suite's actions")
+                raise SuiteError(
+                    f"{path}: relations[{i}].{side} {getattr(r, side)!r} is not one of the suite's actions"
+                )
         relations.append(r)
     objects = tuple(_norm(o) for o in (data.get("objects") or sorted({o for a in actions for o in a.objects})))
     verbs = tuple(_norm(v) for v in (data.get("verbs") or sorted({a.verb for a in actions if a.verb})))

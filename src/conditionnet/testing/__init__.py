@@ -1,6 +1,6 @@
 """Test doubles and tiny data for tests, benchmarks and examples; nothing here is for real training.
 
-    from conditionnet.testing import HashTextEncoder, SyntheticTokens, write_toy_dataset
+from conditionnet.testing import HashTextEncoder, SyntheticTokens, write_toy_dataset
 """
 
 from .doubles import HashTextEncoder, SyntheticTokens

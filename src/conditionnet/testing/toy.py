@@ -25,7 +25,7 @@ relations:
 
 def _scene(rng: np.random.Generator, size: int, bottle_in_hand: bool, bottle_x: float, gripper_x: float) -> np.ndarray:
     img = np.full((size, size, 3), 235, np.uint8)
-    img[int(size * 0.75):, :] = (150, 110, 70)  # table
+    img[int(size * 0.75) :, :] = (150, 110, 70)  # table
     gx = int(np.clip(gripper_x + rng.normal(0, 0.01), 0.1, 0.9) * size)
     gy = int(size * (0.2 + rng.normal(0, 0.01)))
     img[max(0, gy - 4) : gy + 4, max(0, gx - 6) : gx + 6] = (90, 90, 90)  # gripper
@@ -59,8 +59,16 @@ def write_toy_dataset(
         frames, segments = [], []
 
         def add(in_hand, bx, gx):
-            frames.append({c: (_scene(rng, size, in_hand, bx, gx) if i == 0 else
-                               _scene(rng, size, in_hand, bx, gx)[:, ::-1].copy()) for i, c in enumerate(cameras)})
+            frames.append(
+                {
+                    c: (
+                        _scene(rng, size, in_hand, bx, gx)
+                        if i == 0
+                        else _scene(rng, size, in_hand, bx, gx)[:, ::-1].copy()
+                    )
+                    for i, c in enumerate(cameras)
+                }
+            )
 
         for _ in range(n):  # pick up: pre
             add(False, x0, 0.5)
@@ -69,16 +77,25 @@ def write_toy_dataset(
         pick_post = len(frames)
         for _ in range(n):  # post: bottle in hand, or still on the table after a miss
             add(not fail, x0, x0)
-        segments.append(Segment("pick up bottle", (0, n), (n, 2 * n), (pick_post, pick_post + n),
-                                success=not fail, failure="grasp_miss" if fail else "none"))
+        segments.append(
+            Segment(
+                "pick up bottle",
+                (0, n),
+                (n, 2 * n),
+                (pick_post, pick_post + n),
+                success=not fail,
+                failure="grasp_miss" if fail else "none",
+            )
+        )
         if not fail:
             for k in range(n):  # place: core, moving to x1
                 add(True, x0, x0 + (x1 - x0) * (k + 1) / n)
             start = len(frames)
             for _ in range(n):
                 add(False, x1, x1)
-            segments.append(Segment("place bottle on table", (pick_post, pick_post + n), (pick_post + n, start),
-                                    (start, start + n)))
+            segments.append(
+                Segment("place bottle on table", (pick_post, pick_post + n), (pick_post + n, start), (start, start + n))
+            )
         writer.write_episode(f"toy-{e:03d}", iter(frames), segments)
     writer.write_split(seed=seed)
     (Path(root) / "toy_suite.yaml").write_text(TOY_RELATIONS_YAML)
@@ -105,8 +122,14 @@ class PatchColorEncoder:
         self.num_parameters = 0
 
     def describe(self) -> dict:
-        return {"name": self.name, "source": self.source, "num_tokens": self.num_tokens, "dim": self.dim,
-                "num_parameters": 0, "cache_key": self.cache_key}
+        return {
+            "name": self.name,
+            "source": self.source,
+            "num_tokens": self.num_tokens,
+            "dim": self.dim,
+            "num_parameters": 0,
+            "cache_key": self.cache_key,
+        }
 
     def encode(self, images, batch_size: int = 32) -> torch.Tensor:
         x = torch.as_tensor(np.stack([np.asarray(im) for im in images])).float().permute(0, 3, 1, 2) / 255.0

@@ -186,8 +186,7 @@ class ParaphraseBank:
 
         objects = {}
         for name, variants in self.objects.items():
-            uses = [(p[0], p[1], i) for p in parsed.values() if p is not None
-                    for i, o in enumerate(p[1]) if o == name]
+            uses = [(p[0], p[1], i) for p in parsed.values() if p is not None for i, o in enumerate(p[1]) if o == name]
             keep = [name]
             for variant in variants[1:]:
                 if uses:
@@ -213,7 +212,9 @@ class ParaphraseBank:
         if missing:
             log.warning(
                 "paraphrase bank %r has no verb frame for %d action(s) (%s); their verbs stay as written",
-                self.name, len(missing), ", ".join(missing),
+                self.name,
+                len(missing),
+                ", ".join(missing),
             )
         return missing
 
@@ -237,7 +238,9 @@ def load_paraphrase_bank(name_or_path: str | None) -> ParaphraseBank | None:
     if path is None:
         log.warning(
             "no paraphrase bank for suite %r (looked for conditionnet/suites/paraphrases/%s.yaml); "
-            "training uses the original action text", name_or_path, name_or_path,
+            "training uses the original action text",
+            name_or_path,
+            name_or_path,
         )
         return None
     return ParaphraseBank.load(path)

@@ -22,7 +22,9 @@ from conditionnet.fileio import atomic_path, write_json_atomic
 from conditionnet.runs.loading import CHECKPOINTS, LATEST
 
 
-def save_safetensors_atomic(tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str] | None = None) -> None:
+def save_safetensors_atomic(
+    tensors: dict[str, torch.Tensor], path: Path, metadata: dict[str, str] | None = None
+) -> None:
     with atomic_path(path) as tmp:
         save_file({k: v.detach().cpu().contiguous() for k, v in tensors.items()}, str(tmp), metadata=metadata)
 
@@ -64,10 +66,15 @@ def save_checkpoint(
     tmp = root / f".tmp-{name}-{uuid.uuid4().hex[:8]}"
     tmp.mkdir()
     try:
-        save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors"))
+        save_file(
+            {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, str(tmp / "model.safetensors")
+        )
         opt_tensors, opt_meta = optimizer_to_safetensors(optimizer)
         rng = {"torch_rng": torch.get_rng_state()}
-        save_file({**{f"optim.{k}": v.contiguous() for k, v in opt_tensors.items()}, **rng}, str(tmp / "optimizer.safetensors"))
+        save_file(
+            {**{f"optim.{k}": v.contiguous() for k, v in opt_tensors.items()}, **rng},
+            str(tmp / "optimizer.safetensors"),
+        )
         write_json_atomic(tmp / "state.json", {**state, "optimizer": opt_meta})
         final = root / name
         if final.exists():
@@ -92,7 +99,7 @@ def load_checkpoint(folder: Path, model: torch.nn.Module, optimizer: torch.optim
     model.load_state_dict(load_file(str(folder / "model.safetensors")), strict=True)
     extra = load_file(str(folder / "optimizer.safetensors"))
     if optimizer is not None:
-        opt_tensors = {k[len("optim."):]: v for k, v in extra.items() if k.startswith("optim.")}
+        opt_tensors = {k[len("optim.") :]: v for k, v in extra.items() if k.startswith("optim.")}
         optimizer_from_safetensors(optimizer, opt_tensors, state["optimizer"])
     if "torch_rng" in extra:
         torch.set_rng_state(extra["torch_rng"])

@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 
 # ---- units ---------------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class SegmentUnit:
     """One (segment, camera) training unit."""
@@ -107,6 +108,7 @@ def post_label(seg: Segment) -> int:
 
 # ---- relations (swap) ------------------------------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class SwapOption:
     kind: str  # "inverse" | "forward" | "backward"
@@ -166,6 +168,7 @@ def load_relations(name_or_path: str | None) -> Relations:
 
 # ---- text table --------------------------------------------------------------------------------
 
+
 class TextTable:
     """Unique sentences -> one embedding matrix; per action its canonical row and its paraphrase rows."""
 
@@ -196,6 +199,7 @@ class TextTable:
 
 
 # ---- triplets ------------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class TripletSpec:
@@ -244,9 +248,7 @@ class TripletSampler:
         self.other_action_prob = other_action_prob
         known = set(text.actions)
         self._known = known
-        self._options = {
-            a: [o for o in self.relations.options(a) if o.action in known] for a in known
-        }
+        self._options = {a: [o for o in self.relations.options(a) if o.action in known] for a in known}
 
     @property
     def units_per_rank(self) -> int:
@@ -290,8 +292,9 @@ class TripletSampler:
         row = self.text.sample(action, rng, self.paraphrase and augment)
         return TripletSpec(unit, camera, f_pre, f_post, row, (pre_label(seg), post_label(seg)), not seg.anomalous, "")
 
-    def _other_action(self, unit: SegmentUnit, action: str, f_pre: int, f_post: int, camera: str,
-                      rng: np.random.Generator) -> TripletSpec | None:
+    def _other_action(
+        self, unit: SegmentUnit, action: str, f_pre: int, f_post: int, camera: str, rng: np.random.Generator
+    ) -> TripletSpec | None:
         # draws nothing for episodes without measurements, so their batches stay as without this option
         others = sorted(b for b in unit.conditions if b != action and b in self._known)
         if not others or rng.random() >= self.other_action_prob:
@@ -314,6 +317,7 @@ class TripletSampler:
 
 
 # ---- token sources -----------------------------------------------------------------------------
+
 
 class TokenSource(Protocol):
     def tokens(self, episode_id: str, camera: str, frame: int) -> torch.Tensor: ...

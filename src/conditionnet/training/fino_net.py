@@ -51,8 +51,13 @@ class Window:
     label: int  # 1 = anomalous
 
 
-def load_windows(ds: Dataset, episode_ids: Sequence[str], cfg: FinoNetConfig, cameras: Sequence[str] | None = None,
-                 rng: random.Random | None = None) -> list[Window]:
+def load_windows(
+    ds: Dataset,
+    episode_ids: Sequence[str],
+    cfg: FinoNetConfig,
+    cameras: Sequence[str] | None = None,
+    rng: random.Random | None = None,
+) -> list[Window]:
     """One window per (segment, camera), resized to the model's input size (small enough to keep in memory)."""
     from tqdm import tqdm
 
@@ -108,8 +113,9 @@ def to_input(windows: Sequence[Window], cfg: FinoTrainConfig, rng: random.Random
     return (x - mean) / std
 
 
-def train_fino_net(model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConfig,
-                   log: Callable[[dict], None] | None = None) -> list[dict]:
+def train_fino_net(
+    model: FinoNet, windows: Sequence[Window], cfg: FinoTrainConfig, log: Callable[[dict], None] | None = None
+) -> list[dict]:
     """Adam on FINO-Net's loss (the notebook's optimiser, class-weighted cross-entropy), shuffled windows each epoch."""
     if not windows:
         raise ValueError("FINO-Net: no training windows")

@@ -59,8 +59,15 @@ class FrameFeatures:
         return self.features[[self.index[k] for k in keys]].float()
 
     @classmethod
-    def build(cls, ds: Dataset, units: Sequence[FrameUnit], encode: Callable[[list[np.ndarray]], torch.Tensor],
-              name: str, batch_size: int = 32, cache: str | os.PathLike | None = None) -> FrameFeatures:
+    def build(
+        cls,
+        ds: Dataset,
+        units: Sequence[FrameUnit],
+        encode: Callable[[list[np.ndarray]], torch.Tensor],
+        name: str,
+        batch_size: int = 32,
+        cache: str | os.PathLike | None = None,
+    ) -> FrameFeatures:
         """Encode each needed frame once; reuse `cache` (a .safetensors file) when it holds them all."""
         need: dict[tuple[str, str], set[int]] = {}
         for eid, _, cam, seg in units:
@@ -150,9 +157,15 @@ def cosine_lr(step: int, total: int, warmup: int, peak: float) -> float:
     return peak * 0.5 * (1.0 + math.cos(math.pi * min(1.0, progress)))
 
 
-def train_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatures, texts: TextTable,
-                      variants: Mapping[str, Sequence[str]], cfg: FrameTrainConfig,
-                      log: Callable[[dict], None] | None = None) -> list[dict]:
+def train_frame_model(
+    model,
+    units: Sequence[FrameUnit],
+    features: FrameFeatures,
+    texts: TextTable,
+    variants: Mapping[str, Sequence[str]],
+    cfg: FrameTrainConfig,
+    log: Callable[[dict], None] | None = None,
+) -> list[dict]:
     """Train `model.classify(image (B, D), text (B, 1, Dt))` on (pre, post) frame pairs; returns the log."""
     rng = random.Random(cfg.seed)
     torch.manual_seed(cfg.seed)
@@ -172,9 +185,11 @@ def train_frame_model(model, units: Sequence[FrameUnit], features: FrameFeatures
     warmup = int(round(cfg.warmup_frac * total))
     decay = [p for n, p in model.named_parameters() if p.dim() >= 2]
     no_decay = [p for n, p in model.named_parameters() if p.dim() < 2]
-    opt = torch.optim.AdamW([{"params": decay, "weight_decay": cfg.weight_decay},
-                             {"params": no_decay, "weight_decay": 0.0}],
-                            lr=cfg.lr, betas=(cfg.beta1, cfg.beta2))
+    opt = torch.optim.AdamW(
+        [{"params": decay, "weight_decay": cfg.weight_decay}, {"params": no_decay, "weight_decay": 0.0}],
+        lr=cfg.lr,
+        betas=(cfg.beta1, cfg.beta2),
+    )
     history = []
     model.train()
     order: list[int] = []

@@ -34,6 +34,7 @@ from conditionnet.fileio import write_json_atomic
 from conditionnet.hardware import configure_threads, cpu_info
 from conditionnet.models.losses import condition_loss
 from conditionnet.precision import autocast, choose_precision
+from conditionnet.runs import latest_checkpoint
 from conditionnet.runs.config import TrainConfig, config_from_dict, config_to_dict, save_config
 
 from . import checkpoints as ckpt
@@ -50,7 +51,14 @@ from .losses import loss_weights_from_first_batch
 log = logging.getLogger(__name__)
 
 #: Keys that may differ when resuming (they change how the run is observed, not what it computes).
-RUNTIME_KEYS = ("stop_after_steps", "progress", "num_threads", "log_every_steps", "checkpoint_every_steps", "keep_checkpoints")
+RUNTIME_KEYS = (
+    "stop_after_steps",
+    "progress",
+    "num_threads",
+    "log_every_steps",
+    "checkpoint_every_steps",
+    "keep_checkpoints",
+)
 
 
 class TrainingError(RuntimeError):
@@ -69,6 +77,7 @@ class TrainResult:
 
 
 # ---- helpers -------------------------------------------------------------------------------------
+
 
 def lr_at(step: int, total_steps: int, warmup_steps: int, peak: float, min_ratio: float) -> float:
     """Linear warm-up to `peak`, then cosine annealing to `peak * min_ratio` at `total_steps`."""
@@ -138,9 +147,8 @@ class _CsvLog:
             csv.DictWriter(fh, self.fields).writerow({k: row.get(k, "") for k in self.fields})
 
 
-
-
 # ---- the loop ----------------------------------------------------------------------------------
+
 
 @dataclass
 class _Session:
@@ -213,7 +221,7 @@ def train(
 
 def _reconcile_config(run: _Session) -> None:
     """On resume, the saved config wins (except `RUNTIME_KEYS`); a new run refuses a directory that holds one."""
-    run.latest = ckpt.latest_checkpoint(run.run_dir)
+    run.latest = latest_checkpoint(run.run_dir)
     if run.resume:
         if not (run.run_dir / "config.yaml").exists():
             raise TrainingError(f"{run.run_dir}: nothing to resume (no config.yaml); start it without --resume")
@@ -233,8 +241,14 @@ def _reconcile_config(run: _Session) -> None:
 def _set_compute(run: _Session) -> None:
     run.threads = configure_threads(run.cfg.num_threads)
     run.precision = choose_precision(run.cfg.amp, "cpu", purpose="training")
-    log.info("training precision: %s (asked %s: %s); %d thread(s); CPU: %s", run.precision.precision,
-             run.cfg.amp, run.precision.reason, run.threads, cpu_info().describe())
+    log.info(
+        "training precision: %s (asked %s: %s); %d thread(s); CPU: %s",
+        run.precision.precision,
+        run.cfg.amp,
+        run.precision.reason,
+        run.threads,
+        cpu_info().describe(),
+    )
 
 
 def _load_units(run: _Session) -> Dataset:
@@ -252,7 +266,9 @@ def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
     txt = text_encoder if text_encoder is not None else load_text_encoder_for(cfg)
     if hasattr(cfg.model, "text_dim") and txt.dim != cfg.model.text_dim:
         if run.resume:
-            raise TrainingError(f"text encoder gives {txt.dim}-d embeddings, the run was trained with {cfg.model.text_dim}")
+            raise TrainingError(
+                f"text encoder gives {txt.dim}-d embeddings, the run was trained with {cfg.model.text_dim}"
+            )
         log.info("model.text_dim set to %d to match text encoder %s", txt.dim, getattr(txt, "name", "?"))
         cfg.model = replace(cfg.model, text_dim=txt.dim)
     actions = {u.segment.action for u in run.train_units + run.val_units}
@@ -264,12 +280,23 @@ def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
     bank = _paraphrase_bank(cfg, suite, txt, actions, relations_actions)
     run.table = TextTable(actions | relations_actions, bank, cfg.data.max_paraphrases_per_action, seed=cfg.seed)
     run.table.embed(txt)
-    log.info("text: %d actions, %d unique sentences embedded (%s)", len(run.table.actions), len(run.table.strings),
-             getattr(txt, "source", "?"))
+    log.info(
+        "text: %d actions, %d unique sentences embedded (%s)",
+        len(run.table.actions),
+        len(run.table.strings),
+        getattr(txt, "source", "?"),
+    )
     run.sampler = TripletSampler(
-        repeat_failures(run.train_units, cfg.data.failure_repeat), run.table, cfg.data.batch_size, cfg.seed,
-        cfg.data.swap_prob, relations,
-        cfg.data.paraphrase and bank is not None, run.rank, run.world, cfg.data.other_action_prob,
+        repeat_failures(run.train_units, cfg.data.failure_repeat),
+        run.table,
+        cfg.data.batch_size,
+        cfg.seed,
+        cfg.data.swap_prob,
+        relations,
+        cfg.data.paraphrase and bank is not None,
+        run.rank,
+        run.world,
+        cfg.data.other_action_prob,
     )
     run.val_specs = run.sampler.fixed_triplets(run.val_units, cfg.data.val_triplets, cfg.seed)
 
@@ -282,7 +309,9 @@ def _paraphrase_bank(cfg: TrainConfig, suite: str, txt, actions: set, relations_
 
     bank = load_paraphrase_bank(cfg.data.paraphrase_bank or suite)
     if bank is not None:
-        bank = bank.checked(txt, sorted(actions | relations_actions), cfg.data.min_cosine_verb, cfg.data.min_cosine_object)
+        bank = bank.checked(
+            txt, sorted(actions | relations_actions), cfg.data.min_cosine_verb, cfg.data.min_cosine_object
+        )
         bank.warn_uncovered(sorted(actions))
     return bank
 
@@ -319,19 +348,35 @@ def _open_run_dir(run: _Session) -> None:
         run.log_handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
         logging.getLogger("conditionnet").addHandler(run.log_handler)
         run.train_log = _CsvLog(run.run_dir / "logs" / "train.csv", TRAIN_LOG_FIELDS, resumed_at)
-        run.val_log = _CsvLog(run.run_dir / "logs" / "val.csv", ["step", "epoch", "val_loss", "val_accuracy"], resumed_at)
+        run.val_log = _CsvLog(
+            run.run_dir / "logs" / "val.csv", ["step", "epoch", "val_loss", "val_accuracy"], resumed_at
+        )
     n_params = run.model.num_parameters()
     backbone = _backbone_parameters(run.source)
     log.info(
         "model %s: %s trainable parameters%s; %d train units (%d val), %d steps/epoch x %d epochs, %d process(es)",
-        cfg.model_type, f"{n_params:,}",
+        cfg.model_type,
+        f"{n_params:,}",
         f", {n_params + backbone:,} per timestep with the backbone" if backbone else "",
-        len(run.train_units), len(run.val_units), run.steps_per_epoch, cfg.optim.epochs, run.world,
+        len(run.train_units),
+        len(run.val_units),
+        run.steps_per_epoch,
+        cfg.optim.epochs,
+        run.world,
     )
 
 
-TRAIN_LOG_FIELDS = ["step", "epoch", "lr", "loss", "loss_condition", "loss_consistency", "accuracy", "logit_scale",
-                    "triplets_per_s"]
+TRAIN_LOG_FIELDS = [
+    "step",
+    "epoch",
+    "lr",
+    "loss",
+    "loss_condition",
+    "loss_consistency",
+    "accuracy",
+    "logit_scale",
+    "triplets_per_s",
+]
 
 
 def _backbone_parameters(source) -> int | None:
@@ -341,8 +386,13 @@ def _backbone_parameters(source) -> int | None:
 def _save(run: _Session, epoch: int, step_in_epoch: int, global_step: int) -> None:
     run.state.update(epoch=epoch, step_in_epoch=step_in_epoch, global_step=global_step, world_size=run.world)
     if run.is_main:
-        ckpt.save_checkpoint(run.run_dir, run.model, run.optimizer,
-                             {k: v for k, v in run.state.items() if k != "optimizer"}, keep=run.cfg.keep_checkpoints)
+        ckpt.save_checkpoint(
+            run.run_dir,
+            run.model,
+            run.optimizer,
+            {k: v for k, v in run.state.items() if k != "optimizer"},
+            keep=run.cfg.keep_checkpoints,
+        )
     if run.world > 1:
         dist.barrier()
 
@@ -354,8 +404,13 @@ def _run_epochs(run: _Session) -> tuple[int, int, bool, float]:
     cfg = run.cfg
     ddp = torch.nn.parallel.DistributedDataParallel(run.model) if run.world > 1 else run.model
     global_step = int(run.state["global_step"])
-    bar = tqdm(total=run.total_steps, initial=global_step, desc="train", unit="step",
-               disable=not (cfg.progress and run.is_main))
+    bar = tqdm(
+        total=run.total_steps,
+        initial=global_step,
+        desc="train",
+        unit="step",
+        disable=not (cfg.progress and run.is_main),
+    )
     timer = [0, 0.0]  # triplets, seconds (steady-state throughput of this call)
     interrupted = False
     epoch = int(run.state["epoch"])
@@ -388,8 +443,13 @@ def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, tim
     t0 = time.perf_counter()
     specs = run.sampler.batch(epoch, step)
     batch = collate(specs, run.source, run.table)
-    lr = lr_at(global_step, run.total_steps, int(round(cfg.optim.warmup_epochs * run.steps_per_epoch)),
-               cfg.optim.lr, cfg.optim.min_lr_ratio)
+    lr = lr_at(
+        global_step,
+        run.total_steps,
+        int(round(cfg.optim.warmup_epochs * run.steps_per_epoch)),
+        cfg.optim.lr,
+        cfg.optim.min_lr_ratio,
+    )
     for group in run.optimizer.param_groups:
         group["lr"] = lr
     # Dropout noise is a function of (seed, step, rank): resuming needs no RNG state.
@@ -448,7 +508,10 @@ def _log_row(global_step, epoch, lr, loss, l_cond, aux, out, batch, timer) -> di
     valid = labels >= 0
     acc = float((pred[valid] == labels[valid]).float().mean()) if valid.any() else float("nan")
     return {
-        "step": global_step, "epoch": epoch, "lr": f"{lr:.6g}", "loss": f"{loss.item():.5f}",
+        "step": global_step,
+        "epoch": epoch,
+        "lr": f"{lr:.6g}",
+        "loss": f"{loss.item():.5f}",
         "loss_condition": f"{l_cond.item():.5f}",
         "loss_consistency": f"{aux['consistency'].item():.5f}" if "consistency" in aux else "",
         "accuracy": f"{acc:.4f}",
@@ -468,8 +531,9 @@ def _check_replicas(run: _Session) -> None:
     """Data-parallel replicas must hold identical weights; record every rank's checksum to prove it."""
     if run.world <= 1:
         return
-    checksum = torch.tensor([float(sum(p.detach().double().sum() for p in run.model.parameters()))],
-                            dtype=torch.float64)
+    checksum = torch.tensor(
+        [float(sum(p.detach().double().sum() for p in run.model.parameters()))], dtype=torch.float64
+    )
     gathered = [torch.zeros_like(checksum) for _ in range(run.world)]
     dist.all_gather(gathered, checksum)
     sums = [float(g.item()) for g in gathered]
@@ -486,17 +550,30 @@ def _finish(run: _Session, global_step: int, finished: bool, tps: float, wall: f
     n_params = run.model.num_parameters()
     backbone = _backbone_parameters(run.source)
     summary = {
-        "finished": finished, "data_dir": str(run.data_dir.resolve()), "global_step": global_step,
-        "total_steps": run.total_steps, "steps_per_epoch": run.steps_per_epoch, "epochs": run.cfg.optim.epochs,
-        "world_size": run.world, "train_units": len(run.train_units), "val_units": len(run.val_units),
-        "trainable_parameters": n_params, "backbone_parameters": backbone,
+        "finished": finished,
+        "data_dir": str(run.data_dir.resolve()),
+        "global_step": global_step,
+        "total_steps": run.total_steps,
+        "steps_per_epoch": run.steps_per_epoch,
+        "epochs": run.cfg.optim.epochs,
+        "world_size": run.world,
+        "train_units": len(run.train_units),
+        "val_units": len(run.val_units),
+        "trainable_parameters": n_params,
+        "backbone_parameters": backbone,
         "per_timestep_parameters": n_params + backbone if backbone else None,
-        "triplets_per_second": tps, "wall_seconds_this_session": wall,
-        "loss_weights": run.state.get("loss_weights"), "text_sentences": len(run.table.strings),
-        "precision": run.precision.to_dict(), "threads": run.threads, "cpu": cpu_info().to_dict(),
+        "triplets_per_second": tps,
+        "wall_seconds_this_session": wall,
+        "loss_weights": run.state.get("loss_weights"),
+        "text_sentences": len(run.table.strings),
+        "precision": run.precision.to_dict(),
+        "threads": run.threads,
+        "cpu": cpu_info().to_dict(),
     }
     write_json_atomic(run.run_dir / "train_summary.json", summary)
-    log.info("%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall)
+    log.info(
+        "%s after %d steps; %.1f triplets/s; %.1f s", "finished" if finished else "stopped", global_step, tps, wall
+    )
     logging.getLogger("conditionnet").removeHandler(run.log_handler)
     run.log_handler.close()
 
@@ -513,7 +590,9 @@ def make_optimizer(model: torch.nn.Module, cfg: TrainConfig) -> torch.optim.Opti
 
 
 @torch.no_grad()
-def evaluate_triplets(model, specs, source, table, precision: str = "fp32", batch_size: int = 64) -> tuple[float, float]:
+def evaluate_triplets(
+    model, specs, source, table, precision: str = "fp32", batch_size: int = 64
+) -> tuple[float, float]:
     """Mean condition loss and accuracy over fixed triplets (canonical text, no augmentation)."""
     was_training = model.training
     model.eval()

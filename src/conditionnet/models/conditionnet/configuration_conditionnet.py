@@ -42,7 +42,9 @@ class ConditionNetConfig:
         if self.width % self.num_heads:
             raise ValueError(f"model.width ({self.width}) must be divisible by model.num_heads ({self.num_heads})")
         if not (self.use_state_transformer or self.use_condition_transformer):
-            raise ValueError("at least one of model.use_state_transformer / model.use_condition_transformer must be true")
+            raise ValueError(
+                "at least one of model.use_state_transformer / model.use_condition_transformer must be true"
+            )
         for name in ("width", "num_heads", "num_classes", "token_dim", "text_dim", "num_patches"):
             if getattr(self, name) < 1:
                 raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")

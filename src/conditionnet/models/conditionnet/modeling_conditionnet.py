@@ -49,8 +49,9 @@ class SelfAttention(nn.Module):
         k = kw // self.proj.in_features
         return t.view(b, n, k, self.num_heads, -1).permute(2, 0, 3, 1, 4)
 
-    def forward(self, x: torch.Tensor | None, first_token_only: bool = False,
-                qkv: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor | None, first_token_only: bool = False, qkv: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Self-attention over x; with `first_token_only`, only token 0 queries (keys/values: all tokens).
 
         `qkv`: this layer's (B, N, 3W) projections of x, computed by the caller (x is then not read).
@@ -100,7 +101,7 @@ class SelfAttention(nn.Module):
         n, a = qkv_prefix.shape[:2]
         c = self.proj.in_features
         heads, d = self.num_heads, c // self.num_heads
-        scale = d ** -0.5
+        scale = d**-0.5
         device = qkv_prefix.device.type
         low = torch.get_autocast_dtype(device) if torch.is_autocast_enabled(device) else None
         weight, bias = ((p if low is None else p.to(low)).float() for p in (self.proj.weight, self.proj.bias))
@@ -117,8 +118,11 @@ class SelfAttention(nn.Module):
             t = (qs @ kp.transpose(-1, -2)) * scale  # (N, H, L, A)
             w_shared, w_action = torch.sigmoid(lse - t), torch.sigmoid(t - lse)
             action_proj = vp @ per_head  # (N, H, A, W): P_h v_a
-            y_shared = (torch.einsum("nhla,nhlw->nalw", w_shared, shared_proj)
-                        + torch.einsum("nhla,nhaw->nalw", w_action, action_proj) + bias)
+            y_shared = (
+                torch.einsum("nhla,nhlw->nalw", w_shared, shared_proj)
+                + torch.einsum("nhla,nhaw->nalw", w_action, action_proj)
+                + bias
+            )
             # the prefix token's own query attends over itself and the shared tokens
             own = torch.cat([(qp * kp).sum(-1, keepdim=True), qp @ ks.transpose(-1, -2)], dim=-1) * scale
             p = torch.softmax(own, dim=-1)  # (N, H, A, 1+L)
@@ -161,10 +165,12 @@ class Block(nn.Module):
         (`SelfAttention.forward_prefixed`); the residual and the MLP run per sequence, as in `forward`.
         """
         n, a, c = prefix.shape
-        y_prefix, y_shared = self.attn.forward_prefixed(self.attn.qkv(self.ln_1(prefix)),
-                                                        self.attn.qkv(self.ln_1(shared)))
-        x = torch.cat([(prefix + y_prefix.to(prefix.dtype)).unsqueeze(2),
-                       shared.unsqueeze(1) + y_shared.to(shared.dtype)], dim=2).view(n * a, -1, c)
+        y_prefix, y_shared = self.attn.forward_prefixed(
+            self.attn.qkv(self.ln_1(prefix)), self.attn.qkv(self.ln_1(shared))
+        )
+        x = torch.cat(
+            [(prefix + y_prefix.to(prefix.dtype)).unsqueeze(2), shared.unsqueeze(1) + y_shared.to(shared.dtype)], dim=2
+        ).view(n * a, -1, c)
         return x + self.mlp(self.ln_2(x))
 
 
@@ -176,8 +182,9 @@ class Encoder(nn.Module):
         self.blocks = nn.ModuleList(Block(cfg) for _ in range(depth))
         self.ln_f = nn.LayerNorm(cfg.width)
 
-    def forward(self, x: torch.Tensor, first_token_only: bool = False,
-                first_qkv: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, first_token_only: bool = False, first_qkv: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """All output tokens, or with `first_token_only` just token 0 as (N, 1, W).
 
         Token 0 of the last block depends on every token of the block before, but no other output of the
@@ -215,8 +222,9 @@ class Encoder(nn.Module):
         def project(t: torch.Tensor) -> torch.Tensor:  # the first block's norm and q/k/v, token by token
             return self.blocks[0].attn.qkv(self.blocks[0].ln_1(t))
 
-        return self.forward(sequences(prefix, shared), first_token_only=True,
-                            first_qkv=sequences(project(prefix), project(shared)))
+        return self.forward(
+            sequences(prefix, shared), first_token_only=True, first_qkv=sequences(project(prefix), project(shared))
+        )
 
 
 class ConditionNet(nn.Module):
@@ -248,7 +256,9 @@ class ConditionNet(nn.Module):
         else:
             head_in = 2 * w  # [cls^, s]: the only way the action reaches the classifier without stage two
         self.head = nn.Sequential(
-            nn.Linear(head_in, cfg.head_hidden), nn.GELU(), nn.Dropout(cfg.dropout),
+            nn.Linear(head_in, cfg.head_hidden),
+            nn.GELU(),
+            nn.Dropout(cfg.dropout),
             nn.Linear(cfg.head_hidden, cfg.num_classes),
         )
         if cfg.consistency_enabled:

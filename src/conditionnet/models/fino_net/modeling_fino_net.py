@@ -73,9 +73,15 @@ class ConvBlock(nn.Module):
         # The notebook drops out between the two convs of blocks 2 and 3 and after the ConvLSTMs of
         # blocks 1 and 2; block 3's ConvLSTM output goes to the head as is.
         self.frame = nn.Sequential(
-            nn.Conv2d(in_ch, out_ch, 3), norm(), nn.ReLU(), nn.Dropout(dropout) if mid_dropout else nn.Identity(),
-            nn.Conv2d(out_ch, out_ch, 3), norm(), nn.ReLU(),
-            nn.MaxPool2d(2), nn.Dropout(dropout),
+            nn.Conv2d(in_ch, out_ch, 3),
+            norm(),
+            nn.ReLU(),
+            nn.Dropout(dropout) if mid_dropout else nn.Identity(),
+            nn.Conv2d(out_ch, out_ch, 3),
+            norm(),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+            nn.Dropout(dropout),
         )
         self.lstm = ConvLSTM(out_ch, out_ch)
         self.out_dropout = nn.Dropout(dropout) if out_dropout else nn.Identity()
@@ -96,10 +102,13 @@ class FinoNet(nn.Module):
         self.config = c = config
         widths = (c.in_channels,) + c.filters
         self.blocks = nn.ModuleList(
-            ConvBlock(widths[k], widths[k + 1], c.dropout, c.batch_norm, mid_dropout=k > 0, out_dropout=k < 2) for k in range(3)
+            ConvBlock(widths[k], widths[k + 1], c.dropout, c.batch_norm, mid_dropout=k > 0, out_dropout=k < 2)
+            for k in range(3)
         )
         self.head = nn.Sequential(
-            nn.Linear(c.filters[-1] * c.feature_side**2, c.head_hidden), nn.ReLU(), nn.Dropout(c.dropout),
+            nn.Linear(c.filters[-1] * c.feature_side**2, c.head_hidden),
+            nn.ReLU(),
+            nn.Dropout(c.dropout),
             nn.Linear(c.head_hidden, c.num_classes),
         )
 
@@ -109,8 +118,10 @@ class FinoNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (B, T, C, H, W), normalised floats -> logits (B, 2) (index 1 = failure/anomalous)."""
         if x.dim() != 5 or x.shape[-1] != self.config.image_size or x.shape[-2] != self.config.image_size:
-            raise ValueError(f"expected (B, T, {self.config.in_channels}, {self.config.image_size}, "
-                             f"{self.config.image_size}), got {tuple(x.shape)}")
+            raise ValueError(
+                f"expected (B, T, {self.config.in_channels}, {self.config.image_size}, "
+                f"{self.config.image_size}), got {tuple(x.shape)}"
+            )
         for block in self.blocks:
             x = block(x)
         return self.head(x[:, -1].flatten(1))

@@ -37,24 +37,28 @@ QUESTIONS: dict[str, str] = {
 #: Skill templates (regular expressions over the canonical action text) with their PDDL-style
 #: preconditions and effects; "?1"/"?2" are the action's objects, `False` means `(not ...)`.
 SKILLS: tuple[tuple[str, tuple, tuple], ...] = (
-    (r"pick up (?P<o1>.+)",
-     (("visible", ("?1",), True), ("holding", ("?1",), False)),
-     (("holding", ("?1",), True),)),
-    (r"pour (?P<o1>.+) into (?P<o2>.+)",
-     (("visible", ("?2",), True), ("in", ("?1", "?2"), False)),
-     (("in", ("?1", "?2"), True), ("upright", ("?2",), True))),
-    (r"place (?P<o1>.+) on (?P<o2>.+)",
-     (("holding", ("?1",), True),),
-     (("on", ("?1", "?2"), True), ("holding", ("?1",), False))),
-    (r"put (?P<o1>.+) (?P<rel>in|on) (?P<o2>.+)",
-     (("holding", ("?1",), True),),
-     (("?rel", ("?1", "?2"), True), ("holding", ("?1",), False))),
-    (r"wipe (?P<o1>.+)",
-     (("visible", ("cloth",), True), ("clean", ("?1",), False)),
-     (("clean", ("?1",), True),)),
-    (r"push (?P<o1>.+)",
-     (("visible", ("?1",), True), ("upright", ("?1",), True)),
-     (("visible", ("?1",), True), ("upright", ("?1",), True))),
+    (r"pick up (?P<o1>.+)", (("visible", ("?1",), True), ("holding", ("?1",), False)), (("holding", ("?1",), True),)),
+    (
+        r"pour (?P<o1>.+) into (?P<o2>.+)",
+        (("visible", ("?2",), True), ("in", ("?1", "?2"), False)),
+        (("in", ("?1", "?2"), True), ("upright", ("?2",), True)),
+    ),
+    (
+        r"place (?P<o1>.+) on (?P<o2>.+)",
+        (("holding", ("?1",), True),),
+        (("on", ("?1", "?2"), True), ("holding", ("?1",), False)),
+    ),
+    (
+        r"put (?P<o1>.+) (?P<rel>in|on) (?P<o2>.+)",
+        (("holding", ("?1",), True),),
+        (("?rel", ("?1", "?2"), True), ("holding", ("?1",), False)),
+    ),
+    (r"wipe (?P<o1>.+)", (("visible", ("cloth",), True), ("clean", ("?1",), False)), (("clean", ("?1",), True),)),
+    (
+        r"push (?P<o1>.+)",
+        (("visible", ("?1",), True), ("upright", ("?1",), True)),
+        (("visible", ("?1",), True), ("upright", ("?1",), True)),
+    ),
 )
 
 Literal = tuple[str, tuple[str, ...], bool]
