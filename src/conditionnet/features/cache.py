@@ -25,6 +25,7 @@ import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -277,13 +278,13 @@ class FeatureCache:
         needs: dict[str, set[int]] = {}
         for eid in eids:
             meta = ds.meta(eid)
-            want = needed_frames(meta, all_frames)
+            labelled = needed_frames(meta, all_frames)
             for camera in meta.cameras:
                 vid = hashes.video_id(ds.camera_path(eid, camera)[0])
                 k = f"{eid}/{camera}"
                 videos[k] = vid
                 source.setdefault(vid, (eid, camera))
-                needs.setdefault(vid, set()).update(want)
+                needs.setdefault(vid, set()).update(labelled)
                 if previous.get(k) not in (None, vid):
                     stats.videos_changed.append(k)
                     log.info(
@@ -359,7 +360,7 @@ class FeatureCache:
                 same = vid is not None and s.fingerprint == v1_fingerprint(ds, s.episode_id, s.camera)
             except (OSError, KeyError):
                 same = False
-            if not same:
+            if vid is None or not same:
                 left += 1  # edited since, or another dataset's shard in a shared cache
                 continue
             _, frames, tokens = read_shard(s.path)
@@ -445,7 +446,7 @@ class FeatureCache:
             self._handles[e.file] = h
         return h
 
-    def _locate(self, episode_id: str, camera: str, frames: list[int]) -> tuple[object, list[int]]:
+    def _locate(self, episode_id: str, camera: str, frames: list[int]) -> tuple[Any, list[int]]:
         key = (episode_id, camera)
         h = self._handle(key) if key in self._entries else None
         rows = self._rows.get(key, {})

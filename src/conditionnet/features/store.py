@@ -263,7 +263,7 @@ def write_shard(path: Path, frames: np.ndarray, tokens: np.ndarray, meta: dict) 
     from safetensors.numpy import save_file
 
     order = np.argsort(frames, kind="stable")
-    tensors = {
+    tensors: dict[str, np.ndarray] = {
         "frames": np.ascontiguousarray(frames[order], dtype=np.int64),
         "tokens": np.ascontiguousarray(tokens[order], dtype=np.float16),
     }
@@ -389,12 +389,13 @@ class CacheDir:
         frames = np.asarray(frames, dtype=np.int64)
         with self.lock():
             current = self._read_current(video_id)
-            out = (frames, np.asarray(tokens))
+            tokens = np.asarray(tokens)
+            out: tuple[np.ndarray, np.ndarray] | None = (frames, tokens)
             if current is not None:
                 have = set(current[0].tolist())
                 new = np.array([f not in have for f in frames.tolist()], dtype=bool)
                 out = (
-                    (np.concatenate([current[0], frames[new]]), np.concatenate([current[1], out[1][new]]))
+                    (np.concatenate([current[0], frames[new]]), np.concatenate([current[1], tokens[new]]))
                     if new.any()
                     else None
                 )  # nothing new: identical content, no rewrite
@@ -408,6 +409,7 @@ class CacheDir:
                 write_shard(self.shard_path(video_id), out[0], out[1], meta)
                 result = frozenset(int(f) for f in out[0])
             else:
+                assert current is not None  # out is None only when the shard already held every frame
                 result = frozenset(current[0].tolist())
         self._frames[video_id] = result
         return result
@@ -553,7 +555,9 @@ class CacheDir:
                 except Exception:  # noqa: BLE001 - malformed now: keep all of it
                     keep[vid] = ALL
                     continue
-                keep.setdefault(vid, set()).update(needed_frames(meta, all_frames))
+                kept = keep.setdefault(vid, set())
+                if kept is not ALL:
+                    kept.update(needed_frames(meta, all_frames))
         return {k: (ALL if v is ALL else frozenset(v)) for k, v in keep.items()}
 
     def prune(self, keep: dict[str, frozenset[int] | None], snapshot_ns: int) -> tuple[int, int]:
