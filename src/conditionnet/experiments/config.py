@@ -138,6 +138,16 @@ class LatencySettings:
     tiny: bool = False  # tests: tiny architectures instead of the real ones
 
 
+#: Per run directory: the scores of a finished run, and why a row did not run.
+METRICS = "metrics.json"
+STATUS = "status.json"
+
+
+def seeds_for(row: RowSpec, seeds: int) -> list[int]:
+    """The training seeds of a row: `seeds` of them, or just 0 for a row without training randomness."""
+    return list(range(seeds)) if row.seeded else [0]
+
+
 @dataclass
 class ExperimentConfig:
     seeds: int = 3

@@ -30,21 +30,14 @@ from conditionnet.fileio import write_json_atomic
 from conditionnet.precision import autocast, resolve_precision
 from conditionnet.training.frame import FrameFeatures, FrameTrainConfig, TextTable, dataset_units, train_frame_model
 
-from .config import ExperimentConfig, RowSpec
+from .config import METRICS, STATUS, ExperimentConfig, RowSpec, seeds_for
 from .paraphrase_split import BankSplit, heldout_sentence, split_bank, write_bank
 
 log = logging.getLogger(__name__)
 
-METRICS = "metrics.json"
-STATUS = "status.json"
-
 
 class RowNotRun(Exception):
     """This row cannot run on this machine (missing weights); the message is shown in the tables."""
-
-
-def seeds_for(row: RowSpec, seeds: int) -> list[int]:
-    return list(range(seeds)) if row.seeded else [0]
 
 
 @dataclass

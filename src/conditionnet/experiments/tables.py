@@ -52,7 +52,7 @@ def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
 
 def collect_results(out_dir: Path, cfg: ExperimentConfig) -> dict:
     """{row: {"label", "kind", "tables", "status", "reason", "seeds", "runs": [...], "summary": {...}}}."""
-    from .runner import METRICS, STATUS, seeds_for
+    from .config import METRICS, STATUS, seeds_for
 
     results = {}
     for row in cfg.rows:
