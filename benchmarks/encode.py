@@ -22,6 +22,7 @@ import argparse
 import os
 import statistics
 import time
+from pathlib import Path
 
 from conditionnet.hardware import configure_openmp  # torch-free
 
@@ -46,6 +47,29 @@ def _time(fn, seconds: float, min_iters: int) -> list[float]:
 def _batch(frames, n):
     """``n`` frames, repeating the held-out ones if there are fewer."""
     return [frames[i % len(frames)] for i in range(n)]
+
+
+def sim_calibration(num_frames: int = 32, seed: int = 0, cache_root: Path | None = None):
+    """`sim_frames`, rendered once and kept under the cache, so a cached int8 model is found without rendering."""
+    import numpy as np
+
+    from conditionnet.encoders.int8 import CalibrationSet
+    from conditionnet.encoders.onnx_import import cache_dir
+    from conditionnet.fileio import atomic_path
+    from conditionnet.sim.frames import sim_frames
+
+    path = (cache_root or cache_dir()) / "calibration" / f"sim-seed{seed}-n{num_frames}-v1.npy"
+    if path.exists():
+        try:
+            frames = list(np.load(path, allow_pickle=False))
+            return CalibrationSet(frames, f"sim:seed={seed},frames={num_frames}")
+        except (OSError, ValueError) as e:
+            print(f"calibration frames {path} are unreadable ({e}); rendering them again")
+    print(f"rendering {num_frames} simulator frames for int8 calibration (seed {seed}), once, into {path}")
+    frames = sim_frames(num_frames, seed)
+    with atomic_path(path, suffix=".npy") as tmp:
+        np.save(tmp, np.stack(frames), allow_pickle=False)
+    return CalibrationSet(frames, f"sim:seed={seed},frames={num_frames}")
 
 
 def main(argv=None) -> int:
@@ -109,7 +133,8 @@ def main(argv=None) -> int:
 
         print(f"onnxruntime {onnxruntime.__version__}")
         header["onnxruntime"] = onnxruntime.__version__
-    from conditionnet.encoders.int8 import sim_frames, token_agreement
+    from conditionnet.encoders.int8 import token_agreement
+    from conditionnet.sim.frames import sim_frames
 
     t0 = time.perf_counter()
     held_out = sim_frames(args.heldout_frames, seed=HELDOUT_SEED)
@@ -121,7 +146,7 @@ def main(argv=None) -> int:
     calibration = recipe = None
     if "int8" in args.paths:
         if args.calibration == "sim":
-            calibration = int8_mod.sim_calibration(args.calibration_frames)
+            calibration = sim_calibration(args.calibration_frames)
         else:
             calibration = int8_mod.dataset_calibration(args.calibration, args.calibration_frames)
         recipe = int8_mod.default_recipe(cpu)

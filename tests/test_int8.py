@@ -124,6 +124,8 @@ def test_dataset_calibration_takes_training_frames_of_every_camera(tmp_path):
 
 def test_sim_frames_render_the_task():
     pytest.importorskip("pybullet")
-    frames = int8.sim_frames(3, seed=0, frames_per_scene=2, image_size=(32, 32))
+    from conditionnet.sim.frames import sim_frames
+
+    frames = sim_frames(3, seed=0, frames_per_scene=2, image_size=(32, 32))
     assert len(frames) == 3 and all(f.shape == (32, 32, 3) and f.dtype == np.uint8 for f in frames)
     assert frames[0].std() > 5  # a rendered scene, not a blank image

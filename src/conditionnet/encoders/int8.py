@@ -150,69 +150,6 @@ def frames_digest(frames: Sequence[np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def sim_frames(
-    num_frames: int = DEFAULT_CALIBRATION_FRAMES,
-    seed: int = 0,
-    frames_per_scene: int = 4,
-    every: int = 15,
-    image_size: tuple[int, int] = (224, 224),
-) -> list[np.ndarray]:
-    """Render frames of the bartending simulator: scene ``seed + k`` starts at task stage ``k mod 6`` and runs
-    that stage's action, rendering both cameras every ``every`` ticks, ``frames_per_scene`` frames a scene.
-
-    Each scene has its own randomised poses, colours and light, and the stages put each object in the
-    gripper in turn, so a few dozen frames cover what the encoder sees in the data and under the monitor.
-    """
-    from conditionnet.sim import TASK, BartendingScene, Scenario, SceneConfig, SkillLibrary
-
-    if num_frames < 1 or frames_per_scene < 1 or every < 1:
-        raise ValueError("sim_frames: num_frames, frames_per_scene and every must be >= 1")
-    library = SkillLibrary()
-    out: list[np.ndarray] = []
-    k = 0
-    while len(out) < num_frames:
-        stage = k % len(TASK)
-        # TinyRenderer: the generator's renderer (frames drawn like the training data's), and unlike the EGL
-        # plugin it prints nothing from C
-        config = SceneConfig(image_size=tuple(image_size), renderer="tiny")
-        with BartendingScene(config, seed=seed + k, scenario=Scenario(stage=stage)) as scene:
-            skill = library.create(TASK[stage], scene)
-            motions = [skill.pre, skill.core]
-            got, tick = 0, 0
-            while got < frames_per_scene and len(out) < num_frames:  # each render adds a frame per camera
-                if tick % every == 0:
-                    rendered = list(scene.render().values())
-                    take = rendered[: min(frames_per_scene - got, num_frames - len(out))]
-                    out.extend(take)
-                    got += len(take)
-                before = scene.state.tick
-                if motions and motions[0].step():
-                    motions.pop(0)  # finished: the next motion starts on the next tick
-                if scene.state.tick == before:  # the effect phase, or an empty motion: keep time moving
-                    scene.tick()
-                tick += 1
-        k += 1
-    return out
-
-
-def sim_calibration(
-    num_frames: int = DEFAULT_CALIBRATION_FRAMES, seed: int = 0, cache_root: Path | None = None
-) -> CalibrationSet:
-    """`sim_frames`, rendered once and kept under the cache, so a cached int8 model is found without rendering."""
-    path = (cache_root or cache_dir()) / "calibration" / f"sim-seed{seed}-n{num_frames}-v1.npy"
-    if path.exists():
-        try:
-            frames = list(np.load(path, allow_pickle=False))
-            return CalibrationSet(frames, f"sim:seed={seed},frames={num_frames}")
-        except (OSError, ValueError) as e:
-            log.warning("calibration frames %s are unreadable (%s); rendering them again", path, e)
-    log.info("rendering %d simulator frames for int8 calibration (seed %d), once, into %s", num_frames, seed, path)
-    frames = sim_frames(num_frames, seed)
-    with atomic_path(path, suffix=".npy") as tmp:
-        np.save(tmp, np.stack(frames), allow_pickle=False)
-    return CalibrationSet(frames, f"sim:seed={seed},frames={num_frames}")
-
-
 def dataset_calibration(
     data_dir: str | os.PathLike, num_frames: int = DEFAULT_CALIBRATION_FRAMES, seed: int = 0
 ) -> CalibrationSet:
@@ -245,9 +182,12 @@ def dataset_calibration(
 
 
 def as_calibration(calibration, cache_root: Path | None = None) -> CalibrationSet:
-    """None -> rendered simulator frames; a dataset directory; a `CalibrationSet`; or uint8 frames."""
-    if calibration is None or (isinstance(calibration, str) and calibration == "sim"):
-        return sim_calibration(cache_root=cache_root)
+    """A dataset directory, a `CalibrationSet`, or uint8 frames (e.g. `conditionnet.sim.frames.sim_frames`)."""
+    if calibration is None:
+        raise ValueError(
+            "int8 calibration needs frames: a dataset directory, a CalibrationSet or uint8 frames "
+            "(benchmarks/encode.py renders simulator frames with conditionnet.sim.frames.sim_frames)"
+        )
     if isinstance(calibration, CalibrationSet):
         return calibration
     if isinstance(calibration, (str, os.PathLike)):
@@ -256,7 +196,7 @@ def as_calibration(calibration, cache_root: Path | None = None) -> CalibrationSe
             raise FileNotFoundError(
                 f"calibration {path}: not a conditionnet dataset directory (no dataset.json); "
                 "pass a dataset made by `conditionnet sim generate` or `conditionnet data import`, "
-                "or 'sim' to render simulator frames"
+                "or pass frames rendered with conditionnet.sim.frames.sim_frames"
             )
         return dataset_calibration(path)
     frames = [f.numpy() if isinstance(f, torch.Tensor) else np.asarray(f) for f in _as_uint8_batch(calibration)]
@@ -596,7 +536,5 @@ __all__ = [
     "export_onnx",
     "load_int8_image_encoder",
     "quantize_onnx",
-    "sim_calibration",
-    "sim_frames",
     "token_agreement",
 ]
