@@ -119,9 +119,21 @@ def main(argv=None) -> int:
         )
     enc_fp32 = load_image_encoder(dtype="fp32", image_size=size)
     preds = {}
-    for p in args.precisions:
-        enc = enc_fp32 if p == "fp32" else ImageEncoder(enc_fp32.model, enc_fp32.source, dtype=p)
-        preds[p] = Predictor(model, config, text_encoder=text_encoder, image_encoder=enc, amp=p)
+    encoders = {
+        p: enc_fp32 if p == "fp32" else ImageEncoder(enc_fp32.model, enc_fp32.source, dtype=p) for p in args.precisions
+    }
+    auto_name = f"monitor {auto.precision}"
+    if "fp32" in encoders:
+        # fp32's backbone runs on torch or onnxruntime (same tokens): time both; the Predictor's choice is
+        # the one `fastest_exact_backbone` measured on this machine
+        from conditionnet.encoders.int8 import build_onnx_encoder
+        from conditionnet.encoders.runtime import fastest_exact_backbone
+
+        encoders["fp32 onnxruntime"] = build_onnx_encoder(enc_fp32, "fp32", threads=threads)
+        if auto.precision == "fp32" and fastest_exact_backbone(enc_fp32) is not enc_fp32:
+            auto_name = "monitor fp32 onnxruntime"
+    for p, enc in encoders.items():
+        preds[p] = Predictor(model, config, text_encoder=text_encoder, image_encoder=enc, amp=p.split()[0])
         text_encoder = preds[p].text_encoder  # load it once
     text = next(iter(preds.values())).embed_actions(actions)  # cached once, as in the monitor
     image, image_desc = _frame()
@@ -140,7 +152,7 @@ def main(argv=None) -> int:
     for p, pred in preds.items():
         paths[f"monitor {p}"] = lambda pred=pred: pred.predict(image[None], actions)
     # every so many rounds: the naive path (6 backbones) and emulated bf16 cost many monitor steps each
-    every = {"naive fp32": 3, **{f"monitor {p}": 1 if p == "fp32" or cpu.native_bf16 else 6 for p in preds}}
+    every = {"naive fp32": 3, **{f"monitor {p}": 6 if p == "bf16" and not cpu.native_bf16 else 1 for p in preds}}
     reference = naive().numpy()
     diffs = {name: round(float(np.abs(reference - np.asarray(fn())).max()), 4) for name, fn in paths.items()}
     for _ in range(args.warmup):
@@ -161,7 +173,7 @@ def main(argv=None) -> int:
             wall[name].append((time.perf_counter() - t0) * 1e3)
             cpu_ms[name].append((time.process_time() - c0) * 1e3)
     load1 = os.getloadavg()[0]
-    chosen = f"monitor {auto.precision}" if f"monitor {auto.precision}" in paths else None
+    chosen = auto_name if auto_name in paths else None
     res = {
         "machine": f"{cpu.describe()}; torch {torch.__version__}, {threads} thread(s), CPU only",
         "cpu": cpu.to_dict(),
@@ -184,8 +196,8 @@ def main(argv=None) -> int:
         res["speedup_median"] = round(res["paths"]["naive fp32"]["median_ms"] / res["paths"][chosen]["median_ms"], 2)
     from torch.utils.flop_counter import FlopCounterMode
 
-    with FlopCounterMode(display=False) as fc:
-        paths[chosen or "naive fp32"]()
+    with FlopCounterMode(display=False) as fc:  # torch's path: onnxruntime runs the same work out of its sight
+        paths["monitor fp32" if "monitor fp32" in paths else chosen or "naive fp32"]()
     gflop = fc.get_total_flops() / 1e9
     res["monitor_gflop_per_step"] = round(gflop, 2)
     print(f"model: {model_desc}")

@@ -31,7 +31,18 @@ class Predictor:
 
     classes = CONDITION_CLASSES
 
-    def __init__(self, model: torch.nn.Module, config, text_encoder=None, image_encoder=None, amp: str = "auto"):
+    def __init__(
+        self,
+        model: torch.nn.Module,
+        config,
+        text_encoder=None,
+        image_encoder=None,
+        amp: str = "auto",
+        backbone_runtime: str = "auto",
+    ):
+        if backbone_runtime not in ("auto", "torch"):
+            raise ValueError(f"backbone_runtime must be 'auto' or 'torch', got {backbone_runtime!r}")
+        self.backbone_runtime = backbone_runtime
         self.model = model.eval()
         self.config = config
         self._text_encoder = text_encoder
@@ -46,10 +57,15 @@ class Predictor:
 
     @classmethod
     def from_run(
-        cls, run_dir: str | os.PathLike, text_encoder=None, image_encoder=None, amp: str = "auto"
+        cls,
+        run_dir: str | os.PathLike,
+        text_encoder=None,
+        image_encoder=None,
+        amp: str = "auto",
+        backbone_runtime: str = "auto",
     ) -> Predictor:
         run = load_run(run_dir)
-        return cls(run.model, run.config, text_encoder, image_encoder, amp)
+        return cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime)
 
     # -- encoders (loaded on first use) ----------------------------------------------------------
     @property
@@ -65,7 +81,13 @@ class Predictor:
         if self._image_encoder is None:
             from conditionnet.features.loading import load_image_encoder_for
 
-            self._image_encoder = load_image_encoder_for(self.config, dtype=self.amp)
+            encoder = load_image_encoder_for(self.config, dtype=self.amp)
+            if self.backbone_runtime == "auto":
+                # fp32 on a CPU: torch or onnxruntime, whichever was measured faster here (same tokens)
+                from conditionnet.encoders.runtime import fastest_exact_backbone
+
+                encoder = fastest_exact_backbone(encoder)
+            self._image_encoder = encoder
         return self._image_encoder
 
     def _autocast(self):
