@@ -1,4 +1,4 @@
-# ConditionNET training defaults = the paper (Model architecture, Training details; DESIGN §5-§6).
+# ConditionNET training defaults = the paper (Model architecture, Training details).
 # Override any key on the command line: conditionnet train --data D --out R --config this.yaml optim.lr=1e-3
 model_type: conditionnet
 model:

@@ -1,5 +1,5 @@
-# The model the monitor runs in real time on a 2-core CPU (docs/results.md, "Eighth pass"):
-# a 168 px input (12 x 12 patches; 46 ms a monitor step, against 78 ms at the paper's 224 px) and
+# The model the monitor runs in real time on a 2-core CPU (docs/results.md, "Execution monitoring"):
+# a 168 px input (12 x 12 patches: about half the work of the paper's 224 px per step) and
 # failed segments visited three times per epoch, with 28 epochs so the step count stays near the
 # default's. Cache the matching features first: conditionnet features DATA --image-size 168
 features:

@@ -132,10 +132,18 @@ def test_wrong_token_shape_is_explained():
 
 
 def test_registry():
-    assert MODELS["conditionnet"] == (ConditionNetConfig, ConditionNet)
+    assert get_model_classes("conditionnet") == (ConditionNetConfig, ConditionNet)
     assert isinstance(build_model(tiny()), ConditionNet)
     with pytest.raises(ValueError, match="registered models"):
         get_model_classes("nope")
+    # one registry for every model; `conditionnet train` takes only those with the triplet interface
+    assert set(MODELS) == {"conditionnet", "dino_mlp", "clip_mlp", "fino_net", "tp_vqa"}
+    from conditionnet.models import triplet_models
+    from conditionnet.runs.config import ConfigError, load_config
+
+    assert triplet_models() == ["conditionnet", "dino_mlp"]
+    with pytest.raises(ConfigError, match="not trained by `conditionnet train`"):
+        load_config(None, ["model_type=fino_net"])
 
 
 def test_first_token_only_matches_the_full_encoder():

@@ -1,4 +1,4 @@
-"""Evaluation as in the paper (DESIGN §7): condition learning and anomaly detection on the validation split."""
+"""Evaluation as in the paper (Quantitative results): condition learning and anomaly detection on the validation split."""
 
 from .metrics import classification_metrics
 from .report import evaluate_run

@@ -1,7 +1,7 @@
 """Model registry: the name in a run's config -> (config dataclass, model class).
 
 Every model trained by `conditionnet train` and scored by `conditionnet evaluate` implements the small
-interface in docs/dev/model_api.md:
+interface in docs/architecture.md ("Model"):
 
 - the config class is a dataclass with `model_type`, `to_dict()` and `from_dict(dict)`;
 - the model class is an `nn.Module` built as `Model(config)`, with a class attribute `feature_kind`
@@ -10,28 +10,52 @@ interface in docs/dev/model_api.md:
   (keys of `batch` in model_api.md; aux losses are unweighted, the trainer normalises them),
 - `predict_frames(tokens (N, T, D), text (A, text_dim) | (N, A, text_dim)) -> logits (N, A, num_classes)`.
 
-Baselines add one line each to MODELS.
+A new model adds one line to MODELS.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
+from .clip_mlp import ClipMLP, ClipMLPConfig
 from .conditionnet import ConditionNet, ConditionNetConfig
 from .dino_mlp import DinoMLP, DinoMLPConfig
+from .fino_net import FinoNet, FinoNetConfig
+from .tp_vqa import TPVQAConfig, VQAAnswerer
 
-MODELS: dict[str, tuple[type, type]] = {
-    "conditionnet": (ConditionNetConfig, ConditionNet),
-    "dino_mlp": (DinoMLPConfig, DinoMLP),
+
+@dataclass(frozen=True)
+class ModelEntry:
+    config_class: type
+    model_class: type
+    # "triplet": the interface above, trained by `conditionnet train`; the others read other inputs and are
+    # run by their experiment row kind (experiments/config.py:KINDS): "clip_frames" (CLIP embeddings of
+    # single frames), "frame_windows" (8-frame windows, FINO-Net), "vqa" (raw frames and questions)
+    interface: str
+
+
+#: Every model of the package, by the name a config's `model_type` gives it.
+MODELS: dict[str, ModelEntry] = {
+    "conditionnet": ModelEntry(ConditionNetConfig, ConditionNet, "triplet"),
+    "dino_mlp": ModelEntry(DinoMLPConfig, DinoMLP, "triplet"),
+    "clip_mlp": ModelEntry(ClipMLPConfig, ClipMLP, "clip_frames"),
+    "fino_net": ModelEntry(FinoNetConfig, FinoNet, "frame_windows"),
+    "tp_vqa": ModelEntry(TPVQAConfig, VQAAnswerer, "vqa"),
 }
-# The other models read other inputs (CLIP embeddings, 8-frame windows, raw frames and questions), so
-# no trainer picks them by name: clip_mlp, fino_net and tp_vqa (models/<name>/) are each built by their
-# experiment row kind (experiments/config.py:KINDS, experiments/runner.py:EXECUTORS).
+
+
+def triplet_models() -> list[str]:
+    """The models `conditionnet train` trains (the triplet interface)."""
+    return sorted(n for n, e in MODELS.items() if e.interface == "triplet")
 
 
 def get_model_classes(name: str) -> tuple[type, type]:
+    """(config class, model class) of a registered model."""
     try:
-        return MODELS[name]
+        entry = MODELS[name]
     except KeyError:
         raise ValueError(f"unknown model {name!r}; registered models: {', '.join(sorted(MODELS))}") from None
+    return entry.config_class, entry.model_class
 
 
 def build_model(config):
@@ -40,4 +64,12 @@ def build_model(config):
     return model_cls(config)
 
 
-__all__ = ["MODELS", "build_model", "get_model_classes", "ConditionNet", "ConditionNetConfig"]
+__all__ = [
+    "MODELS",
+    "ConditionNet",
+    "ConditionNetConfig",
+    "ModelEntry",
+    "build_model",
+    "get_model_classes",
+    "triplet_models",
+]

@@ -1,4 +1,4 @@
-"""Execution monitoring (DESIGN §8): a behaviour tree runs a task skill by skill while every camera
+"""Execution monitoring (paper, Motion Execution, Anomaly Detection and Recovery): a behaviour tree runs a task skill by skill while every camera
 frame is checked against the preconditions/effects of all task actions; anomalies trigger re-planning
 or recovery. Torch- and pybullet-free at import; the simulator adapter and the model source load them lazily.
 """

@@ -1,4 +1,4 @@
-"""The execution behaviour tree (paper Fig. "behavior tree", DESIGN §8), built with py_trees.
+"""The execution behaviour tree (paper Fig. "behavior tree"), built with py_trees.
 
 Shape (one branch per task action, in priority order, then Idle):
 

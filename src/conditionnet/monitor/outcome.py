@@ -49,7 +49,7 @@ class ScenarioResult:
     files: dict[str, str] = field(default_factory=dict)
 
     def row(self) -> dict:
-        """The one-line summary (what the lead tabulates)."""
+        """The one-line summary: one row of summary.md and pass_rate.md."""
         keys = (
             "scenario",
             "source",

@@ -133,12 +133,19 @@ class TrainConfig:
 
 
 def _model_config_class(model_type: str):
-    from conditionnet.models import get_model_classes
+    from conditionnet.models import MODELS, get_model_classes, triplet_models
 
     try:
-        return get_model_classes(model_type)[0]
+        config_class = get_model_classes(model_type)[0]
     except ValueError as exc:
         raise ConfigError(f"model_type: {exc}") from None
+    if MODELS[model_type].interface != "triplet":
+        raise ConfigError(
+            f"model_type: {model_type!r} is not trained by `conditionnet train` (it reads "
+            f"{MODELS[model_type].interface.replace('_', ' ')}; `conditionnet experiments` runs it); "
+            f"choose one of {', '.join(triplet_models())}"
+        )
+    return config_class
 
 
 def _coerce(value: Any, tp: Any, key: str, where: str) -> Any:

@@ -4,7 +4,7 @@ SegmentUnit of sampling. Every (segment, camera) pair is one training "segment":
 demonstration with two cameras "to increase variability", so each view is its own sample of the action.
 An epoch visits every unit once, in a seeded random order, `batch_size` units per batch; each unit gives
 one triplet (I-, I+, a): a pre frame and a post frame drawn uniformly, i.e. one of all pre x post
-combinations (DESIGN §3).
+combinations (paper, Dataset; docs/training.md).
 
 Determinism. Everything random about batch `step` of `epoch` on `rank` comes from a generator seeded by
 (seed, epoch, step, rank), so a resumed run replays the same data order from (epoch, step) alone.

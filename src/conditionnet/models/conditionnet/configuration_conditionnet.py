@@ -1,4 +1,4 @@
-"""ConditionNET hyper-parameters (paper, Model architecture; DESIGN §5) as a typed dataclass."""
+"""ConditionNET hyper-parameters (paper, Model architecture) as a typed dataclass."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ class ConditionNetConfig:
     - `use_state_transformer=False`: tokens go straight to a Condition Transformer of depth
       `state_depth + condition_depth` (so "twice the depth" at defaults); no cls^, so no consistency loss.
     - `use_condition_transformer=False`: State Transformer only; the MLP reads [cls^, s] concatenated;
-      no consistency loss (DESIGN §5).
+      no consistency loss (paper, ablations).
     - `use_consistency_loss=False`: the full model trained with the condition loss alone.
     """
 

@@ -230,7 +230,7 @@ class Encoder(nn.Module):
 class ConditionNet(nn.Module):
     """ConditionNET over cached backbone tokens; see the module docstring for the data flow.
 
-    Registry interface (docs/dev/model_api.md): `forward(batch) -> {"logits": (B, 2, 3), "aux_losses": {...}}`
+    Registry interface (docs/architecture.md, "Model"): `forward(batch) -> {"logits": (B, 2, 3), "aux_losses": {...}}`
     for training triplets and `predict_frames(tokens, text) -> (N, A, 3)` logits for inference.
     """
 
