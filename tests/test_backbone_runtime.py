@@ -29,7 +29,9 @@ def test_the_faster_runtime_is_chosen_once_and_gives_the_same_tokens(tmp_path, m
     base = _tiny()
     fake = {"torch": 10.0, "onnxruntime": 5.0} if winner == "onnxruntime" else {"torch": 10.0, "onnxruntime": 9.9}
     calls = []
-    monkeypatch.setattr(runtime, "_time_interleaved", lambda encs, image, runs: calls.append(set(encs)) or fake)
+    monkeypatch.setattr(
+        runtime, "_time_interleaved", lambda encs, images, runs, warmup=2: calls.append(set(encs)) or fake
+    )
     enc = runtime.fastest_exact_backbone(base, cache_root=tmp_path)
     assert isinstance(enc, OnnxImageEncoder) == (winner == "onnxruntime")  # within the 5 % margin: torch
     assert calls == [{"torch", "onnxruntime"}]
@@ -49,8 +51,10 @@ def test_only_fp32_cpu_encoders_are_considered(tmp_path, monkeypatch):
 
 
 def test_a_real_measurement_writes_both_timings(tmp_path):
+    runtime.fastest_exact_backbone(_tiny(), batch=4, runs=2, cache_root=tmp_path)  # its own decision
     enc = runtime.fastest_exact_backbone(_tiny(), runs=2, cache_root=tmp_path)
-    (path,) = (tmp_path / "runtime").glob("backbone-*.json")
+    assert len(list((tmp_path / "runtime").glob("backbone-*.json"))) == 2
+    path = next(p for p in (tmp_path / "runtime").glob("backbone-*.json") if json.loads(p.read_text())["batch"] == 1)
     record = json.loads(path.read_text())
     assert set(record["ms_per_frame"]) == {"torch", "onnxruntime"} and record["choice"] in ("torch", "onnxruntime")
     assert isinstance(enc, OnnxImageEncoder) == (record["choice"] == "onnxruntime")

@@ -160,14 +160,16 @@ def test_cli_features(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("CONDITIONNET_CACHE", str(tmp_path / "cache"))
     monkeypatch.setenv("HF_HUB_CACHE", str(tmp_path / "empty-hub"))
     monkeypatch.delenv("CONDITIONNET_IMAGE_WEIGHTS", raising=False)
-    assert main(["features", str(data), "--batch-size", "4", "--no-progress"]) == 0
+    # --runtime torch: the onnxruntime choice has its own tests (test_backbone_runtime.py); here it would
+    # export the real backbone twice
+    assert main(["features", str(data), "--batch-size", "4", "--no-progress", "--runtime", "torch"]) == 0
     out = capsys.readouterr().out
     native = resolve_precision("auto")  # the command's default precision: the hardware's choice
     assert "frames/s" in out and "dinov2_vits14" in out and f"-{native}-" in out and "(asked auto)" in out
     cache = FeatureCache.open(data, json.loads(next((data / "features").glob("*/index.json")).read_text())["cache_key"])
     assert len(cache) == 6 and cache.tokens("ep0000", "front", 0).shape == (257, 384)
     # another input size: its own cache beside the first, a 12 x 12 patch grid
-    assert main(["features", str(data), "--image-size", "168", "--no-progress"]) == 0
+    assert main(["features", str(data), "--image-size", "168", "--no-progress", "--runtime", "torch"]) == 0
     assert "168px" in capsys.readouterr().out
     keys = {json.loads(p.read_text())["cache_key"] for p in (data / "features").glob("*/index.json")}
     (key168,) = [k for k in keys if "-168px-" in k]

@@ -4,7 +4,7 @@ Both compute the same function (the exported graph matches torch to ~1e-6 relati
 the choice is exact and only speed decides it. It depends on the CPU and the library versions: on a 2-core
 AVX2 EPYC onnxruntime ran one 168 px frame in 57 ms against torch's 73 ms (docs/performance.md), and a CPU
 with other kernels may rank them the other way. So the choice is measured once per machine, encoder and
-thread count (a few interleaved single-frame runs, ~10 s) and kept in the cache as JSON; later runs read it.
+thread count and batch size (a few interleaved runs, 10–30 s) and kept in the cache as JSON; later runs read it.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ MARGIN = 0.95
 RUNTIME_VERSION = 1
 
 
-def _decision_path(encoder: ImageEncoder, threads: int, cache_root: Path | None) -> Path:
+def _decision_path(encoder: ImageEncoder, threads: int, batch: int, cache_root: Path | None) -> Path:
     import onnxruntime
     import torch
 
@@ -46,14 +46,16 @@ def _decision_path(encoder: ImageEncoder, threads: int, cache_root: Path | None)
             onnxruntime.__version__,
             encoder.cache_key,
             threads,
+            batch,
         ]
     )
     digest = hashlib.sha256(ident.encode()).hexdigest()[:16]
     return (cache_root or cache_dir()) / "runtime" / f"backbone-{digest}.json"
 
 
-def _time_interleaved(encoders: dict, image: np.ndarray, runs: int, warmup: int = 2) -> dict[str, float]:
-    x = {name: enc.preprocess(image[None]) for name, enc in encoders.items()}
+def _time_interleaved(encoders: dict, images: np.ndarray, runs: int, warmup: int = 2) -> dict[str, float]:
+    """Median ms per frame of each encoder's backbone on ``images`` (one batch), interleaved."""
+    x = {name: enc.preprocess(images) for name, enc in encoders.items()}
     for _ in range(warmup):
         for name, enc in encoders.items():
             enc.forward_preprocessed(x[name])
@@ -62,12 +64,13 @@ def _time_interleaved(encoders: dict, image: np.ndarray, runs: int, warmup: int 
         for name, enc in encoders.items():
             t0 = time.perf_counter()
             enc.forward_preprocessed(x[name])
-            times[name].append((time.perf_counter() - t0) * 1e3)
+            times[name].append((time.perf_counter() - t0) * 1e3 / len(images))
     return {name: statistics.median(v) for name, v in times.items()}
 
 
-def fastest_exact_backbone(encoder, runs: int = 7, cache_root: Path | None = None):
-    """``encoder`` itself, or an onnxruntime encoder of the same weights where that measured faster here.
+def fastest_exact_backbone(encoder, batch: int = 1, runs: int | None = None, cache_root: Path | None = None):
+    """``encoder`` itself, or an onnxruntime encoder of the same weights where that measured faster here for
+    batches of ``batch`` frames (1: a monitor's frame by frame; the feature cache's batch size for `features`).
 
     Only an fp32 `ImageEncoder` on the CPU is considered (anything else is returned unchanged): bf16 keeps torch,
     whose pre-cast bf16 weights onnxruntime does not run natively.
@@ -83,7 +86,8 @@ def fastest_exact_backbone(encoder, runs: int = 7, cache_root: Path | None = Non
     import torch
 
     threads = torch.get_num_threads() or default_threads()
-    path = _decision_path(encoder, threads, cache_root)
+    batch = max(1, int(batch))
+    path = _decision_path(encoder, threads, batch, cache_root)
     decision = None
     if path.exists():
         try:
@@ -96,10 +100,18 @@ def fastest_exact_backbone(encoder, runs: int = 7, cache_root: Path | None = Non
         else None
     )
     if decision is None:
-        image = np.random.default_rng(0).integers(0, 256, (encoder.image_size, encoder.image_size, 3), np.uint8)
-        ms = _time_interleaved({"torch": encoder, "onnxruntime": ort}, image, runs)
+        side = encoder.image_size
+        images = np.random.default_rng(0).integers(0, 256, (batch, side, side, 3), np.uint8)
+        runs = runs or (7 if batch <= 2 else 3)  # a large batch is a long run: fewer of them
+        ms = _time_interleaved({"torch": encoder, "onnxruntime": ort}, images, runs, warmup=2 if batch <= 2 else 1)
         choice = "onnxruntime" if ms["onnxruntime"] < MARGIN * ms["torch"] else "torch"
-        decision = {"choice": choice, "ms_per_frame": ms, "threads": threads, "encoder": encoder.cache_key}
+        decision = {
+            "choice": choice,
+            "ms_per_frame": ms,
+            "batch": batch,
+            "threads": threads,
+            "encoder": encoder.cache_key,
+        }
         write_json_atomic(path, decision)
         log.info(
             "backbone runtime measured: torch %.1f ms, onnxruntime %.1f ms per frame -> %s (kept in %s)",

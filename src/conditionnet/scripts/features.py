@@ -22,6 +22,13 @@ def register(subparsers) -> None:
     add_precision_argument(p, "--dtype")  # the concrete precision is part of the cache key
     add_threads_argument(p)
     p.add_argument(
+        "--runtime",
+        choices=("auto", "torch"),
+        default="auto",
+        help="fp32 backbone runtime: auto = torch or onnxruntime, whichever was measured faster here "
+        "(same tokens); torch forces torch",
+    )
+    p.add_argument(
         "--weights",
         default=None,
         help="explicit image-encoder weights: transformers dir, .safetensors or .onnx "
@@ -79,6 +86,11 @@ def _features(args: argparse.Namespace) -> int:
     print(f"precision: {enc.dtype} (asked {args.precision}); {threads} thread(s); CPU: {cpu_info().describe()}")
     if args.check:
         return _check(args, enc)
+    if args.runtime == "auto":
+        from conditionnet.encoders.runtime import fastest_exact_backbone
+
+        enc = fastest_exact_backbone(enc, batch=args.batch_size)  # same tokens, same cache key
+        print(f"backbone runtime: {'onnxruntime' if type(enc).__name__ == 'OnnxImageEncoder' else 'torch'}")
     cache = FeatureCache.build(
         args.dir,
         enc,
