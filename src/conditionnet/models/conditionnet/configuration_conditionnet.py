@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass
+
+from conditionnet.models.configuration_utils import ModelConfig
 
 
 @dataclass
-class ConditionNetConfig:
+class ConditionNetConfig(ModelConfig):
     """Architecture of ConditionNET. Defaults reproduce the paper (width 384, depth 2 + 2).
 
     Variant switches give the paper's ablations from the same code:
@@ -58,14 +59,3 @@ class ConditionNetConfig:
     def num_tokens(self) -> int:
         """Tokens per frame the model expects from the feature cache (backbone cls + patches)."""
         return self.num_patches + 1
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> ConditionNetConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown ConditionNetConfig field(s): {', '.join(unknown)}")
-        return cls(**data)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
-from typing import Any
+from dataclasses import dataclass
+
+from conditionnet.models.configuration_utils import ModelConfig
 
 
 @dataclass
-class DinoMLPConfig:
+class DinoMLPConfig(ModelConfig):
     model_type: str = "dino_mlp"
     token_dim: int = 384  # DINOv2 ViT-S/14 width; the cls token is token 0 of the cached sequence
     num_tokens: int = 257  # tokens per cached frame (cls + 16 x 16 patches); only the cls is read
@@ -21,14 +22,3 @@ class DinoMLPConfig:
         for name in ("token_dim", "num_tokens", "text_dim", "hidden", "depth", "num_classes"):
             if getattr(self, name) < 1:
                 raise ValueError(f"model.{name} must be >= 1, got {getattr(self, name)}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DinoMLPConfig:
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown {cls.__name__} field(s): {', '.join(unknown)}")
-        return cls(**data)
