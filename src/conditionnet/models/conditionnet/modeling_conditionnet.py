@@ -19,9 +19,33 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from conditionnet.models.losses import symmetric_info_nce
-
 from .configuration_conditionnet import ConditionNetConfig
+
+
+def symmetric_info_nce(
+    e: torch.Tensor, s: torch.Tensor, mask: torch.Tensor, logit_scale: torch.Tensor | float
+) -> torch.Tensor:
+    """The paper's masked, symmetric InfoNCE (its Eq. 2), verbatim:
+
+        L = -1/B Σ_i 1(i) log( exp(S_ii/τ) / Σ_k 1(k) exp(S_ik/τ) )
+            -1/B Σ_j 1(j) log( exp(S_jj/τ) / Σ_k 1(k) exp(S_kj/τ) ),   S_ij = cos(e_i, s_j)
+
+    e: (B, D) state changes e_a, s: (B, D) paraphrased text features, mask: (B,) bool indicator 1(i)
+    (successful triplets), logit_scale = 1/τ. Masked rows/columns leave both the sums and denominators.
+    """
+    b = e.shape[0]
+    mask = mask.to(torch.bool)
+    sim = F.normalize(e.float(), dim=-1) @ F.normalize(s.float(), dim=-1).T * logit_scale
+    neg_inf = torch.finfo(sim.dtype).min
+    sim = sim.masked_fill(~mask[None, :], neg_inf)  # drop k with 1(k) = 0 from row denominators
+    row = torch.diagonal(sim) - torch.logsumexp(sim, dim=1)
+    sim_t = F.normalize(e.float(), dim=-1) @ F.normalize(s.float(), dim=-1).T * logit_scale
+    sim_t = sim_t.masked_fill(~mask[:, None], neg_inf)  # column denominators: over k with 1(k) = 1
+    col = torch.diagonal(sim_t) - torch.logsumexp(sim_t, dim=0)
+    zero = torch.zeros((), dtype=sim.dtype, device=sim.device)
+    row = torch.where(mask, row, zero)
+    col = torch.where(mask, col, zero)
+    return -(row.sum() + col.sum()) / b
 
 
 def sinusoidal_positions(num_positions: int, dim: int) -> torch.Tensor:
