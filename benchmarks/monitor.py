@@ -129,8 +129,11 @@ def main(argv=None) -> int:
         from conditionnet.encoders.int8 import build_onnx_encoder
         from conditionnet.encoders.runtime import fastest_exact_backbone
 
-        encoders["fp32 onnxruntime"] = build_onnx_encoder(enc_fp32, "fp32", threads=threads)
-        if auto.precision == "fp32" and fastest_exact_backbone(enc_fp32) is not enc_fp32:
+        picked = fastest_exact_backbone(enc_fp32)
+        encoders["fp32 onnxruntime"] = (
+            picked if picked is not enc_fp32 else build_onnx_encoder(enc_fp32, "fp32", threads=threads)
+        )
+        if auto.precision == "fp32" and picked is not enc_fp32:
             auto_name = "monitor fp32 onnxruntime"
     for p, enc in encoders.items():
         preds[p] = Predictor(model, config, text_encoder=text_encoder, image_encoder=enc, amp=p.split()[0])

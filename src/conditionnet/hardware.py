@@ -2,10 +2,10 @@
 
 The precision policy (`conditionnet.precision`) and every figure we print depend on the CPU, and CPUs differ
 between machines: bf16 matmuls are native on AVX512-BF16 and AMX units but emulated (about 7x slower than fp32)
-on AVX2-only CPUs; int8 pays only with VNNI or AMX. So nothing here assumes a CPU: it reads the flags the kernel
-reports, torch's own dispatch level, and the caps a user may set on the two kernel libraries
-(``ATEN_CPU_CAPABILITY`` for ATen, ``ONEDNN_MAX_CPU_ISA`` for oneDNN), which is also how an AVX2-only CPU is
-reproduced on a newer one.
+on AVX2-only CPUs; int8 matmuls have native signed kernels only with VNNI or AMX. So nothing here assumes a
+CPU: it reads the flags the kernel reports, torch's own dispatch level, and the caps a user may set on the two
+kernel libraries (``ATEN_CPU_CAPABILITY`` for ATen, ``ONEDNN_MAX_CPU_ISA`` for oneDNN), which is also how an
+AVX2-only CPU is reproduced on a newer one.
 
 Threads: one intra-op thread per physical core this process may run on (hyper-threads share one core's
 vector units, so a second thread per core adds contention, not throughput). OpenMP threads are told to sleep
@@ -86,7 +86,8 @@ class CpuInfo:
 
     @property
     def int8_units(self) -> tuple[str, ...]:
-        """Units that make int8 matmuls faster than fp32: AMX-INT8, AVX512-VNNI, AVX-VNNI (x86)."""
+        """Units with native int8 dot products: AMX-INT8, AVX512-VNNI, AVX-VNNI (x86). Without them
+        onnxruntime's u8 x s8 kernels can saturate, so the int8 recipe stores weights as u8 (encoders/int8.py)."""
         if self.arch not in ("x86_64", "AMD64", "amd64"):
             return ()
         found = []

@@ -77,15 +77,11 @@ def fastest_exact_backbone(encoder, batch: int = 1, runs: int | None = None, cac
     """
     if not isinstance(encoder, ImageEncoder) or encoder.dtype != "fp32" or encoder.device.type != "cpu":
         return encoder
-    try:
-        from conditionnet.encoders.int8 import build_onnx_encoder
-        from conditionnet.hardware import default_threads
-    except ImportError as exc:  # onnxruntime or onnx missing: torch it is
-        log.info("backbone runtime: torch (onnxruntime unavailable: %s)", exc)
-        return encoder
     import torch
 
-    threads = torch.get_num_threads() or default_threads()
+    from conditionnet.encoders.int8 import build_onnx_encoder
+
+    threads = torch.get_num_threads()
     batch = max(1, int(batch))
     path = _decision_path(encoder, threads, batch, cache_root)
     decision = None

@@ -13,6 +13,8 @@ import json
 import time
 from pathlib import Path
 
+from conditionnet.scripts import add_threads_argument, apply_threads
+
 DEMO_SCENARIOS = ("nominal", "push_spill")
 
 
@@ -28,12 +30,7 @@ def register(subparsers) -> None:
         default=",".join(DEMO_SCENARIOS),
         help=f"monitoring scenarios (default {','.join(DEMO_SCENARIOS)})",
     )
-    p.add_argument(
-        "--threads",
-        type=int,
-        default=0,
-        help="torch intra-op threads for every stage (default 0: one per physical core)",
-    )
+    add_threads_argument(p)  # passed on to every stage
     p.add_argument(
         "train_overrides", nargs="*", metavar="key=value", help="training config overrides, e.g. optim.epochs=10"
     )
@@ -52,15 +49,13 @@ def _stage(name: str, stages: list[tuple[str, float, str]], fn) -> None:
 def _demo(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError, main
 
+    apply_threads(args)  # checks the value before anything is written; each stage sets it again
+    threads = ["--threads", str(args.threads)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data, run, monitor_dir = out / "data", out / "run", out / "monitor"
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
     stages: list[tuple[str, float, str]] = []
-
-    if args.threads < 0:
-        raise CLIError(f"--threads must be >= 0 (0: one per physical core), got {args.threads}")
-    threads = ["--threads", str(args.threads)]
 
     def call(argv: list[str]) -> None:
         rc = main(argv)

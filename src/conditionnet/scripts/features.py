@@ -89,8 +89,7 @@ def _features(args: argparse.Namespace) -> int:
     if args.runtime == "auto":
         from conditionnet.encoders.runtime import fastest_exact_backbone
 
-        enc = fastest_exact_backbone(enc, batch=args.batch_size)  # same tokens, same cache key
-        print(f"backbone runtime: {'onnxruntime' if type(enc).__name__ == 'OnnxImageEncoder' else 'torch'}")
+        enc = fastest_exact_backbone(enc, batch=args.batch_size)  # same tokens, same cache key; logs its choice
     cache = FeatureCache.build(
         args.dir,
         enc,

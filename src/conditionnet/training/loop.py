@@ -163,6 +163,7 @@ class _Session:
     latest: Path | None = None
     precision: object = None  # PrecisionChoice
     threads: int = 0
+    cpu: object = None  # CpuInfo: read once, used for the precision, the threads and the summary
     train_units: list = field(default_factory=list)
     val_units: list = field(default_factory=list)
     split: dict = field(default_factory=dict)
@@ -239,15 +240,16 @@ def _reconcile_config(run: _Session) -> None:
 
 
 def _set_compute(run: _Session) -> None:
-    run.threads = configure_threads(run.cfg.num_threads)
-    run.precision = choose_precision(run.cfg.amp, "cpu", purpose="training")
+    run.cpu = cpu_info()
+    run.threads = configure_threads(run.cfg.num_threads, cpu=run.cpu)
+    run.precision = choose_precision(run.cfg.amp, "cpu", purpose="training", cpu=run.cpu)
     log.info(
         "training precision: %s (asked %s: %s); %d thread(s); CPU: %s",
         run.precision.precision,
         run.cfg.amp,
         run.precision.reason,
         run.threads,
-        cpu_info().describe(),
+        run.cpu.describe(),
     )
 
 
@@ -568,7 +570,7 @@ def _finish(run: _Session, global_step: int, finished: bool, tps: float, wall: f
         "text_sentences": len(run.table.strings),
         "precision": run.precision.to_dict(),
         "threads": run.threads,
-        "cpu": cpu_info().to_dict(),
+        "cpu": run.cpu.to_dict(),
     }
     write_json_atomic(run.run_dir / "train_summary.json", summary)
     log.info(
