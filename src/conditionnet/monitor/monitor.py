@@ -3,8 +3,9 @@
 Each control tick (1/fps s of world time):
 1. collect the inference results that are ready (never wait for one);
 2. feed each result to the 8-frame rule (`conditionnet.anomaly.ConsecutiveMismatchFilter`, one per skill
-   attempt) with the phase the tree was in *when that frame was captured*; a new anomaly produces a
-   decision at once (pre phase: halt, next feasible action by priority; effect phase: recovery flag);
+   attempt, kept by a `conditionnet.monitor.live.LiveMonitor` as for a robot or a recording) with the
+   phase the tree was in *when that frame was captured*; a new anomaly produces a decision at once (pre
+   phase: halt, next feasible action by priority; effect phase: recovery flag);
 3. tick the behaviour tree (which moves the robot by at most one tick; Idle/waiting ticks idle the world);
 4. apply any scenario perturbation due now; capture the camera frame;
 5. hand the frame to the evaluator: if it is still busy with an older frame, the frame is dropped
@@ -40,11 +41,12 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation, expected_class
+from conditionnet.anomaly import DEFAULT_WINDOW, expectation, expected_class
 from conditionnet.datasets.format import CONDITION_CLASSES, PRECONDITION, UNSATISFIED
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
 from .condition_sources import ConditionSource, Observation
+from .live import LiveMonitor, mismatch_probability
 from .world import MonitorWorld, Perturbation
 
 log = logging.getLogger(__name__)
@@ -282,8 +284,8 @@ class Monitor:
         self.state = ExecutionState(self.actions)
         self.ctx = TreeContext(world, self.state, self._predicted, self._effect_verdict, self._pre_verdict)
         self.tree = build_tree(self.ctx, self.recoveries)
-        self.filters: dict[int, ConsecutiveMismatchFilter] = {}
-        self.post_evaluated: dict[int, int] = {}
+        # the anomaly rule per attempt, shared with robots and recordings (the tree keeps the decisions)
+        self.live = LiveMonitor(self.actions, window=config.window)
         self.latest: dict[str, int] = {}
         self.latest_probs: np.ndarray | None = None
         self.anomalies: list[AnomalyEvent] = []
@@ -309,8 +311,7 @@ class Monitor:
 
     def _open_streak(self, att: Attempt, phase: str) -> int:
         """Consecutive mismatching evaluated frames of `att` in `phase`, so far (0 in another phase)."""
-        filt = self.filters.get(att.id)
-        return filt.count if (filt is not None and filt.phase == phase) else 0
+        return self.live.streak(att.id, phase)
 
     def _pre_verdict(self, att: Attempt) -> bool:
         """Go on to the core motion unless the precondition looks lost: hold (bounded) while a pre-phase
@@ -334,7 +335,7 @@ class Monitor:
             return False
         if self._evaluating(att):
             return None  # a frame of this effect phase is still being evaluated
-        n = self.post_evaluated.get(att.id, 0)
+        n = self.live.judged(att.id, "post")
         streak = self._open_streak(att, "post")
         if n >= self.config.window and streak == 0:
             return True
@@ -434,14 +435,13 @@ class Monitor:
             phase = ctx["phase"]
             pred = self.latest[att.action]
             rec["predicted"] = CONDITION_CLASSES[pred]
-            filt = self.filters.setdefault(att_id, ConsecutiveMismatchFilter(self.config.window, repeat=att.repeat))
-            rec["expected"] = filt.expectation(phase)
-            before = filt.triggered and filt.phase == phase
-            fired = filt.update(phase, pred)
-            rec["mismatches"] = filt.count
-            if phase == "post":
-                self.post_evaluated[att_id] = self.post_evaluated.get(att_id, 0) + 1
-            if fired and not before:
+            if att_id not in self.live.attempts:
+                self.live.new_attempt(att.action, att.repeat, attempt=att_id)
+            rec["expected"] = self.live.expectation(att_id, phase)
+            p_mismatch = mismatch_probability(res.probs[self.index[att.action]], phase, att.repeat)
+            fired = self.live.judge(att_id, phase, pred, p_mismatch, obs.frame)
+            rec["mismatches"] = self.live.streak(att_id, phase)
+            if fired:
                 ev = self._decide(att, phase, obs.frame, tick, "consecutive")
                 rec["anomaly"] = asdict(ev)
         self.results.append(rec)
