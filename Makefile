@@ -5,7 +5,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint install clean
+.PHONY: demo test lint install clean pretrained
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -20,6 +20,12 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/conditionnet demo --out demo_out
+
+# pretrained: remake the shipped model pretrained:bartending from scratch (hours on a 2-core CPU; each step
+# resumes when re-run) and write it into src/conditionnet/pretrained/bartending/ with its card and metrics.
+# Run it after a deliberate change to the simulator or the model (docs/pretrained.md).
+pretrained: $(STAMP)
+	$(VENV)/bin/conditionnet ship --name bartending --work pretrained_work
 
 # lint: style, the import layers (pyproject's [tool.importlinter] contracts) and types, then the tests
 lint: $(STAMP)

@@ -60,7 +60,9 @@ def _stats(ms: list[float]) -> dict:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--run", help="trained run dir (model.safetensors + config.yaml); default: random init")
+    ap.add_argument(
+        "--run", help="trained run dir or pretrained:NAME (e.g. pretrained:bartending); default: random init"
+    )
     ap.add_argument("--steps", type=int, default=60)
     ap.add_argument("--warmup", type=int, default=5)
     ap.add_argument(

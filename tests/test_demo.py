@@ -16,6 +16,8 @@ def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_pa
                 "generate",
                 "--episodes",
                 "2",
+                "--seed",
+                "1",  # the demo's validation seed
                 "--workers",
                 "1",
                 "--out",
@@ -26,7 +28,7 @@ def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_pa
         )
         == 0
     )
-    ep = out / "data" / "episodes" / "bartending-act-s0-00001" / "episode.json"
+    ep = out / "data" / "episodes" / "bartending-act-s1-00001" / "episode.json"
     meta = json.loads(ep.read_text())
     meta["extra"]["spec"]["params"]["approach_ticks"] += 1  # as if an older simulator had planned it
     ep.write_text(json.dumps(meta))
@@ -39,34 +41,26 @@ def test_demo_on_data_planned_by_another_version_says_how_to_start_afresh(tmp_pa
     assert str(ep) in logged and "extra.spec differs" in logged  # the generator names the file
     assert f"delete {out}" in err and "--out NEW_DIR" in err  # the demo says what to do
     assert ep.read_text() == before  # nothing on disk was touched
-    assert not (out / "run").exists() and not (out / "report.md").exists()
+    assert not (out / "shipped").exists() and not (out / "report.md").exists()
 
 
-@pytest.mark.slow  # ≈ 2 min idle (5 under load): a one-epoch model keeps the nominal scenario retrying
-def test_tiny_demo_runs_every_stage_and_writes_the_report(tmp_path):
+def test_demo_refuses_training_overrides_without_train(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "d"), "optim.epochs=1"]) == 2
+    assert "need --train" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.slow  # ≈ 4 min idle: 4 fresh episodes, a one-epoch model trained beside the shipped one
+def test_tiny_demo_scores_the_shipped_and_a_trained_model_side_by_side(tmp_path):
     out = tmp_path / "demo_out"
-    assert (
-        main(
-            [
-                "demo",
-                "--out",
-                str(out),
-                "--episodes",
-                "6",
-                "--workers",
-                "1",
-                "--scenarios",
-                "nominal",
-                "optim.epochs=1",
-                "progress=false",
-            ]
-        )
-        == 0
-    )
+    argv = ["demo", "--out", str(out), "--episodes", "4", "--workers", "1", "--scenarios", "nominal", "--scenes", "0"]
+    assert main([*argv, "--train", "--train-episodes", "6", "optim.epochs=1", "progress=false"]) == 0
     report = (out / "report.md").read_text()
-    for stage in ("simulate", "features", "train", "evaluate", "monitor"):
+    for stage in ("simulate", "shipped: features", "shipped: evaluate", "shipped: monitor", "trained: train"):
         assert f"| {stage} |" in report
-    assert (out / "run" / "model.safetensors").exists() and (out / "run" / "eval" / "metrics.json").exists()
-    assert (out / "monitor" / "events.jsonl").exists()  # one scenario: no per-scenario folder
-    assert "monitor/timeline.png" in report and "monitor/camera_overlay.mp4" in report
-    assert "nan" not in report  # 6 episodes leave the validation split empty: n/a, not nan
+    assert "| task | metric | pretrained:bartending | quick preset, trained here |" in report
+    assert (out / "shipped" / "eval" / "metrics.json").exists() and (out / "trained" / "eval" / "metrics.json").exists()
+    assert json.loads((out / "shipped" / "eval" / "metrics.json").read_text())["split"] == "all"
+    assert "shipped/video/camera_overlay.mp4" in report
+    assert "| nominal |" in report
+    assert "nan" not in report

@@ -21,8 +21,10 @@ SCRIPT_MODULES = (
     "predict",
     "info",
     "monitor",
+    "serve",
     "experiments",
     "demo",
+    "ship",
 )
 
 

@@ -5,7 +5,11 @@ canonical action text (or one seeded paraphrase per segment with text="paraphras
 Anomaly detection: one binary decision per validation (segment, camera) from the anomaly rule in
 `conditionnet.anomaly` over that segment's frame predictions; ground truth `segment.anomalous`.
 
-Outputs (OUT = RUN_DIR/eval, or RUN_DIR/eval-paraphrased for paraphrased text):
+Episodes: the run's validation split, or every episode of a dataset that shares none with the run (fresh
+data; any dataset for a shipped model), or every episode with split="all" (`episodes_to_score`).
+
+Outputs (OUT = RUN_DIR/eval, or RUN_DIR/eval-paraphrased for paraphrased text; for a shipped model
+`pretrained:NAME`, whose folder is part of the package, DATA_DIR/eval-pretrained-NAME):
     OUT/metrics.json  OUT/report.md  OUT/confusion_condition.png  OUT/confusion_anomaly.png
     OUT/predictions.csv (per frame)  OUT/segments.csv (per segment/camera)  OUT/timelines/<ep>__<cam>.png
 """
@@ -47,6 +51,36 @@ def _paraphrase_texts(cfg, ds, units, cameras, text_encoder, bank_path: str | No
             digest = int.from_bytes(hashlib.blake2b(f"{eid}/{i}/{cam}".encode(), digest_size=4).digest(), "little")
             out[(eid, i, cam)] = bank.sample(seg.action, np.random.default_rng([cfg.seed, digest]))
     return out
+
+
+def episodes_to_score(run_split: dict | None, ds, split: str, run_dir: Path) -> tuple[list[str], str]:
+    """(episode ids, split name) to evaluate.
+
+    ``split="all"`` scores every episode of the dataset. Otherwise the run's split part is scored, except on
+    a dataset that shares no episode with the run (fresh data it never saw, or any data for a shipped model,
+    which carries no split): then every episode of it is held out, and all are scored (split "all").
+    """
+    ids = list(ds.episode_ids)
+    seen = {e for part in (run_split or {}).values() for e in part}
+    if split == "all":
+        overlap = seen.intersection(ids) - set((run_split or {}).get("val", ()))
+        if overlap:
+            log.warning("split all: %d episode(s) of %s were used to train %s", len(overlap), ds.root, run_dir)
+        return ids, "all"
+    if not seen.intersection(ids):
+        log.info("%s shares no episode with the run %s: scoring all %d episodes", ds.root, run_dir, len(ids))
+        return ids, "all"
+    if run_split is None or split not in run_split:
+        raise FileNotFoundError(f"{run_dir / 'split.json'}: missing or has no {split!r} episodes")
+    episode_ids = [e for e in run_split[split] if e in set(ids)]
+    if len(episode_ids) < len(run_split[split]):
+        log.warning(
+            "%d %s episode(s) of the run's split are not in %s",
+            len(run_split[split]) - len(episode_ids),
+            split,
+            ds.root,
+        )
+    return episode_ids, split
 
 
 def _md_table(metrics: dict) -> str:
@@ -96,9 +130,12 @@ def evaluate_run(
 
     if text not in ("canonical", "paraphrased"):
         raise ValueError(f"text must be 'canonical' or 'paraphrased', got {text!r}")
+    from conditionnet.pretrained import shipped_name
+
     run = load_run(run_dir)
     cfg = run.config
-    run_dir = Path(run_dir)
+    shipped = shipped_name(run_dir)
+    run_dir = run.run_dir
     if data_dir is None:
         recorded = run_dir / "train_summary.json"
         data_dir = json.loads(recorded.read_text()).get("data_dir") if recorded.exists() else None
@@ -106,24 +143,18 @@ def evaluate_run(
             raise FileNotFoundError(f"{run_dir}: no dataset recorded in train_summary.json; pass --data DIR")
     data_dir = Path(data_dir)
     ds = Dataset(data_dir)
-    if run.split is None or split not in run.split:
-        raise FileNotFoundError(f"{run_dir / 'split.json'}: missing or has no {split!r} episodes")
-    episode_ids = [e for e in run.split[split] if e in set(ds.episode_ids)]
-    if len(episode_ids) < len(run.split[split]):
-        log.warning(
-            "%d %s episode(s) of the run's split are not in %s",
-            len(run.split[split]) - len(episode_ids),
-            split,
-            data_dir,
-        )
+    episode_ids, split = episodes_to_score(run.split, ds, split, run_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
     predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision)
-    source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds)
+    source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds, strict_settings=True)
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}
     if text == "paraphrased":
         texts.update(_paraphrase_texts(cfg, ds, units, cameras, predictor.text_encoder, paraphrase_bank))
-    out_dir = Path(out_dir) if out_dir else run_dir / ("eval" if text == "canonical" else "eval-paraphrased")
+    name = "eval" if text == "canonical" else "eval-paraphrased"
+    if out_dir is None and shipped:  # a shipped model's folder is part of the installed package: write by the data
+        out_dir = data_dir / f"{name}-pretrained-{shipped}"
+    out_dir = Path(out_dir) if out_dir else run_dir / name
     out_dir.mkdir(parents=True, exist_ok=True)
 
     y_true, y_pred, a_true, a_pred = [], [], [], []

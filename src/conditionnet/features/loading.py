@@ -37,8 +37,29 @@ def load_image_encoder_for(cfg, dtype: str | None = None):
     return load_image_encoder(weights=f.image_weights or None, dtype=dtype or f.image_dtype, image_size=f.image_size)
 
 
-def open_token_source(cfg, data_dir: str | Path, ds):
-    """The dataset's feature cache for the configured image encoder (built once if missing and allowed)."""
+def other_feature_settings(data_dir: str | Path, encoder) -> list[dict]:
+    """Encoder descriptions of the dataset's caches made with another backbone or input size than ``encoder``."""
+    import json
+
+    from conditionnet.features.store import features_dir
+
+    found = []
+    for index in sorted(features_dir(data_dir).glob("*/index.json")):
+        try:
+            info = json.loads(index.read_text(encoding="utf-8"))["encoder"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if (info.get("image_size"), info.get("weights_sha256")) != (encoder.image_size, encoder.weights_sha256):
+            found.append(info)
+    return found
+
+
+def open_token_source(cfg, data_dir: str | Path, ds, strict_settings: bool = False):
+    """The dataset's feature cache for the configured image encoder (built once if missing and allowed).
+
+    ``strict_settings`` (evaluation): when the dataset has features only from another backbone or input size,
+    raise FeatureSettingsError naming the command that makes the right ones, rather than encode it again.
+    """
     if cfg.features.source == "synthetic":
         from conditionnet.testing import SyntheticTokens
 
@@ -57,6 +78,21 @@ def open_token_source(cfg, data_dir: str | Path, ds):
     try:
         return FeatureCache.open(data_dir, enc)
     except FeaturesMissingError as exc:
+        others = other_feature_settings(data_dir, enc) if strict_settings else []
+        if others:
+            made = ", ".join(
+                sorted(
+                    {
+                        f"{o.get('image_size')} px ({o.get('name')}, weights {str(o.get('weights_sha256'))[:16]})"
+                        for o in others
+                    }
+                )
+            )
+            raise FeatureSettingsError(
+                f"{Path(data_dir) / 'features'}: its features were made at {made}, but this model needs "
+                f"{enc.image_size} px ({enc.name}, weights {enc.weights_sha256[:16]}); compute them with "
+                f"`conditionnet features {data_dir} --image-size {enc.image_size}`"
+            ) from None
         if not cfg.features.build_if_missing:
             raise FeaturesMissingError(f"{exc} (or set features.build_if_missing=true)") from None
         log.info("feature cache missing or incomplete; computing it once (%s)", exc)

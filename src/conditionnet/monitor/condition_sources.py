@@ -96,8 +96,10 @@ class ScriptedSource:
 
 
 def load_predictor(run_dir: str | Path, precision: str = "auto"):
-    """The `conditionnet.prediction.Predictor` of a run dir (model.safetensors + config.yaml)."""
-    run_dir = Path(run_dir)
+    """The `conditionnet.prediction.Predictor` of a run dir (model.safetensors + config.yaml) or `pretrained:NAME`."""
+    from conditionnet.pretrained import resolve_run
+
+    run_dir = resolve_run(run_dir)
     if not run_dir.is_dir():
         raise FileNotFoundError(f"run directory {run_dir} does not exist; pass --run a trained run dir or --oracle")
     from conditionnet.prediction import Predictor

@@ -58,6 +58,11 @@ def training_renderer(run_dir: str | os.PathLike | None) -> str:
     """
     if run_dir is None:
         return "tiny"
+    from conditionnet.pretrained import read_metrics
+
+    shipped = read_metrics(run_dir).get("trained_on", {}).get("renderer")  # a shipped model records it
+    if shipped in ("tiny", "egl", "auto"):
+        return shipped
     try:
         data_dir = json.loads(Path(run_dir, "train_summary.json").read_text(encoding="utf-8"))["data_dir"]
         meta = json.loads(Path(data_dir, "dataset.json").read_text(encoding="utf-8"))

@@ -46,10 +46,11 @@ def load_run(run_dir: str | os.PathLike, weights: str = "model.safetensors") -> 
     from safetensors.torch import load_file
 
     from conditionnet.models import build_model
+    from conditionnet.pretrained import resolve_run
 
     from .config import config_from_dict
 
-    run_dir = Path(run_dir)
+    run_dir = resolve_run(run_dir)  # `pretrained:NAME` names a shipped model's folder
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.exists():
         raise RunError(f"{cfg_path}: not found; {run_dir} is not a training run (train one with `conditionnet train`)")

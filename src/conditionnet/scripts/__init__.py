@@ -21,6 +21,28 @@ def add_threads_argument(p) -> None:
     )
 
 
+RUN_HELP = (
+    "trained run directory (from `conditionnet train`), or pretrained:NAME for a shipped model (pretrained:bartending)"
+)
+
+
+def run_spec(value: str):
+    """argparse type for --run: a run directory, or `pretrained:NAME` resolved to the shipped model's folder."""
+    import argparse
+
+    from conditionnet.pretrained import PretrainedError, resolve_run
+
+    try:
+        return resolve_run(value)
+    except PretrainedError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_run_argument(p, required: bool = True, help: str = RUN_HELP) -> None:
+    """The --run option of every command that reads a trained model (one spelling, pretrained:NAME included)."""
+    p.add_argument("--run", type=run_spec, required=required, help=help)
+
+
 def add_precision_argument(p, *aliases: str) -> None:
     from conditionnet.precision import PRECISIONS
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
 
 
 def register(subparsers) -> None:
@@ -12,8 +12,12 @@ def register(subparsers) -> None:
         description="Writes RUN_DIR/eval/ (or eval-paraphrased/): metrics.json, report.md, confusion-matrix "
         "PNGs, per-frame predictions.csv, segments.csv and timelines/*.png.",
     )
-    p.add_argument("--run", required=True, help="run directory from `conditionnet train`")
-    p.add_argument("--data", default=None, help="dataset directory (default: the one the run was trained on)")
+    add_run_argument(p)
+    p.add_argument(
+        "--data",
+        default=None,
+        help="dataset directory (default: the one the run was trained on; needed for pretrained:NAME)",
+    )
     p.add_argument(
         "--text",
         choices=("canonical", "paraphrased"),
@@ -26,8 +30,17 @@ def register(subparsers) -> None:
         help="with --text paraphrased: a paraphrase bank YAML to draw from (used as written; default: "
         "the run's bank after its meaning check); one deterministic paraphrase per (segment, camera)",
     )
-    p.add_argument("--split", default="val", help="split part to evaluate")
-    p.add_argument("--out", default=None, help="output folder (default RUN_DIR/eval or RUN_DIR/eval-paraphrased)")
+    p.add_argument(
+        "--split",
+        default="val",
+        help="split part to evaluate (default val); all: every episode. A dataset sharing no episode with the "
+        "run (fresh data, or any data for pretrained:NAME) is scored whole",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default RUN_DIR/eval or RUN_DIR/eval-paraphrased; DATA/eval-pretrained-NAME for a shipped model)",
+    )
     p.add_argument("--timelines", type=int, default=4, help="number of episode timeline PNGs")
     add_threads_argument(p)
     add_precision_argument(p)
@@ -38,6 +51,7 @@ def run(args) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.evaluation import evaluate_run
     from conditionnet.evaluation.report import _md_table
+    from conditionnet.features.loading import FeatureSettingsError
     from conditionnet.runs import RunError
 
     apply_threads(args)
@@ -52,7 +66,7 @@ def run(args) -> int:
             paraphrase_bank=args.paraphrase_bank,
             precision=args.precision,
         )
-    except RunError as exc:
+    except (RunError, FeatureSettingsError) as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))
     return 0

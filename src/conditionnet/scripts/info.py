@@ -1,8 +1,13 @@
-"""`conditionnet info RUN_DIR`: what a run is (config, parameter counts, progress, metrics)."""
+"""`conditionnet info RUN_DIR | pretrained:NAME | DATASET_DIR`: what a run, a shipped model or a dataset is.
+
+A run: config, parameter counts, progress, metrics. A shipped model: its model card (README.md), and a
+warning when it was trained on another simulator version than the installed one. A dataset: header, counts.
+"""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 
@@ -13,7 +18,9 @@ def register(subparsers) -> None:
         description="For a run directory: model, parameter counts (trainable, and per timestep with the "
         "frozen backbone), training progress and evaluation metrics. For a dataset: its header and counts.",
     )
-    p.add_argument("path", help="run directory (or dataset directory)")
+    p.add_argument(
+        "path", help="run directory, pretrained:NAME (a shipped model: prints its card), or dataset directory"
+    )
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -70,9 +77,33 @@ def run_info(run_dir: Path) -> dict:
     return info
 
 
+def shipped_model(name: str, as_json: bool) -> int:
+    """Print a shipped model's card (or, with --json, its run info and metrics), warning when it is stale."""
+    from conditionnet.pretrained import CARD, pretrained_dir, read_metrics, simulator_mismatch
+    from conditionnet.sim import SIMULATOR_VERSION
+
+    folder = pretrained_dir(name)
+    stale = simulator_mismatch(folder, SIMULATOR_VERSION)
+    if as_json:
+        info = run_info(folder) | {"card": read_metrics(folder), "simulator_installed": SIMULATOR_VERSION}
+        print(json.dumps(info | {"warning": stale}, indent=2))
+    else:
+        print((folder / CARD).read_text(encoding="utf-8").rstrip())
+        print(f"\n(files: {folder})")
+    if stale:
+        print(f"warning: {stale}", file=sys.stderr)
+    return 0
+
+
 def run(args) -> int:
     from conditionnet.cli import CLIError
+    from conditionnet.pretrained import PretrainedError, is_pretrained
 
+    if is_pretrained(args.path):
+        try:
+            return shipped_model(args.path.split(":", 1)[1], args.json)
+        except PretrainedError as exc:
+            raise CLIError(str(exc)) from None
     path = Path(args.path)
     if (path / "config.yaml").exists():
         info = run_info(path)

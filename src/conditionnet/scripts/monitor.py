@@ -12,16 +12,17 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
-from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import RUN_HELP, add_precision_argument, add_run_argument, add_threads_argument, apply_threads
 
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "monitor", help="execution monitoring on the simulated robot (behaviour tree + ConditionNET)"
     )
-    p.add_argument("--run", help="trained run directory (model.safetensors + config); omit with --oracle")
+    add_run_argument(p, required=False, help=RUN_HELP + "; omit with --oracle")
     p.add_argument("--oracle", action="store_true", help="use labels measured from the sim state instead of the model")
     p.add_argument("--scenario", default="nominal", help="scenario name, comma-separated names, or 'all' (see --list)")
     p.add_argument("--out", default="monitor_out", help="output directory (default: monitor_out)")
@@ -120,6 +121,13 @@ def _monitor(args: argparse.Namespace) -> int:
         raise CLIError("give --run RUN_DIR (a trained model) or --oracle (labels measured from the sim)")
     if args.run and not Path(args.run).is_dir():
         raise CLIError(f"--run {args.run}: no such directory; train one with `conditionnet train` or use --oracle")
+    if args.run and not args.oracle:
+        from conditionnet.pretrained import simulator_mismatch
+        from conditionnet.sim import SIMULATOR_VERSION
+
+        stale = simulator_mismatch(args.run, SIMULATOR_VERSION)
+        if stale:
+            print(f"warning: {stale}", file=sys.stderr)
     if args.window < 1:
         raise CLIError(f"--window must be >= 1, got {args.window}")
     names = _scenario_list(args.scenario)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from conditionnet.scripts import add_precision_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
 
 
 def register(subparsers) -> None:
@@ -13,7 +13,7 @@ def register(subparsers) -> None:
         help="condition probabilities of image(s) for action sentence(s)",
         description="Prints P(precondition), P(effect), P(unsatisfied) for every image x action.",
     )
-    p.add_argument("--run", required=True, help="run directory from `conditionnet train`")
+    add_run_argument(p)
     p.add_argument("--image", action="append", required=True, help="image file (repeatable)")
     p.add_argument("--action", action="append", required=True, help="action sentence (repeatable)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")

@@ -16,7 +16,7 @@ See docs/sim_api.md for the interface and docs/simulation.md for the data genera
 from __future__ import annotations
 
 from . import failures, measure
-from .config import NUM_STAGES, SCENE_OBJECTS, Randomization, Scenario, SceneConfig
+from .config import NUM_STAGES, SCENE_OBJECTS, SIMULATOR_VERSION, Randomization, Scenario, SceneConfig
 from .episode import TASK, EpisodeResult, EpisodeSpec, SegmentRecord, run_episode
 from .failures import FailurePlan, ScheduledPerturbation
 from .perturbations import PERTURBATIONS, Perturbation
@@ -27,6 +27,7 @@ __all__ = [
     "NUM_STAGES",
     "PERTURBATIONS",
     "SCENE_OBJECTS",
+    "SIMULATOR_VERSION",
     "TASK",
     "BartendingScene",
     "EpisodeResult",

@@ -5,6 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 #: Objects a scenario may include. "juice" is the liquid held by the bottle, not a separate body.
+# What the simulator renders and measures, as a version: bump it on any deliberate change to the scene,
+# its looks, the skills, the physics settings or the labels, since a model trained on frames of one version
+# may not hold on another's (a shipped model records the version it was trained on; `info` and `monitor`
+# warn on a mismatch). Recorded in every generated dataset.json.
+SIMULATOR_VERSION = "1"
+
 SCENE_OBJECTS: tuple[str, ...] = ("bottle", "cup", "cloth")
 
 #: Task stages a scene can start in: the nominal world state after this many actions of the task.

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import failures
-from .config import SceneConfig
+from .config import SIMULATOR_VERSION, SceneConfig
 from .episode import TASK, TASK_ORDERS, EpisodeSpec
 
 log = logging.getLogger(__name__)
@@ -124,6 +124,7 @@ def _writer(cfg: GenerateConfig):
         image_size=sc.image_size,
         extra={
             "generator": "conditionnet.sim",
+            "simulator_version": SIMULATOR_VERSION,
             "scene": _jsonable(asdict(sc)),
             "seed": cfg.seed,
             "task_episodes": cfg.task_episodes,

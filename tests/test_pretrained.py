@@ -1,0 +1,175 @@
+"""Shipped models: `pretrained:NAME` everywhere a run is taken, the card, the stale-simulator guard, evaluation
+of fresh data, and a regression check of the shipped bartending weights on stored frames."""
+
+import json
+import shutil
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+import conditionnet.pretrained as pretrained
+import conditionnet.sim as sim
+from conditionnet.cli import main
+from conditionnet.evaluation.report import episodes_to_score, evaluate_run
+from conditionnet.pretrained import PretrainedError, resolve_run, simulator_mismatch
+from conditionnet.runs import load_run
+from conditionnet.runs.config import load_config
+from conditionnet.testing import write_toy_dataset
+from conditionnet.training.loop import train
+
+torch.set_num_threads(1)
+REFERENCE = Path(__file__).parent / "data" / "pretrained_bartending_reference.npz"
+SHIPPED = Path(pretrained.__file__).parent / "bartending"
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """A tiny trained run copied into a stand-in package folder as shipped model `tiny`, and its data."""
+    root = tmp_path_factory.mktemp("shipped")
+    data = write_toy_dataset(root / "toy", episodes=6)
+    cfg = load_config(
+        None,
+        [
+            "model.width=32",
+            "model.num_heads=4",
+            "model.token_dim=32",
+            "model.text_dim=32",
+            "model.head_hidden=32",
+            "model.num_patches=16",
+            "data.batch_size=8",
+            "features.text_encoder=hash",
+            "features.source=synthetic",
+            "progress=false",
+            "num_threads=1",
+            "optim.epochs=1",
+        ],
+    )
+    train(cfg, data, root / "run")
+    package = root / "package"
+    (package / "tiny").mkdir(parents=True)
+    for name in ("config.yaml", "model.safetensors"):
+        shutil.copy2(root / "run" / name, package / "tiny" / name)
+    (package / "tiny" / "README.md").write_text("# pretrained:tiny\n\nA model card.\n")
+    metrics = {"trained_on": {"simulator_version": sim.SIMULATOR_VERSION, "renderer": "tiny"}}
+    (package / "tiny" / "metrics.json").write_text(json.dumps(metrics))
+    return SimpleNamespace(package=package, data=data, run=root / "run")
+
+
+@pytest.fixture
+def shipped_tiny(tiny, monkeypatch):
+    monkeypatch.setattr(pretrained, "_root", lambda: tiny.package)
+    return tiny
+
+
+def test_pretrained_name_resolves_to_the_package_folder_and_paths_pass_through(shipped_tiny, tmp_path):
+    assert resolve_run("pretrained:tiny") == shipped_tiny.package / "tiny"
+    assert resolve_run(tmp_path) == tmp_path
+    assert load_run("pretrained:tiny").run_dir == shipped_tiny.package / "tiny"
+    with pytest.raises(PretrainedError, match=r"pretrained:nope.*available: pretrained:tiny"):
+        resolve_run("pretrained:nope")
+
+
+def test_every_run_command_accepts_a_pretrained_name_and_rejects_an_unknown_one(shipped_tiny, capsys):
+    for argv in (
+        ["evaluate"],
+        ["predict", "--image", "x.png", "--action", "pick up bottle"],
+        ["monitor", "--scenario", "nominal"],
+    ):
+        with pytest.raises(SystemExit) as exc:
+            main([*argv, "--run", "pretrained:nope"])
+        assert exc.value.code == 2
+        assert "no such shipped model" in capsys.readouterr().err
+
+
+def test_evaluating_a_shipped_model_scores_all_fresh_episodes_and_writes_beside_the_data(shipped_tiny):
+    metrics = evaluate_run("pretrained:tiny", shipped_tiny.data, progress=False, timelines=0)
+    assert metrics["split"] == "all" and metrics["episodes"] == 6
+    assert (shipped_tiny.data / "eval-pretrained-tiny" / "metrics.json").exists()
+    assert not (shipped_tiny.package / "tiny" / "eval").exists()  # the package folder is never written
+
+
+def test_a_run_scores_its_validation_split_or_all_of_data_it_never_saw():
+    split = {"train": ["a", "b"], "val": ["c"]}
+    own = SimpleNamespace(episode_ids=["a", "b", "c"], root=Path("own"))
+    fresh = SimpleNamespace(episode_ids=["x", "y"], root=Path("fresh"))
+    assert episodes_to_score(split, own, "val", Path("run")) == (["c"], "val")
+    assert episodes_to_score(split, fresh, "val", Path("run")) == (["x", "y"], "all")
+    assert episodes_to_score(None, fresh, "val", Path("run")) == (["x", "y"], "all")
+    assert episodes_to_score(split, own, "all", Path("run")) == (["a", "b", "c"], "all")
+
+
+def test_info_prints_the_card_and_warns_when_the_simulator_changed(shipped_tiny, capsys, monkeypatch):
+    assert main(["info", "pretrained:tiny"]) == 0
+    out = capsys.readouterr()
+    assert "A model card." in out.out and "warning" not in out.err
+    assert simulator_mismatch("pretrained:tiny", sim.SIMULATOR_VERSION) is None
+
+    monkeypatch.setattr(sim, "SIMULATOR_VERSION", "999")
+    assert main(["info", "pretrained:tiny"]) == 0
+    assert "installed simulator is version 999" in capsys.readouterr().err
+    # the monitor warns before it starts (here it then stops on a bad option, so nothing runs)
+    assert main(["monitor", "--run", "pretrained:tiny", "--scenario", "nominal", "--window", "0", "--out", "x"]) == 2
+    assert "installed simulator is version 999" in capsys.readouterr().err
+
+
+# -- the shipped bartending model ---------------------------------------------------------------------
+
+
+def test_shipped_bartending_model_is_complete_and_matches_the_installed_simulator():
+    assert "bartending" in pretrained.available()
+    weights = SHIPPED / "model.safetensors"
+    assert weights.stat().st_size <= 20 * 2**20
+    from safetensors import safe_open
+
+    with safe_open(str(weights), "pt") as f:
+        assert {f.get_tensor(k).dtype for k in f.keys()} == {torch.bfloat16}
+    metrics = json.loads((SHIPPED / "metrics.json").read_text())
+    trained_on = metrics["trained_on"]
+    # a deliberate simulator change bumps SIMULATOR_VERSION: then this fails until the model is re-shipped
+    assert trained_on["simulator_version"] == sim.SIMULATOR_VERSION, "re-ship: make pretrained (docs/pretrained.md)"
+    run = load_run("pretrained:bartending")
+    assert run.config.features.image_size == trained_on["image_size"]
+    card = (SHIPPED / "README.md").read_text()
+    for needed in ("simulator version", "Limits", "make pretrained", f"{trained_on['image_size']} px"):
+        assert needed in card
+
+
+def test_shipped_bartending_model_reproduces_its_predictions_on_stored_frames():
+    """Fails when the weights, the preprocessing, the backbone or the text encoder change."""
+    from conditionnet.prediction import Predictor
+
+    ref = np.load(REFERENCE)
+    predictor = Predictor.from_run("pretrained:bartending", amp="fp32", backbone_runtime="torch")
+    probs = np.stack([predictor.predict(f, [str(a)])[0, 0] for f, a in zip(ref["frames"], ref["actions"])])
+    np.testing.assert_allclose(probs, ref["probabilities"], atol=0.01)
+    assert (probs.argmax(-1) == ref["labels"]).all()  # the stored frames are ones it gets right
+
+
+@pytest.mark.slow  # ≈ 5 min: 40 fresh episodes simulated, encoded and scored
+def test_shipped_bartending_model_scores_fresh_episodes(tmp_path):
+    data = tmp_path / "fresh"
+    argv = ["sim", "generate", "--episodes", "40", "--seed", "11", "--workers", "2", "--out", str(data)]
+    assert main([*argv, "--no-preview", "--no-progress"]) == 0
+    size = load_run("pretrained:bartending").config.features.image_size
+    assert main(["features", str(data), "--image-size", str(size), "--no-progress"]) == 0
+    metrics = evaluate_run("pretrained:bartending", data, out_dir=tmp_path / "eval", progress=False, timelines=0)
+    assert metrics["anomaly_detection"]["f1"] >= 0.90
+    assert metrics["condition_learning"]["f1"] >= 0.90
+
+
+def test_evaluation_names_the_command_when_the_features_were_made_differently(tiny):
+    from conditionnet.datasets import Dataset
+    from conditionnet.features.loading import FeatureSettingsError, open_token_source
+
+    index = tiny.data / "features" / "0123456789abcdef" / "index.json"
+    index.parent.mkdir(parents=True)
+    index.write_text(json.dumps({"encoder": {"name": "dinov2_vits14", "image_size": 224, "weights_sha256": "ab" * 32}}))
+    cfg = load_config(None, ["features.image_size=168", "model.num_patches=144", "progress=false"])
+    try:
+        with pytest.raises(FeatureSettingsError, match=r"made at 224 px.*needs 168 px.*--image-size 168"):
+            open_token_source(cfg, tiny.data, Dataset(tiny.data), strict_settings=True)
+    finally:
+        shutil.rmtree(index.parent)
