@@ -22,7 +22,6 @@ SCRIPT_MODULES = (
     "info",
     "monitor",
     "serve",
-    "serve",
     "experiments",
     "demo",
     "ship",
