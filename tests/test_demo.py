@@ -53,7 +53,7 @@ def test_demo_refuses_training_overrides_without_train(tmp_path, capsys):
 @pytest.mark.slow  # ≈ 4 min idle: 4 fresh episodes, a one-epoch model trained beside the shipped one
 def test_tiny_demo_scores_the_shipped_and_a_trained_model_side_by_side(tmp_path):
     out = tmp_path / "demo_out"
-    argv = ["demo", "--out", str(out), "--episodes", "4", "--workers", "1", "--scenarios", "nominal", "--scenes", "0"]
+    argv = ["demo", "--out", str(out), "--episodes", "4", "--workers", "1", "--scenarios", "nominal", "--scenes", "100"]
     assert main([*argv, "--train", "--train-episodes", "6", "optim.epochs=1", "progress=false"]) == 0
     report = (out / "report.md").read_text()
     for stage in ("simulate", "shipped: features", "shipped: evaluate", "shipped: monitor", "trained: train"):

@@ -94,10 +94,12 @@ def test_evaluating_a_shipped_model_scores_all_fresh_episodes_and_writes_beside_
 def test_a_run_scores_its_validation_split_or_all_of_data_it_never_saw():
     split = {"train": ["a", "b"], "val": ["c"]}
     own = SimpleNamespace(episode_ids=["a", "b", "c"], root=Path("own"))
-    fresh = SimpleNamespace(episode_ids=["x", "y"], root=Path("fresh"))
-    assert episodes_to_score(split, own, "val", Path("run")) == (["c"], "val")
-    assert episodes_to_score(split, fresh, "val", Path("run")) == (["x", "y"], "all")
-    assert episodes_to_score(None, fresh, "val", Path("run")) == (["x", "y"], "all")
+    fresh = SimpleNamespace(episode_ids=["x", "y", "z"], root=Path("fresh"), split=lambda: {"val": ["z"]})
+    assert episodes_to_score(split, own, None, Path("run")) == (["c"], "val")
+    assert episodes_to_score(split, own, "train", Path("run")) == (["a", "b"], "train")
+    assert episodes_to_score(split, fresh, None, Path("run")) == (["x", "y", "z"], "all")
+    assert episodes_to_score(None, fresh, None, Path("run")) == (["x", "y", "z"], "all")
+    assert episodes_to_score(split, fresh, "val", Path("run")) == (["z"], "dataset val")  # its own split.json
     assert episodes_to_score(split, own, "all", Path("run")) == (["a", "b", "c"], "all")
 
 
@@ -173,3 +175,59 @@ def test_evaluation_names_the_command_when_the_features_were_made_differently(ti
             open_token_source(cfg, tiny.data, Dataset(tiny.data), strict_settings=True)
     finally:
         shutil.rmtree(index.parent)
+
+
+def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tiny, tmp_path):
+    from conditionnet.scripts.ship import _write_folder
+
+    metrics = {
+        "validation": {
+            "anomaly_detection": {"accuracy": 0.99, "precision": 0.98, "recall": 0.97, "f1": 0.975, "support": 360},
+            "condition_learning": {"accuracy": 0.96, "precision": 0.95, "recall": 0.94, "f1": 0.955, "support": 9000},
+            "episodes": 180,
+            "split": "val",
+        },
+        "scenarios": {
+            "scenes": [100, 101],
+            "passed": 11,
+            "runs": 12,
+            "false_alarms": 1,
+            "failed": [{"scenario": "push_spill", "seed": 101, "task_result": "finished"}],
+        },
+        "trained_on": {
+            "suite": "bartending",
+            "simulator_version": "1",
+            "dataset_seed": 0,
+            "episodes": 604,
+            "renderer": "tiny",
+            "image_size": 168,
+            "text_encoder": "minilm",
+            "training_steps": 1624,
+            "training_seconds": 3600,
+            "training_precision": {"precision": "fp32"},
+            "training_cpu": {"model": "Test CPU"},
+            "threads": 2,
+            "trainable_parameters": 1234,
+            "commit": "abc1234",
+        },
+        "commands": ["conditionnet train --data D --out R"],
+    }
+    dest = tmp_path / "pkg" / "tiny"
+    _write_folder(dest, tiny.run, load_run(tiny.run), metrics, "tiny")
+    _write_folder(dest, tiny.run, load_run(tiny.run), metrics, "tiny")  # re-shipping replaces it whole
+    assert sorted(p.name for p in dest.parent.iterdir()) == ["tiny"]
+    from safetensors.torch import load_file
+
+    assert {t.dtype for t in load_file(str(dest / "model.safetensors")).values()} == {torch.bfloat16}
+    card = (dest / "README.md").read_text()
+    for figure in (
+        "**0.975**",
+        "**0.955**",
+        "**11/12**",
+        "push_spill (scene 101: finished)",
+        "version **1**",
+        "168 px",
+    ):
+        assert figure in card
+    assert "conditionnet train --data D --out R" in card
+    assert json.loads((dest / "metrics.json").read_text()) == metrics

@@ -53,12 +53,13 @@ def _paraphrase_texts(cfg, ds, units, cameras, text_encoder, bank_path: str | No
     return out
 
 
-def episodes_to_score(run_split: dict | None, ds, split: str, run_dir: Path) -> tuple[list[str], str]:
-    """(episode ids, split name) to evaluate.
+def episodes_to_score(run_split: dict | None, ds, split: str | None, run_dir: Path) -> tuple[list[str], str]:
+    """(episode ids, what was scored) for a run on dataset ``ds``; the choice is logged.
 
-    ``split="all"`` scores every episode of the dataset. Otherwise the run's split part is scored, except on
-    a dataset that shares no episode with the run (fresh data it never saw, or any data for a shipped model,
-    which carries no split): then every episode of it is held out, and all are scored (split "all").
+    On the run's own data (it shares episodes with the run's split): the run's ``split`` part (default val).
+    On other data (no episode in common: fresh data, or any data for a shipped model, which carries no
+    split): every episode, or with an explicit ``split`` that part of the dataset's own split.json.
+    ``split="all"``: every episode of ``ds`` (warning if some trained the run).
     """
     ids = list(ds.episode_ids)
     seen = {e for part in (run_split or {}).values() for e in part}
@@ -68,8 +69,15 @@ def episodes_to_score(run_split: dict | None, ds, split: str, run_dir: Path) -> 
             log.warning("split all: %d episode(s) of %s were used to train %s", len(overlap), ds.root, run_dir)
         return ids, "all"
     if not seen.intersection(ids):
-        log.info("%s shares no episode with the run %s: scoring all %d episodes", ds.root, run_dir, len(ids))
-        return ids, "all"
+        if split is None:
+            log.info("%s shares no episode with the run %s: scoring all %d episodes", ds.root, run_dir, len(ids))
+            return ids, "all"
+        own = ds.split()
+        if split not in own:
+            raise FileNotFoundError(f"{ds.root / 'split.json'}: missing or has no {split!r} episodes")
+        log.info("%s shares no episode with the run: scoring its own %s split (%d)", ds.root, split, len(own[split]))
+        return [e for e in own[split] if e in set(ids)], f"dataset {split}"
+    split = split or "val"
     if run_split is None or split not in run_split:
         raise FileNotFoundError(f"{run_dir / 'split.json'}: missing or has no {split!r} episodes")
     episode_ids = [e for e in run_split[split] if e in set(ids)]
@@ -113,7 +121,7 @@ def evaluate_run(
     data_dir: str | os.PathLike | None = None,
     text: str = "canonical",
     out_dir: str | os.PathLike | None = None,
-    split: str = "val",
+    split: str | None = None,
     timelines: int = 4,
     batch_size: int = 64,
     token_source=None,

@@ -25,7 +25,8 @@ SHIPPED = "pretrained:bartending"
 # validation episodes and the from-scratch model's training data use other seeds.
 VALIDATION_SEED = 1
 TRAIN_SEED = 0
-DEMO_SCENES = "0-1"  # monitoring scene seeds; neither scene is in any training set
+# monitoring scene seeds from the held-out range 100-149 (docs/results.md): no rule or setting was tuned on them
+DEMO_SCENES = "100-101"
 VIDEO_SCENARIO = "push_spill"
 
 

@@ -32,9 +32,10 @@ def register(subparsers) -> None:
     )
     p.add_argument(
         "--split",
-        default="val",
-        help="split part to evaluate (default val); all: every episode. A dataset sharing no episode with the "
-        "run (fresh data, or any data for pretrained:NAME) is scored whole",
+        default=None,
+        help="split part to score. Default: the run's val split on its own data; every episode of data it "
+        "shares no episode with (fresh data; any data for pretrained:NAME), where --split val|train takes "
+        "that part of the dataset's own split.json; all: every episode",
     )
     p.add_argument(
         "--out",

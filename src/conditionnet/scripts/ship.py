@@ -25,7 +25,7 @@ import numpy as np
 from conditionnet.scripts import add_threads_argument, apply_threads
 
 REFERENCE = Path("tests/data/pretrained_bartending_reference.npz")
-SHIP_SCENES = "0-4"
+SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, never tuned on
 
 
 def register(subparsers) -> None:
