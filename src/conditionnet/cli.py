@@ -22,6 +22,7 @@ SCRIPT_MODULES = (
     "info",
     "monitor",
     "serve",
+    "review",
     "experiments",
     "demo",
     "ship",

@@ -1,0 +1,369 @@
+"""Review recorded episodes: replay them frame by frame through `LiveMonitor` with the dataset's segments.
+
+For each episode the model runs once per frame that some segment checks (its `pre` and `post` frames; `core`
+is not checked) for all task actions, in batches; then every segment is replayed in order as one skill
+attempt (pre, core, post) through the live monitor's rule with the phase lengths the dataset gives, so a
+segment's verdict is the one the robot's monitor would have reached, and the one `conditionnet evaluate`
+scores: `precondition violated` (the rule fired in `pre`), `effect failed` (in `post`) or `nominal`. The
+retry rule applies as on the robot: after a failed effect, the next segment of the same action counts its
+`pre` frames as mismatching only when they show the effect.
+
+With labels, each verdict is compared with the segment's own (`precondition_met` false: precondition
+violated; `success` false: effect failed) and the agreement is scored with the evaluation's metrics, which
+the caller passes in (`score`; this layer does not import `conditionnet.evaluation`).
+
+`write_review` writes review.json, review.md (the flagged segments sorted by confidence first, for curating
+a dataset) and one timeline PNG per episode (timelines/<episode>.png, the monitor's figure).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from conditionnet.datasets.format import CONDITION_CLASSES, PHASES
+from conditionnet.fileio import write_text_atomic
+
+from .live import LiveMonitor
+
+NOMINAL, PRE_VIOLATED, EFFECT_FAILED = "nominal", "precondition violated", "effect failed"
+VERDICTS = (NOMINAL, PRE_VIOLATED, EFFECT_FAILED)
+ANOMALY_CLASSES = ("normal", "anomalous")  # the evaluation's names for the binary verdict
+Score = Callable[[Sequence[int], Sequence[int], Sequence[str]], dict]
+
+
+@dataclass
+class SegmentReview:
+    episode: str
+    index: int
+    action: str
+    pre: tuple[int, int]
+    core: tuple[int, int]
+    post: tuple[int, int]
+    verdict: str
+    alarm_frame: int | None = None  # the frame on which the rule fired
+    alarm_rule: str | None = None
+    confidence: float | None = None  # mean P(not what the phase expects) over the firing streak
+    label: str | None = None  # the verdict the dataset's labels give (None: not used)
+    agrees: bool | None = None
+    predicted: dict[int, int] = field(default_factory=dict, repr=False)  # frame -> class of this action
+
+    def row(self) -> dict:
+        out = asdict(self)
+        out.pop("predicted")
+        return out
+
+
+@dataclass
+class EpisodeReview:
+    episode: str
+    num_frames: int
+    segments: list[SegmentReview]
+    timeline: str | None = None
+
+
+@dataclass
+class Review:
+    dataset: str
+    run: str
+    camera: str
+    window: int
+    actions: tuple[str, ...]
+    labels: bool
+    episodes: list[EpisodeReview]
+    agreement: dict | None = None
+
+    @property
+    def segments(self) -> list[SegmentReview]:
+        return [s for e in self.episodes for s in e.segments]
+
+    def flagged(self) -> list[SegmentReview]:
+        """Segments with an alarm, most confident first."""
+        return sorted((s for s in self.segments if s.verdict != NOMINAL), key=lambda s: -(s.confidence or 0.0))
+
+
+def label_verdict(segment) -> str:
+    if not segment.precondition_met:
+        return PRE_VIOLATED
+    return NOMINAL if segment.success else EFFECT_FAILED
+
+
+def task_actions(ds, episodes: Sequence[str]) -> tuple[str, ...]:
+    """Every action the episodes' segments name, in order of first appearance (the monitor's priority)."""
+    return tuple(dict.fromkeys(seg.action for e in episodes for seg in ds.meta(e).segments))
+
+
+def checked_frames(segments) -> list[int]:
+    """Frames some segment judges (its pre and post frames), sorted."""
+    return sorted({f for s in segments for name in ("pre", "post") for f in range(*getattr(s, name))})
+
+
+def infer_episode(live: LiveMonitor, frames: Iterator[np.ndarray], wanted: Sequence[int], batch: int = 16, bar=None):
+    """frame -> (A, 3) probabilities for the `wanted` frames of a frame stream, run in batches of one size."""
+    want, out, pending = set(wanted), {}, []
+
+    def flush():
+        if pending:
+            probs = live.infer([im for _, im in pending])
+            out.update({f: p for (f, _), p in zip(pending, probs)})
+            if bar is not None:
+                bar.update(len(pending))
+            pending.clear()
+
+    for index, image in enumerate(frames):
+        if index in want:
+            if pending and pending[0][1].shape != image.shape:
+                flush()
+            pending.append((index, image))
+            if len(pending) >= batch:
+                flush()
+        if index >= max(want, default=-1):
+            break
+    flush()
+    return out
+
+
+def replay_segment(live: LiveMonitor, episode: str, index: int, seg, probs: dict, labels: bool) -> SegmentReview:
+    """One segment as one skill attempt: its pre, core and post frames through the live rule."""
+    live.skill_started(seg.action)
+    first, predicted = None, {}
+    action_index = live.index[seg.action]
+    for phase in PHASES:
+        start, end = getattr(seg, phase)
+        if end <= start:
+            continue
+        first = first or live.phase_changed(phase)
+        for f in range(start, end):
+            if phase == "core" or f not in probs:  # core is not checked; a frame past the video end is unseen
+                continue
+            ev = live.observe(probs[f], frame=f, phase_length=end - start)
+            predicted[f] = int(np.argmax(probs[f][action_index]))
+            first = first or (ev.anomalies[0] if ev.anomalies else None)
+    first = first or live.skill_finished()
+    review = SegmentReview(episode, index, seg.action, seg.pre, seg.core, seg.post, NOMINAL, predicted=predicted)
+    if first is not None:
+        review.verdict, review.alarm_frame = first.kind, first.frame
+        review.alarm_rule, review.confidence = first.rule, first.confidence
+    if labels:
+        review.label = label_verdict(seg)
+        review.agrees = review.label == review.verdict
+    return review
+
+
+def review_episode(live: LiveMonitor, ds, episode: str, camera: str, labels: bool, batch: int, bar=None):
+    meta = ds.meta(episode)
+    probs = infer_episode(live, ds.iter_frames(episode, camera), checked_frames(meta.segments), batch, bar)
+    segments = [replay_segment(live, episode, i, seg, probs, labels) for i, seg in enumerate(meta.segments)]
+    return EpisodeReview(episode, meta.num_frames, segments)
+
+
+def review_dataset(
+    ds,
+    model,
+    episodes: Sequence[str] | None = None,
+    *,
+    camera: str | None = None,
+    window: int = 8,
+    labels: bool = True,
+    batch: int = 16,
+    run_name: str = "",
+    progress: bool = True,
+) -> Review:
+    """Replay `episodes` (default all) of a `conditionnet.datasets.Dataset` through a LiveMonitor on `model`."""
+    episodes = list(ds.episode_ids if episodes is None else episodes)
+    camera = camera or ds.info.cameras[0]
+    if camera not in ds.info.cameras:
+        raise ValueError(f"camera: {camera!r} is not a camera of {ds.root}; use one of {', '.join(ds.info.cameras)}")
+    actions = task_actions(ds, episodes)
+    if not actions:
+        raise ValueError(f"{ds.root}: the episodes have no action segments to review")
+    from tqdm import tqdm
+
+    total = sum(len(checked_frames(ds.meta(e).segments)) for e in episodes)
+    out = []
+    with tqdm(total=total, desc="review", unit="frame", disable=not progress) as bar:
+        for e in episodes:
+            live = LiveMonitor(actions, model, window=window)  # one robot run per episode
+            out.append(review_episode(live, ds, e, camera, labels, batch, bar))
+    return Review(str(ds.root), run_name, camera, window, actions, labels, out)
+
+
+def score_review(review: Review, score: Score) -> dict:
+    """The evaluation's metrics over the labelled segments: anomaly (binary), verdict (3 classes), condition (frames)."""
+    segs = review.segments
+    frames = [(lab, s.predicted[f]) for s in segs for f, lab in _frame_labels(s).items() if f in s.predicted]
+    return {
+        "anomaly": score(
+            [int(s.label != NOMINAL) for s in segs], [int(s.verdict != NOMINAL) for s in segs], ANOMALY_CLASSES
+        ),
+        "verdict": score([VERDICTS.index(s.label) for s in segs], [VERDICTS.index(s.verdict) for s in segs], VERDICTS),
+        "condition": score([t for t, _ in frames], [p for _, p in frames], CONDITION_CLASSES),
+        "segments": len(segs),
+        "agreeing": sum(bool(s.agrees) for s in segs),
+    }
+
+
+def _frame_labels(s: SegmentReview) -> dict[int, int]:
+    from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
+
+    pre = PRECONDITION if s.label != PRE_VIOLATED else UNSATISFIED
+    post = EFFECT if s.label == NOMINAL else UNSATISFIED
+    return {**{f: pre for f in range(*s.pre)}, **{f: post for f in range(*s.post)}}
+
+
+# -- writing -----------------------------------------------------------------------------------------------
+
+
+def write_review(review: Review, out_dir, score: Score | None = None, timelines: bool = True) -> dict[str, str]:
+    """review.json, review.md and timelines/<episode>.png in `out_dir`; returns their paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    if review.labels and score is not None:
+        review.agreement = score_review(review, score)
+    files = {}
+    if timelines:
+        for ep in review.episodes:
+            ep.timeline = str(plot_episode(review, ep, out / "timelines" / f"{ep.episode}.png"))
+    write_text_atomic(out / "review.json", json.dumps(review_json(review), indent=2) + "\n")
+    write_text_atomic(out / "review.md", review_markdown(review))
+    files.update({"json": str(out / "review.json"), "markdown": str(out / "review.md")})
+    return files
+
+
+def review_json(review: Review) -> dict:
+    return {
+        "dataset": review.dataset,
+        "run": review.run,
+        "camera": review.camera,
+        "window": review.window,
+        "actions": list(review.actions),
+        "labels": review.labels,
+        "counts": _counts(review),
+        "agreement": review.agreement,
+        "flagged": [s.row() for s in review.flagged()],
+        "episodes": [
+            {
+                "episode": e.episode,
+                "num_frames": e.num_frames,
+                "timeline": e.timeline,
+                "segments": [s.row() for s in e.segments],
+            }
+            for e in review.episodes
+        ],
+    }
+
+
+def _counts(review: Review) -> dict:
+    segs = review.segments
+    counts = {v: sum(s.verdict == v for s in segs) for v in VERDICTS}
+    return {"episodes": len(review.episodes), "segments": len(segs), **counts}
+
+
+def _fmt(x) -> str:
+    if x is None:
+        return "-"
+    return f"{x:.3f}" if isinstance(x, float) else str(x)
+
+
+def review_markdown(review: Review) -> str:
+    c = _counts(review)
+    lines = [
+        "# Review",
+        "",
+        f"Run `{review.run}` on `{review.dataset}`, camera `{review.camera}`, window {review.window}: "
+        f"{c['episodes']} episode(s), {c['segments']} segment(s); {c[PRE_VIOLATED]} precondition violated, "
+        f"{c[EFFECT_FAILED]} effect failed, {c[NOMINAL]} nominal.",
+        "",
+    ]
+    lines += _agreement_md(review.agreement) + _flagged_md(review) + _episodes_md(review)
+    return "\n".join(lines) + "\n"
+
+
+def _agreement_md(agreement: dict | None) -> list[str]:
+    if not agreement:
+        return ["Labels not used: no agreement scored.", ""]
+    lines = [
+        f"## Agreement with the labels ({agreement['agreeing']} of {agreement['segments']} segment verdicts agree)",
+        "",
+        "| level | accuracy | precision | recall | F1 | support |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for name in ("anomaly", "verdict", "condition"):
+        m = agreement[name]
+        row = " | ".join(_fmt(m[k]) for k in ("accuracy", "precision", "recall", "f1", "support"))
+        lines.append(f"| {name} | {row} |")
+    return lines + [
+        "",
+        "anomaly: normal / anomalous per segment; verdict: the 3 verdicts; condition: pre/post frames.",
+        "",
+    ]
+
+
+def _flagged_md(review: Review) -> list[str]:
+    flagged = review.flagged()
+    lines = [f"## Flagged segments, most confident first ({len(flagged)})", ""]
+    if not flagged:
+        return lines + ["None.", ""]
+    lines += [
+        "| episode | segment | action | verdict | alarm frame | confidence | label |",
+        "|---|---:|---|---|---:|---:|---|",
+    ]
+    for s in flagged:
+        lines.append(
+            f"| {s.episode} | {s.index} | {s.action} | {s.verdict} | {s.alarm_frame} | {_fmt(s.confidence)} | {s.label or '-'} |"
+        )
+    return lines + [""]
+
+
+def _episodes_md(review: Review) -> list[str]:
+    lines = ["## Episodes", ""]
+    for e in review.episodes:
+        lines += [f"### {e.episode} ({e.num_frames} frames)", ""]
+        if e.timeline:
+            lines += [f"![timeline](timelines/{Path(e.timeline).name})", ""]
+        lines += [
+            "| segment | action | pre | core | post | verdict | alarm frame | label | agrees |",
+            "|---:|---|---|---|---|---|---:|---|---|",
+        ]
+        for s in e.segments:
+            rng = [f"{a}-{b - 1}" if b > a else "-" for a, b in (s.pre, s.core, s.post)]
+            lines.append(
+                f"| {s.index} | {s.action} | {' | '.join(rng)} | {s.verdict} | {_fmt(s.alarm_frame)} | {s.label or '-'} | {_fmt(s.agrees)} |"
+            )
+        lines.append("")
+    return lines
+
+
+@dataclass(frozen=True)
+class _Alarm:
+    frame: int
+    decision: str
+
+
+@dataclass
+class _Timeline:
+    """What `timeline.plot_timeline` reads from a MonitorRun, built from an episode's review."""
+
+    actions: tuple[str, ...]
+    frame_labels: list[dict]
+    results: list[dict]
+    anomalies: list[_Alarm]
+
+
+def plot_episode(review: Review, ep: EpisodeReview, path: Path) -> Path:
+    from .timeline import plot_timeline
+
+    claimed: dict[int, dict] = {}
+    for s in ep.segments:  # a frame shared by two segments (post of one, pre of the next) shows the first
+        for phase in PHASES:
+            for f in range(*getattr(s, phase)):
+                claimed.setdefault(f, {"frame": f, "action": s.action, "phase": phase})
+    labels = [claimed.get(f, {"frame": f, "action": None, "phase": None}) for f in range(ep.num_frames)]
+    results = [{"frame": f, "predicted": CONDITION_CLASSES[c]} for s in ep.segments for f, c in s.predicted.items()]
+    alarms = [_Alarm(s.alarm_frame, f"{s.verdict}: {s.action}") for s in ep.segments if s.alarm_frame is not None]
+    data = _Timeline(review.actions, labels, results, alarms)
+    return plot_timeline(data, path, title=f"{ep.episode} (review, {review.camera})")
