@@ -183,3 +183,95 @@ def test_the_sim_monitor_judges_frames_with_a_live_monitor():
         (a.action, a.phase, a.frame) for a in mon.live.anomalies
     ]
     assert run.anomalies and run.anomalies[0].phase == "pre"
+
+
+# -- the control-loop example of docs/monitoring.md, on a stand-in robot ---------------------------------
+
+
+def _doc_example() -> dict:
+    from pathlib import Path
+
+    text = (Path(__file__).parent.parent / "docs" / "monitoring.md").read_text()
+    block = text.split("Wiring it into a control loop", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    assert len(block.splitlines()) <= 40
+    code = block.replace("from conditionnet.prediction import Predictor\n", "")
+    code = code.split("\nlive = LiveMonitor(", 1)[0]  # the last lines load a real run
+    namespace: dict = {}
+    exec(compile(code, "docs/monitoring.md", "exec"), namespace)
+    return namespace
+
+
+class StandInWorld:
+    """The task's progress as a number; the 'model' reads it instead of pixels."""
+
+    def __init__(self, actions, cup_goes_missing=False, first_grasp_fails=False):
+        self.actions, self.stage = tuple(actions), 0
+        self.cup_goes_missing, self.first_grasp_fails = cup_goes_missing, first_grasp_fails
+        self.cup_missing, self.recovered = False, []
+
+    def label(self, i: int) -> int:
+        if i < self.stage:
+            return EFFECT
+        if i == self.stage and not (self.cup_missing and self.actions[i].startswith("pour")):
+            return PRECONDITION
+        return UNSATISFIED
+
+    def predict(self, images, actions):
+        return np.stack([one_hot([self.label(self.actions.index(a)) for a in actions], 0.9) for _ in images])
+
+    def read(self):
+        return np.zeros((24, 32, 3), np.uint8)
+
+    def start(self, action):
+        if action.startswith("pour") and self.cup_goes_missing:
+            self.cup_missing = True
+        fails = self.first_grasp_fails and action.startswith("pick")
+        self.first_grasp_fails = self.first_grasp_fails and not fails
+        return StandInSkill(self, self.actions.index(action), fails)
+
+    def recover(self, action):
+        self.recovered.append(action)
+        self.stage = self.actions.index(action) + 1
+        return True
+
+
+class StandInSkill:
+    PLAN = ["pre"] * 10 + ["core"] * 3 + ["post"] * 10
+
+    def __init__(self, world, index, fails):
+        self.world, self.index, self.fails, self.t = world, index, fails, 0
+
+    @property
+    def phase(self):
+        return self.PLAN[self.t] if self.t < len(self.PLAN) else "done"
+
+    def step(self):
+        self.t += 1
+        if self.phase == "post" and not self.fails:
+            self.world.stage = max(self.world.stage, self.index + 1)
+
+    def cancel(self):
+        self.t = len(self.PLAN)
+
+
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ({}, "finished"),
+        ({"first_grasp_fails": True}, "finished"),
+        ({"cup_goes_missing": True}, "idle"),
+    ],
+)
+def test_the_documented_control_loop_runs_a_task(case, expected):
+    ns = _doc_example()
+    world = StandInWorld(ns["TASK"], **case)
+    live = ns["LiveMonitor"](ns["TASK"], world)
+    result = ns["control_loop"](world, world, live)
+    assert result.startswith(expected)
+    kinds = [(a.action, a.kind) for a in live.anomalies]
+    if case.get("first_grasp_fails"):
+        assert kinds == [("pick up bottle", "effect failed")] and world.recovered == ["pick up bottle"]
+    elif case.get("cup_goes_missing"):
+        assert kinds == [("pour juice into cup", "precondition violated")] and live.done == {"pick up bottle"}
+    else:
+        assert kinds == [] and live.done == set(ns["TASK"])

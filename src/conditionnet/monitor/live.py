@@ -72,7 +72,7 @@ class FrameEvent:
     predicted: dict[str, str]  # every task action: its most probable class
     expected: str | None  # what the running action's phase expects (None in core / when idle)
     mismatches: int  # the running action's open mismatch streak
-    anomalies: tuple[Anomaly, ...]  # raised on this frame (and by a phase that ended with it: short-phase rule)
+    anomalies: tuple[Anomaly, ...]  # raised on this frame, or by a callback since the previous one (short phase)
     feasible: tuple[str, ...]  # actions that could run next, by priority
     latency_ms: float | None = None  # inference time of this frame (None: probabilities were given)
 
@@ -159,6 +159,7 @@ class LiveMonitor:
         self.attempts: dict[int, _Attempt] = {}
         self.current: _Attempt | None = None
         self.frames = 0
+        self._reported = 0  # anomalies already in a FrameEvent
 
     def _check_predecessors(self, predecessors) -> dict[str, tuple[str, ...]]:
         if predecessors is None:
@@ -202,7 +203,7 @@ class LiveMonitor:
             self.done.add(att.action)
             self.effect_failed.discard(att.action)
             self.blocked.clear()  # progress: halted actions may be feasible again
-        elif failed or success is False:
+        elif failed or (success is False and att.phase == "post"):
             self.effect_failed.add(att.action)
         return ended
 
@@ -235,7 +236,6 @@ class LiveMonitor:
         """Judge one frame's (A, 3) probabilities (in task action order). `phase_length`, when the phase's
         length is known (a recording), shortens the window for a phase shorter than it, as evaluation does."""
         probs = self._check_probs(probs)
-        raised = len(self.anomalies)
         if action is not None or phase is not None:
             self._follow(action, phase)
         frame = self.frames if frame is None else int(frame)
@@ -244,7 +244,10 @@ class LiveMonitor:
         att, mismatches = self.current, 0
         if att is not None and att.phase is not None:
             mismatches = self._judge_frame(att, probs, frame, phase_length)
-        event = self._event(frame, att, probs, tuple(self.anomalies[raised:]), mismatches, latency_ms)
+        # also what the callbacks raised since the last frame (a phase that ended short), so a loop that
+        # reads only the events sees every anomaly once
+        event = self._event(frame, att, probs, tuple(self.anomalies[self._reported :]), mismatches, latency_ms)
+        self._reported = len(self.anomalies)
         if self.on_event is not None:
             self.on_event(event)
         return event
