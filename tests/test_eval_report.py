@@ -109,3 +109,44 @@ def test_cli_evaluate_and_info(trained, capsys):
     text = capsys.readouterr().out
     assert "trainable" in text and "per timestep" in text
     assert main(["evaluate", "--run", str(data / "nope")]) == 2
+
+
+def test_texts_file_scores_each_sentence_beside_the_canonical_row(trained, tmp_path):
+    import csv
+
+    from conditionnet.datasets import CONDITION_CLASSES, Dataset
+    from conditionnet.evaluation import evaluate_run
+
+    data, run = trained
+    action = Dataset(data).meta(Dataset(data).episode_ids[0]).segments[0].action
+    texts = tmp_path / "texts.yaml"
+    texts.write_text(f"{action}:\n  - do it another way\n  - a second wording\n")
+    out = tmp_path / "eval"
+    m = evaluate_run(run, data, out_dir=out, progress=False, timelines=0, texts_file=texts)
+    rows = m["texts"]["rows"]
+    assert [r["kind"] for r in rows] == ["canonical", "phrasing", "phrasing", "pooled"]
+    assert [r["sentence"] for r in rows[1:3]] == ["do it another way", "a second wording"]
+    assert rows[3]["frames"] == rows[1]["frames"] + rows[2]["frames"] == 2 * rows[0]["frames"]
+    # the canonical row is the main evaluation restricted to this action's frames
+    with open(out / "predictions.csv") as fh:
+        mine = [r for r in csv.DictReader(fh) if r["action"] == action]
+    expect = classification_metrics(
+        [int(r["label"]) for r in mine], [int(r["predicted"]) for r in mine], CONDITION_CLASSES
+    )
+    assert rows[0]["condition_f1"] == pytest.approx(expect["f1"]) and rows[0]["frames"] == len(mine)
+    assert "do it another way" in (out / "texts.md").read_text() and "## Phrasings" in (out / "report.md").read_text()
+
+
+def test_texts_file_errors_name_the_file_and_the_key(trained, tmp_path):
+    from conditionnet.evaluation import evaluate_run
+    from conditionnet.evaluation.texts import TextsFileError
+
+    data, run = trained
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("juggle the plates:\n  - toss them\n")
+    with pytest.raises(TextsFileError, match=r"bad.yaml: key 'juggle the plates' is not an action of the data"):
+        evaluate_run(run, data, out_dir=tmp_path / "e", progress=False, texts_file=bad)
+    bad.write_text("- just a list\n")
+    with pytest.raises(TextsFileError, match="expected a mapping"):
+        evaluate_run(run, data, out_dir=tmp_path / "e", progress=False, texts_file=bad)
+    assert not (tmp_path / "e" / "metrics.json").exists()

@@ -34,6 +34,16 @@ def test_model_source_batches_all_actions_per_frame_and_caches_text():
         src.predict(Observation(1, 1, 0.1, None))
 
 
+def test_model_source_asks_with_the_users_wording_but_reports_per_canonical_action():
+    fake = FakePredictor()
+    wording = {BARTENDING_ACTIONS[1]: "fill the cup with juice"}
+    src = ModelSource(fake, BARTENDING_ACTIONS, texts=wording)
+    asked = [wording.get(a, a) for a in BARTENDING_ACTIONS]
+    assert fake.embedded == [asked]
+    assert src.predict(Observation(0, 0, 0.0, np.zeros((8, 8, 3), np.uint8))).shape == (6, 3)
+    assert fake.calls[-1][1] == asked and src.actions == tuple(BARTENDING_ACTIONS)
+
+
 def test_monitor_with_a_random_weight_run_on_the_sim(tmp_path):
     torch = pytest.importorskip("torch")
     pytest.importorskip("pybullet")

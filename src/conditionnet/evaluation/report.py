@@ -62,7 +62,7 @@ def episodes_to_score(run_split: dict | None, ds, split: str | None, run_dir: Pa
     ``split="all"``: every episode of ``ds`` (warning if some trained the run).
     """
     ids = list(ds.episode_ids)
-    seen = {e for part in (run_split or {}).values() for e in part}
+    seen = {e for part in (run_split or {}).values() if isinstance(part, list) for e in part}
     if split == "all":
         overlap = seen.intersection(ids) - set((run_split or {}).get("val", ()))
         if overlap:
@@ -89,6 +89,33 @@ def episodes_to_score(run_split: dict | None, ds, split: str | None, run_dir: Pa
             ds.root,
         )
     return episode_ids, split
+
+
+def segment_probabilities(predictor, source, eid: str, cam: str, segs, texts: dict, batch_size: int = 64) -> dict:
+    """(frame, segment index) -> class probabilities for every labelled frame of ``segs`` (pairs of index and
+    segment) of one episode camera, each segment judged with its text ``texts[(eid, index, cam)]``.
+
+    The State Transformer runs once per frame however many segments label it; the Condition Transformer
+    once per (frame, segment)."""
+    pairs = [(f, i) for i, seg in segs for f in sorted(seg.frame_labels())]
+    frames = sorted({f for f, _ in pairs})
+    row_of = {f: k for k, f in enumerate(frames)}
+    probs: dict[tuple[int, int], np.ndarray] = {}
+    for start in range(0, len(frames), batch_size):
+        chunk = frames[start : start + batch_size]
+        if hasattr(source, "tokens_many"):
+            tokens = source.tokens_many(eid, cam, chunk)
+        else:
+            tokens = torch.stack([torch.as_tensor(source.tokens(eid, cam, f)) for f in chunk])
+        cls, feats = predictor.encode_state(tokens)
+        chunk_pairs = [(f, i) for f, i in pairs if start <= row_of[f] < start + len(chunk)]
+        idx = torch.tensor([row_of[f] - start for f, _ in chunk_pairs], dtype=torch.long)
+        emb = predictor.embed_actions([texts[(eid, i, cam)] for _, i in chunk_pairs]).unsqueeze(1)
+        state = (cls[idx] if cls is not None else None, feats[idx])
+        p = predictor.condition(state, emb)[:, 0]
+        for (f, i), pr in zip(chunk_pairs, p):
+            probs[(f, i)] = pr
+    return probs
 
 
 def _md_table(metrics: dict) -> str:
@@ -129,6 +156,7 @@ def evaluate_run(
     progress: bool = True,
     paraphrase_bank: str | None = None,
     precision: str = "auto",
+    texts_file: str | os.PathLike | None = None,
 ) -> dict:
     from tqdm.auto import tqdm
 
@@ -154,9 +182,14 @@ def evaluate_run(
     episode_ids, split = episodes_to_score(run.split, ds, split, run_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
     predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision)
-    source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds, strict_settings=True)
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}
+    phrasings = None
+    if texts_file is not None:  # checked before features are opened or built
+        from .texts import load_texts
+
+        phrasings = load_texts(texts_file, sorted({seg.action for _, _, seg in units}))
+    source = token_source if token_source is not None else open_token_source(cfg, data_dir, ds, strict_settings=True)
     if text == "paraphrased":
         texts.update(_paraphrase_texts(cfg, ds, units, cameras, predictor.text_encoder, paraphrase_bank))
     name = "eval" if text == "canonical" else "eval-paraphrased"
@@ -172,24 +205,7 @@ def evaluate_run(
         meta = ds.meta(eid)
         segs = list(enumerate(meta.segments))
         for cam in cameras:
-            pairs = [(f, i) for i, seg in segs for f in sorted(seg.frame_labels())]  # (frame, segment)
-            frames = sorted({f for f, _ in pairs})
-            row_of = {f: k for k, f in enumerate(frames)}
-            probs: dict[tuple[int, int], np.ndarray] = {}
-            for start in range(0, len(frames), batch_size):
-                chunk = frames[start : start + batch_size]
-                if hasattr(source, "tokens_many"):
-                    tokens = source.tokens_many(eid, cam, chunk)
-                else:
-                    tokens = torch.stack([torch.as_tensor(source.tokens(eid, cam, f)) for f in chunk])
-                cls, feats = predictor.encode_state(tokens)
-                chunk_pairs = [(f, i) for f, i in pairs if start <= row_of[f] < start + len(chunk)]
-                idx = torch.tensor([row_of[f] - start for f, _ in chunk_pairs], dtype=torch.long)
-                emb = predictor.embed_actions([texts[(eid, i, cam)] for _, i in chunk_pairs]).unsqueeze(1)
-                state = (cls[idx] if cls is not None else None, feats[idx])
-                p = predictor.condition(state, emb)[:, 0]
-                for (f, i), pr in zip(chunk_pairs, p):
-                    probs[(f, i)] = pr
+            probs = segment_probabilities(predictor, source, eid, cam, segs, texts, batch_size)
             for i, seg in segs:
                 labels = seg.frame_labels()
                 pred = {f: int(np.argmax(probs[(f, i)])) for f in labels}
@@ -236,6 +252,16 @@ def evaluate_run(
     }
     from conditionnet.fileio import write_json_atomic, write_text_atomic
 
+    text_rows = None
+    if phrasings:
+        from .texts import score_texts, texts_markdown
+
+        total = sum(len(v) + 1 for v in phrasings.values())
+        bar = tqdm(total=total, desc="evaluate (--texts)", unit="sentence", disable=not progress)
+        text_rows = score_texts(predictor, source, ds, episode_ids, cameras, phrasings, batch_size, bar)
+        bar.close()
+        metrics["texts"] = {"file": str(texts_file), "rows": text_rows}
+        write_text_atomic(out_dir / "texts.md", texts_markdown(text_rows) + "\n")
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -293,6 +319,7 @@ def evaluate_run(
             "![condition confusion](confusion_condition.png) ![anomaly confusion](confusion_anomaly.png)",
             "\n".join(f"![timeline](timelines/{p.name})" for p in pngs),
         ]
+        + ([f"## Phrasings from `{texts_file}`", texts_markdown(text_rows)] if text_rows else [])
     )
     write_text_atomic(out_dir / "report.md", report + "\n")
     log.info("evaluation written to %s", out_dir)

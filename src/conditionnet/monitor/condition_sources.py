@@ -14,7 +14,7 @@ task action at once: an array of shape (A, 3) in the task's action order.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -114,25 +114,33 @@ class ModelSource:
     needs_image = True
     needs_oracle = False
 
-    def __init__(self, predictor, actions: Sequence[str], warmup: bool = False):
+    def __init__(self, predictor, actions: Sequence[str], warmup: bool = False, texts: Mapping[str, str] | None = None):
         self.predictor = predictor
         self.actions = tuple(actions)
+        # what the model is asked per action: the canonical text, or the user's wording (`monitor --texts`)
+        self.queries = [(texts or {}).get(a, a) for a in self.actions]
         warm = getattr(predictor, "embed_actions", None)
         if callable(warm):  # text embeddings once, before the first frame
-            warm(list(self.actions))
+            warm(list(self.queries))
         encoder = getattr(predictor, "image_encoder", None)  # load the backbone now, not on frame 0
         self.description = repr(encoder) if encoder is not None else type(predictor).__name__
         if warmup:  # first calls pay one-time kernel set-up; keep that out of the first frame's latency
-            self.predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), list(self.actions))
+            self.predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), list(self.queries))
 
     @classmethod
-    def from_run(cls, run_dir: str | Path, actions: Sequence[str], precision: str = "auto") -> ModelSource:
-        return cls(load_predictor(run_dir, precision), actions, warmup=True)
+    def from_run(
+        cls,
+        run_dir: str | Path,
+        actions: Sequence[str],
+        precision: str = "auto",
+        texts: Mapping[str, str] | None = None,
+    ) -> ModelSource:
+        return cls(load_predictor(run_dir, precision), actions, warmup=True, texts=texts)
 
     def predict(self, obs: Observation) -> np.ndarray:
         if obs.image is None:
             raise ValueError(f"frame {obs.frame}: the model source needs a camera image (the world rendered none)")
-        out = self.predictor.predict(obs.image[None], list(self.actions))
+        out = self.predictor.predict(obs.image[None], list(self.queries))
         out = out.detach().cpu().numpy() if hasattr(out, "detach") else np.asarray(out)
         out = np.asarray(out, dtype=np.float32).reshape(len(self.actions), NUM_CLASSES)
         return out

@@ -31,6 +31,13 @@ def register(subparsers) -> None:
         "the run's bank after its meaning check); one deterministic paraphrase per (segment, camera)",
     )
     p.add_argument(
+        "--texts",
+        default=None,
+        metavar="FILE",
+        help="YAML of action -> list of sentences: also score each sentence in place of the canonical text "
+        "(OUT/texts.md, F1 per sentence and per action beside the canonical row)",
+    )
+    p.add_argument(
         "--split",
         default=None,
         help="split part to score. Default: the run's val split on its own data; every episode of data it "
@@ -52,6 +59,7 @@ def run(args) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.evaluation import evaluate_run
     from conditionnet.evaluation.report import _md_table
+    from conditionnet.evaluation.texts import TextsFileError
     from conditionnet.features.loading import FeatureSettingsError
     from conditionnet.runs import RunError
 
@@ -66,8 +74,9 @@ def run(args) -> int:
             timelines=args.timelines,
             paraphrase_bank=args.paraphrase_bank,
             precision=args.precision,
+            texts_file=args.texts,
         )
-    except (RunError, FeatureSettingsError) as exc:
+    except (RunError, FeatureSettingsError, TextsFileError) as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))
     return 0

@@ -58,11 +58,34 @@ def register(subparsers) -> None:
     )
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
     add_threads_argument(p)
+    p.add_argument(
+        "--texts",
+        default=None,
+        metavar="FILE",
+        help="YAML of action -> sentences (as for `evaluate --texts`): ask the model with the first sentence of "
+        "each action listed instead of its canonical text",
+    )
     add_precision_argument(p)
     p.add_argument("--max-ticks", type=int, default=3000, help="stop after this many ticks (default 3000)")
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
     p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
     p.set_defaults(func=_monitor)
+
+
+def _worded_source(args):
+    """The model source asking with the first sentence per action of ``args.texts``."""
+    from conditionnet.cli import CLIError
+    from conditionnet.evaluation.texts import TextsFileError, load_texts
+    from conditionnet.monitor.condition_sources import ModelSource
+    from conditionnet.monitor.runner import task_actions
+
+    actions = list(task_actions())
+    try:
+        texts = {a: s[0] for a, s in load_texts(args.texts, actions).items()}
+    except TextsFileError as exc:
+        raise CLIError(str(exc)) from None
+    print(f"action texts from {args.texts}: " + "; ".join(f"{a} -> {t!r}" for a, t in texts.items()))
+    return ModelSource.from_run(args.run, actions, args.precision, texts=texts)
 
 
 def _seed_list(value: str) -> list[int]:
@@ -155,6 +178,8 @@ def _monitor(args: argparse.Namespace) -> int:
         precision=args.precision,
     )
     run_dir = None if args.oracle else args.run
+    if args.texts and not args.oracle:
+        kwargs["source"] = _worded_source(args)
     if len(seeds) > 1:
         results = run_seeds(run_dir, names, Path(args.out), seeds, oracle=args.oracle, **kwargs)
     elif len(names) == 1:

@@ -1,0 +1,136 @@
+"""Your own phrasings (`conditionnet evaluate --texts FILE`): each sentence scored in place of the canonical text.
+
+FILE is YAML, action (its canonical text) -> list of sentences:
+
+    pour juice into cup:
+      - fill the cup with juice
+      - tip the bottle over the cup
+    pick up bottle: [grab the bottle, lift the bottle]
+
+For every action and sentence, the action's segments (every camera) are judged with that sentence instead
+of the canonical one: condition F1 over their labelled frames and anomaly F1 over the segments, beside the
+canonical text's row on the same segments and a pooled row per action. The same file gives the monitor's
+action texts (`conditionnet monitor --texts FILE`: the first sentence of each action).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from conditionnet.datasets import CONDITION_CLASSES
+
+from .anomaly import ANOMALY_CLASSES, predict_segment_anomaly
+from .metrics import classification_metrics
+
+
+class TextsFileError(ValueError):
+    """A --texts file is unreadable or malformed; the message names the file, the key and the fix."""
+
+
+def load_texts(path: str | Path, known_actions: list[str] | None = None) -> dict[str, list[str]]:
+    """action -> sentences from a YAML file, checked; ``known_actions``: the actions the data holds."""
+    import yaml
+
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise TextsFileError(f"{path}: cannot read it ({exc.strerror}); pass a YAML file of action: [sentences]") from None
+    except yaml.YAMLError as exc:
+        raise TextsFileError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(data, dict) or not data:
+        raise TextsFileError(
+            f"{path}: expected a mapping of action text -> list of sentences, got {type(data).__name__}"
+        )
+    out: dict[str, list[str]] = {}
+    for action, sentences in data.items():
+        if isinstance(sentences, str):
+            sentences = [sentences]
+        if not isinstance(action, str) or not isinstance(sentences, list) or not sentences:
+            raise TextsFileError(f"{path}: key {action!r}: give a non-empty list of sentences")
+        bad = [s for s in sentences if not isinstance(s, str) or not s.strip()]
+        if bad:
+            raise TextsFileError(f"{path}: key {action!r}: sentences must be non-empty strings, got {bad[:3]}")
+        action = " ".join(action.split())
+        if known_actions is not None and action not in known_actions:
+            raise TextsFileError(
+                f"{path}: key {action!r} is not an action of the data; use one of: {', '.join(sorted(known_actions))}"
+            )
+        out[action] = [" ".join(s.split()) for s in sentences]
+    return out
+
+
+def score_texts(predictor, source, ds, episode_ids, cameras, phrasings: dict[str, list[str]], batch_size=64, bar=None):
+    """One row per (action, sentence): the canonical text first, then each sentence, then all pooled."""
+    from .report import segment_probabilities
+
+    rows = []
+    for action, sentences in phrasings.items():
+        units: dict[str, list] = {}
+        for eid in episode_ids:
+            segs = [(i, seg) for i, seg in enumerate(ds.meta(eid).segments) if seg.action == action]
+            if segs:
+                units[eid] = segs
+        pooled = [[], [], [], []]
+        for sentence in [action, *sentences]:
+            scores = [[], [], [], []]  # frame truth, frame prediction, segment truth, segment prediction
+            for eid, segs in units.items():
+                for cam in cameras:
+                    texts = {(eid, i, cam): sentence for i, _ in segs}
+                    probs = segment_probabilities(predictor, source, eid, cam, segs, texts, batch_size)
+                    _collect(scores, segs, probs)
+            if bar is not None:
+                bar.update(1)
+            rows.append(_row(action, sentence, "canonical" if sentence == action else "phrasing", scores))
+            if sentence != action:
+                pooled = [p + s for p, s in zip(pooled, scores)]
+        if sentences:
+            rows.append(_row(action, f"(all {len(sentences)} phrasings)", "pooled", pooled))
+    return rows
+
+
+def _collect(scores, segs, probs) -> None:
+    for i, seg in segs:
+        labels = seg.frame_labels()
+        pred = {f: int(np.argmax(probs[(f, i)])) for f in labels}
+        scores[0] += [labels[f] for f in sorted(labels)]
+        scores[1] += [pred[f] for f in sorted(labels)]
+        scores[2].append(int(seg.anomalous))
+        scores[3].append(int(predict_segment_anomaly(pred, seg).anomalous))
+
+
+def _row(action: str, sentence: str, kind: str, scores) -> dict:
+    cond = classification_metrics(scores[0], scores[1], CONDITION_CLASSES)
+    anom = classification_metrics(scores[2], scores[3], ANOMALY_CLASSES)
+    return {
+        "action": action,
+        "sentence": sentence,
+        "kind": kind,
+        "condition_f1": cond["f1"],
+        "anomaly_f1": anom["f1"],
+        "frames": len(scores[0]),
+        "segments": len(scores[2]),
+    }
+
+
+def texts_markdown(rows: list[dict]) -> str:
+    canonical = {r["action"]: r for r in rows if r["kind"] == "canonical"}
+    lines = [
+        "| action | sentence | condition F1 | Δ vs canonical | anomaly F1 | frames | segment × camera |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for r in rows:
+        base = canonical[r["action"]]["condition_f1"]
+        delta = "" if r["kind"] == "canonical" else f"{r['condition_f1'] - base:+.3f}"
+        name = f"*{r['sentence']}* (canonical)" if r["kind"] == "canonical" else r["sentence"]
+        lines.append(
+            f"| {r['action']} | {name} | {_num(r['condition_f1'])} | {delta} | {_num(r['anomaly_f1'])} "
+            f"| {r['frames']} | {r['segments']} |"
+        )
+    return "\n".join(lines)
+
+
+def _num(v) -> str:
+    return "n/a" if v is None or v != v else f"{v:.3f}"
