@@ -15,9 +15,12 @@ v3.0 (src/lerobot/datasets/utils.py):
         an episode is the frames with from_timestamp <= t < to_timestamp)
     meta/tasks.parquet  task_index, indexed by task text
 
-Frame tables carry timestamp, frame_index, episode_index, index, task_index. Without a segments CSV, each run
-of equal task_index in an episode is one segment (its text the task), split in thirds; `next.success`, when the
-dataset records it, decides success. Features of dtype "image" (PNG bytes inside the frame table) are cameras too.
+Frame tables carry timestamp, frame_index, episode_index, index, task_index. Without a segments CSV, the
+segments are, in this order of preference: the exact segments of a conditionnet export (the episodes' column
+`conditionnet/segments`, `export_lerobot.py`); each run of equal subtask_index (LeRobot's subtask annotations,
+texts in meta/subtasks.parquet); each run of equal task_index (its text the task). Runs are split in thirds;
+`next.success`, when the dataset records it, decides their success. Features of dtype "image" (PNG bytes inside
+the frame table) are cameras too.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ImportInputError
+from .export_lerobot import EPISODE_ID_COLUMN, NO_SUBTASK, SEGMENTS_COLUMN
 from .frames import iter_video, read_image, select_frames
 from .plans import (
     CameraSource,
@@ -60,7 +64,7 @@ def _resolve(name: str) -> str:
     return episode_id(int(name)) if name.isdigit() else name
 
 
-FRAME_COLUMNS = ("episode_index", "frame_index", "task_index", "next.success")
+FRAME_COLUMNS = ("episode_index", "frame_index", "task_index", "subtask_index", "next.success")
 
 
 def _read_table(path: Path, columns: tuple[str, ...] | None = None):
@@ -155,21 +159,34 @@ def _parquet_images(root: Path, path: Path, key: str, episode: int) -> Iterator:
             ) from None
 
 
-def _segments_from_table(table, tasks: dict[int, str], default_task: str, n: int, where: Path):
-    """(text, start, end, success, measured) per run of task_index; the whole episode when the table has none."""
+def _index_column(table, column: str, texts: dict[int, str], n: int, where: Path, meta_file: str):
+    """The per-frame values of `column` checked against `texts`, or None when the table lacks them."""
+    if column not in table.column_names or table.num_rows != n:
+        return None
+    idx = table[column].to_pylist()
+    bad = next((i for i, t in enumerate(idx) if t not in texts), None) if texts else None
+    if bad is not None:
+        raise ImportInputError(
+            where,
+            f"{column} {idx[bad]} (frame {bad}) is outside the dataset's {meta_file} "
+            f"({', '.join(map(str, sorted(texts)))})",
+            f"add the text to meta/{meta_file} or correct the frame table",
+        )
+    return idx
+
+
+def _segments_from_table(
+    table, tasks: dict[int, str], default_task: str, n: int, where: Path, subtasks: dict[int, str] | None = None
+):
+    """(text, start, end, success, measured) per run of subtask_index (when the dataset has subtasks) or of
+    task_index; the whole episode when the table has neither."""
     cols = table.column_names
     success = table["next.success"].to_pylist() if "next.success" in cols and table.num_rows == n else None
-    if "task_index" in cols and table.num_rows == n:
-        idx = table["task_index"].to_pylist()
-        bad = next((i for i, t in enumerate(idx) if t not in tasks), None) if tasks else None
-        if bad is not None:
-            raise ImportInputError(
-                where,
-                f"task_index {idx[bad]} (frame {bad}) is outside the dataset's tasks "
-                f"({', '.join(map(str, sorted(tasks)))})",
-                "add the task to meta/tasks or correct the frame table",
-            )
-    else:
+    idx = _index_column(table, "task_index", tasks, n, where, "tasks")
+    sub = _index_column(table, "subtask_index", subtasks, n, where, "subtasks") if subtasks else None
+    if sub is not None:
+        idx, tasks = sub, subtasks or {}
+    elif idx is None:
         idx = [None] * n
     out = []
     start = 0
@@ -179,6 +196,46 @@ def _segments_from_table(table, tasks: dict[int, str], default_task: str, n: int
             ok = True if success is None else bool(any(success[start:i]))
             out.append((text, start, i, ok, success is not None))
             start = i
+    return out
+
+
+def _indexed_texts(path: Path, name: str) -> dict[int, str]:
+    """index -> text of meta/tasks.parquet or meta/subtasks.parquet (the text is the pandas index LeRobot
+    writes, a column `name` or `__index_level_0__`); {} when the file is absent."""
+    if not path.is_file():
+        return {}
+    t = _read_table(path).to_pydict()
+    text_col = next((c for c in (name, "__index_level_0__") if c in t), None)
+    if not text_col or f"{name}_index" not in t:
+        raise ImportInputError(
+            path, f"needs the columns {name}_index and {name} (text)", "re-write the file with LeRobot"
+        )
+    return {int(i): str(s) for i, s in zip(t[f"{name}_index"], t[text_col])}
+
+
+def _exported_segments(rows: list[dict[str, Any]], where: Path, eid: str) -> list[PlannedSegment]:
+    """The exact segments a conditionnet export stores per episode (`conditionnet/segments`)."""
+    out = []
+    for i, r in enumerate(rows):
+        try:
+            ranges = tuple((int(r[f"{p}_start"]), int(r[f"{p}_end"])) for p in ("pre", "core", "post"))
+            out.append(
+                PlannedSegment(
+                    canonical_text(str(r["action"])),
+                    ranges,  # type: ignore[arg-type]
+                    bool(r["success"]),
+                    bool(r["precondition_met"]),
+                    str(r["failure"]),
+                    str(where),
+                    None,
+                )
+            )
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ImportInputError(
+                where,
+                f"episode {eid}: {SEGMENTS_COLUMN}[{i}] is malformed ({exc!r})",
+                "re-export the dataset with `conditionnet data export --format lerobot`",
+            ) from None
     return out
 
 
@@ -214,6 +271,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
 
     episodes: list[dict[str, Any]] = []
     tasks: dict[int, str] = {}
+    subtasks: dict[int, str] = {}
     if major == "2":
         chunks = int(info.get("chunks_size", 1000))
         for row in _jsonl(meta / "tasks.jsonl"):
@@ -234,12 +292,8 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 }
             )
     else:
-        tasks_file = meta / "tasks.parquet"
-        if tasks_file.is_file():
-            t = _read_table(tasks_file).to_pydict()
-            text_col = next((c for c in ("task", "__index_level_0__") if c in t), None)
-            if text_col and "task_index" in t:
-                tasks = {int(i): str(s) for i, s in zip(t["task_index"], t[text_col])}
+        tasks = _indexed_texts(meta / "tasks.parquet", "task")
+        subtasks = _indexed_texts(meta / "subtasks.parquet", "subtask")
         files = sorted((meta / "episodes").glob("chunk-*/file-*.parquet"))
         if not files:
             raise ImportInputError(
@@ -278,14 +332,18 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                         "length": int(row["length"]),
                         "data": data,
                         "videos": videos,
+                        "id": row.get(EPISODE_ID_COLUMN),
+                        "segments": row.get(SEGMENTS_COLUMN),
+                        "meta_file": file,
                     }
                 )
 
     plans = []
     natives: dict[str, list] = {}
+    exact: dict[str, list[PlannedSegment]] = {}
     tables: dict[Path, object] = {}
     for ep in sorted(episodes, key=lambda e: e["index"]):
-        eid = episode_id(ep["index"])
+        eid = ep.get("id") or episode_id(ep["index"])
         n = ep["length"]
         if len(ep["tasks"]) > 1:
             report.warn(f"{eid}: several tasks {ep['tasks']}; segments follow the per-frame task_index")
@@ -318,7 +376,7 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 f"{ep['data']}:{key}", lambda p=ep["data"], k=key, e=ep["index"]: _parquet_images(src, p, k, e)
             )
         if table is not None:
-            natives[eid] = _segments_from_table(table, tasks, default_task, n, ep["data"])
+            natives[eid] = _segments_from_table(table, tasks, default_task, n, ep["data"], subtasks)
             if table.num_rows != n:
                 report.warn(
                     f"{eid}: {ep['data']} has {table.num_rows} frame rows, the episode metadata says {n}; "
@@ -326,6 +384,8 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                 )
         else:
             natives[eid] = [(default_task, 0, n, True, False)]
+        if ep.get("segments") is not None:
+            exact[eid] = _exported_segments(ep["segments"], ep["meta_file"], eid)
         plans.append(
             EpisodePlan(
                 eid,
@@ -359,8 +419,13 @@ def plan(src: Path, segments_csv: Path | None, report: ImportReport) -> tuple[li
                     )
                 )
             continue
+        if p.episode_id in exact:
+            p.segments.extend(exact[p.episode_id])
+            continue
         for text, s, e, ok, _measured in natives[p.episode_id]:
             default = thirds(s, e)
+            if text == NO_SUBTASK:
+                continue  # frames a conditionnet export marks as outside every segment
             if not text or default is None:
                 report.skip(
                     f"{p.episode_id} frames {s}-{e - 1}",

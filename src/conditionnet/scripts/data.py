@@ -1,4 +1,4 @@
-"""`conditionnet data {validate,info,split,import}`: inspect and prepare datasets."""
+"""`conditionnet data {validate,info,split,import,export}`: inspect, prepare, import and export datasets."""
 
 from __future__ import annotations
 
@@ -26,6 +26,24 @@ def register(subparsers) -> None:
     p.set_defaults(func=_split)
 
     _add_import_parser(sub)
+    _add_export_parser(sub)
+
+
+def _add_export_parser(sub) -> None:
+    p = sub.add_parser(
+        "export",
+        help="write a dataset as a LeRobotDataset v3.0 with its segments and condition labels",
+        description="Export a conditionnet dataset as a LeRobotDataset (codebase v3.0): parquet frame table, one "
+        "concatenated H.264 MP4 per camera, the action segments as LeRobot subtasks, per-frame phase and condition "
+        "label columns (docs/import.md, 'Export to LeRobot'). `data import --format lerobot` reads it back.",
+    )
+    p.add_argument("dir", help="dataset directory")
+    p.add_argument("--format", required=True, choices=("lerobot",), help="target layout")
+    p.add_argument("--out", required=True, help="folder to create (must not exist, or be empty)")
+    p.add_argument("--episodes", nargs="*", default=None, metavar="ID", help="only these episode ids")
+    p.add_argument("--crf", type=int, default=12, help="H.264 quality, 0 (lossless) to 51 (default %(default)s)")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_export)
 
 
 def _add_import_parser(sub) -> None:
@@ -93,16 +111,38 @@ def _import(args: argparse.Namespace) -> int:
     return 0
 
 
-def _validate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+def _export(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError
+    from conditionnet.datasets import Dataset, DatasetFormatError
+    from conditionnet.importers import ImportInputError
+    from conditionnet.importers.export_lerobot import export_lerobot
 
+    if not 0 <= args.crf <= 51:
+        raise CLIError(f"data export --crf: {args.crf} is outside 0..51 (H.264 quality; default 12)")
+    try:
+        if args.episodes:
+            unknown = sorted(set(args.episodes) - set(Dataset(args.dir).episode_ids))
+            if unknown:
+                raise CLIError(f"data export --episodes: not in {args.dir}: {', '.join(unknown)}")
+        report = export_lerobot(
+            args.dir, args.out, episode_ids=args.episodes, crf=args.crf, progress=not args.no_progress
+        )
+    except (ImportInputError, DatasetFormatError, FileNotFoundError) as exc:
+        raise CLIError(str(exc)) from None
+    print(report.summary())
+    print(f"read it back with `conditionnet data import --format lerobot {args.out} --out DIR`")
+    return 0
+
+
+def _validate(args: argparse.Namespace) -> int:
+    from conditionnet.datasets.progress import progress
     from conditionnet.datasets.validate import validate_dataset
     from conditionnet.features.store import cache_problems
 
     problems = validate_dataset(
         args.dir,
         check_frames=not args.no_frames,
-        progress=lambda ids: tqdm(ids, desc="validate", unit="episode", leave=False),
+        progress=lambda ids: progress(ids, desc="validate", unit="episode", leave=False),
     )
     problems += cache_problems(args.dir)  # the feature cache is optional: warnings only
     errors = [p for p in problems if p.severity == "error"]
