@@ -223,6 +223,7 @@ def _malformed(sid: str) -> list[tuple[str, str, object]]:
         {"images": [{"encoding": "rgb8", "width": 0, "height": 2, "data": ""}], "actions": TASK},
         {"images": [{"encoding": "rgb8", "width": -4, "height": 2, "data": ""}], "actions": TASK},
         {"images": [{"encoding": "rgb8", "width": 100000, "height": 100000, "data": ""}], "actions": TASK},
+        {"images": [{"encoding": "mono8", "width": 1, "height": 200, "data": "AA" * 100}], "actions": TASK},  # a strip
     ]
     cases += [("POST", cond, b) for b in wrong_types]
     undecodable = [
@@ -233,6 +234,7 @@ def _malformed(sid: str) -> list[tuple[str, str, object]]:
         ok_img[: len(ok_img) // 2 // 4 * 4],  # a truncated PNG
         _png_claiming(100000, 100000),  # a decompression bomb's header
         _png_claiming(600, 600),  # over max_pixels
+        _png_claiming(1, 5000),  # a 1-pixel strip: 224 x 1.1 M after the backbone's resize
         "data:image/png,notbase64",
         "data:image/png;base64,%%%%",
         base64.b64encode(b"\x89PNG\r\n\x1a\n" + b"\x00" * 40).decode(),

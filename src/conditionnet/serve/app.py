@@ -159,7 +159,7 @@ def create_app(model, limits: ServeLimits | None = None, name: str = "model") ->
     started = time.time()
 
     async def decode(payload, where: str) -> np.ndarray:
-        return await run_in_threadpool(decode_image, payload, where, limits.max_pixels, limits.max_body_bytes)
+        return await run_in_threadpool(decode_image, payload, where, limits)
 
     @app.get("/healthz", summary="liveness, load and limits")
     async def healthz() -> dict:

@@ -16,6 +16,7 @@ import warnings
 import numpy as np
 
 from .errors import RequestError
+from .limits import ServeLimits
 
 FILE_FORMATS = ("PNG", "JPEG", "WEBP", "BMP")
 RAW_CHANNELS = {"rgb8": 3, "bgr8": 3, "mono8": 1}
@@ -34,25 +35,25 @@ def _b64(text: str, where: str, max_bytes: int) -> bytes:
         raise RequestError(f"{where}: not valid base64 ({exc}); send the file's bytes base64-encoded") from None
 
 
-def decode_file(text: str, where: str, max_pixels: int, max_bytes: int) -> np.ndarray:
+def decode_file(text: str, where: str, limits: ServeLimits) -> np.ndarray:
     """A base64 PNG/JPEG/WebP/BMP -> (H, W, 3) uint8; the header's size is checked before decoding."""
     from PIL import Image
 
-    data = _b64(text, where, max_bytes)
+    data = _b64(text, where, limits.max_body_bytes)
     if not data:
         raise RequestError(f"{where}: empty image; send a PNG or JPEG file, base64-encoded")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error", Image.DecompressionBombWarning)
             img = Image.open(io.BytesIO(data), formats=FILE_FORMATS)
-            _check_pixels(img.width, img.height, where, max_pixels)
+            check_size(img.width, img.height, where, limits)
             img.load()
             arr = np.asarray(img.convert("RGB"), dtype=np.uint8)
     except RequestError:
         raise
     except (Image.DecompressionBombError, Image.DecompressionBombWarning):
         raise RequestError(
-            f"{where}: the image header claims more than {max_pixels} pixels; send a smaller frame", 413
+            f"{where}: the image header claims more than {limits.max_pixels} pixels; send a smaller frame", 413
         ) from None
     except Image.UnidentifiedImageError:
         raise RequestError(f"{where}: not a {'/'.join(FILE_FORMATS)} file; send one of these, base64-encoded") from None
@@ -63,14 +64,14 @@ def decode_file(text: str, where: str, max_pixels: int, max_bytes: int) -> np.nd
     return arr
 
 
-def decode_raw(encoding: str, width: int, height: int, data: str, where: str, max_pixels: int, max_bytes: int):
+def decode_raw(encoding: str, width: int, height: int, data: str, where: str, limits: ServeLimits) -> np.ndarray:
     """Raw rgb8 / bgr8 / mono8 pixels -> (H, W, 3) uint8."""
     if encoding not in RAW_CHANNELS:
         raise RequestError(f"{where}.encoding: {encoding!r} is not supported; use one of {', '.join(RAW_CHANNELS)}")
     if width < 1 or height < 1:
         raise RequestError(f"{where}: width and height must be >= 1, got {width} x {height}")
-    _check_pixels(width, height, where, max_pixels)
-    raw = _b64(data, f"{where}.data", max_bytes)
+    check_size(width, height, where, limits)
+    raw = _b64(data, f"{where}.data", limits.max_body_bytes)
     channels = RAW_CHANNELS[encoding]
     want = width * height * channels
     if len(raw) != want:
@@ -85,17 +86,24 @@ def decode_raw(encoding: str, width: int, height: int, data: str, where: str, ma
     return np.ascontiguousarray(arr)
 
 
-def _check_pixels(width: int, height: int, where: str, max_pixels: int) -> None:
-    if width * height > max_pixels:
+def check_size(width: int, height: int, where: str, limits: ServeLimits) -> None:
+    """Refuse (413) an image over the pixel limit or longer than `max_aspect` times its width (or height)."""
+    if width * height > limits.max_pixels:
         raise RequestError(
-            f"{where}: {width} x {height} = {width * height} pixels exceed the limit of {max_pixels}; send a smaller frame "
-            "(the model sees a 224 px square anyway)",
+            f"{where}: {width} x {height} = {width * height} pixels exceed the limit of {limits.max_pixels}; send a "
+            "smaller frame (the model sees a 224 px square anyway)",
+            413,
+        )
+    if max(width, height) > limits.max_aspect * min(width, height):
+        raise RequestError(
+            f"{where}: {width} x {height} is longer than {limits.max_aspect:g} times its short side; crop it "
+            "(the model sees the centre square of the frame)",
             413,
         )
 
 
-def decode_image(payload, where: str, max_pixels: int, max_bytes: int) -> np.ndarray:
+def decode_image(payload, where: str, limits: ServeLimits) -> np.ndarray:
     """One image payload (a base64 string, or a raw-pixel object with encoding/width/height/data)."""
     if isinstance(payload, str):
-        return decode_file(payload, where, max_pixels, max_bytes)
-    return decode_raw(payload.encoding, payload.width, payload.height, payload.data, where, max_pixels, max_bytes)
+        return decode_file(payload, where, limits)
+    return decode_raw(payload.encoding, payload.width, payload.height, payload.data, where, limits)

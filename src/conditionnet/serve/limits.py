@@ -9,6 +9,9 @@ from dataclasses import asdict, dataclass
 class ServeLimits:
     max_body_bytes: int = 8 * 1024 * 1024  # one request body, base64 included
     max_pixels: int = 4096 * 4096  # width x height of one image, checked before its pixels are decoded
+    # longer side / shorter side: the backbone scales the shorter side to 224 px, so a 1 x 10^6 strip would
+    # become 224 x 2.2e8 pixels
+    max_aspect: float = 16.0
     max_images: int = 16  # images per /v1/conditions request
     max_actions: int = 32  # action sentences per request or stream
     max_action_chars: int = 200  # characters per action sentence
