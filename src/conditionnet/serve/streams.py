@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import secrets
+import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
@@ -39,6 +40,7 @@ class Stream:
         self.judged = -1  # the last frame index judged
         self.last_used = clock()
         self.dropped = 0
+        self.lock = threading.Lock()
 
     def arrive(self, frame: int | None) -> int | None:
         """The frame's index (the next one when the client gives none), or None when it is older than one seen."""
@@ -71,12 +73,20 @@ class Stream:
         if frame <= self.judged:
             return {"status": "dropped", "frame": frame, "reason": f"late: frame {self.judged} was already judged"}
         self.judged = frame
-        if action is None:
-            self.monitor.skill_finished()
-        event = self.monitor.step(image, action, phase, frame)
+        t0 = time.perf_counter()
+        probs = self.monitor.infer([image])[0]
+        ms = (time.perf_counter() - t0) * 1e3
+        with self.lock:  # state() reads the monitor from the event loop's thread
+            if action is None:
+                self.monitor.skill_finished()
+            event = self.monitor.observe(probs, action, phase, frame, latency_ms=ms)
         return {"status": "evaluated", "frame": frame, "event": event.to_dict()}
 
     def state(self) -> dict:
+        with self.lock:
+            return self._state()
+
+    def _state(self) -> dict:
         m = self.monitor
         return {
             "stream": self.id,
