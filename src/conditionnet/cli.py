@@ -18,6 +18,7 @@ SCRIPT_MODULES = (
     "sim",
     "train",
     "evaluate",
+    "calibrate",
     "predict",
     "info",
     "monitor",
