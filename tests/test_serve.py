@@ -343,3 +343,45 @@ def test_cli_serve_binds_loopback_and_answers(tiny_predictor, monkeypatch):
 
     with pytest.raises(CLIError, match="--port"):
         build_server(bad)
+
+
+def test_gate_one_at_a_time_newest_per_key_and_cancelled_waiters_free_their_slot():
+    import asyncio
+
+    from conditionnet.serve.gate import BUSY, DROPPED, NewestFrameGate
+
+    async def scenario():
+        gate, running, order = NewestFrameGate(max_waiting=1), [], []
+
+        def job(name):
+            def run():
+                running.append(name)
+                assert len(running) == 1, running  # never two at once
+                time.sleep(0.05)
+                order.append(name)
+                running.remove(name)
+                return name
+
+            return run
+
+        first = asyncio.create_task(gate.run(job("a0"), key="a"))
+        await asyncio.sleep(0.01)
+        older = asyncio.create_task(gate.run(job("a1"), key="a"))
+        other = asyncio.create_task(gate.run(job("b0"), key="b"))
+        await asyncio.sleep(0.01)
+        newer = asyncio.create_task(gate.run(job("a2"), key="a"))  # replaces a1 in a's slot
+        single = asyncio.create_task(gate.run(job("c")))
+        await asyncio.sleep(0.01)
+        refused = await gate.run(job("d"))  # the one unkeyed slot is taken by c
+        gone = asyncio.create_task(gate.run(job("e"), key="e"))
+        await asyncio.sleep(0.01)
+        gone.cancel()  # a client that went away while waiting
+        results = await asyncio.gather(first, older, other, newer, single)
+        after = await gate.run(job("f"), key="a")  # the gate is free again
+        return results, refused, order, after, gate
+
+    results, refused, order, after, gate = asyncio.run(scenario())
+    assert results == ["a0", DROPPED, "b0", "a2", "c"] and refused == BUSY and after == "f"
+    assert order == ["a0", "b0", "a2", "c", "f"] and not gate.busy and gate.waiting == 0
+    assert (gate.dropped, gate.refused) == (1, 1)
+    gate.close()

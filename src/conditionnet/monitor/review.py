@@ -129,7 +129,7 @@ def infer_episode(live: LiveMonitor, frames: Iterator[np.ndarray], wanted: Seque
 
 def replay_segment(live: LiveMonitor, episode: str, index: int, seg, probs: dict, labels: bool) -> SegmentReview:
     """One segment as one skill attempt: its pre, core and post frames through the live rule."""
-    live.skill_started(seg.action)
+    attempt = live.skill_started(seg.action)
     first, predicted = None, {}
     action_index = live.index[seg.action]
     for phase in PHASES:
@@ -142,7 +142,8 @@ def replay_segment(live: LiveMonitor, episode: str, index: int, seg, probs: dict
                 continue
             ev = live.observe(probs[f], frame=f, phase_length=end - start)
             predicted[f] = int(np.argmax(probs[f][action_index]))
-            first = first or (ev.anomalies[0] if ev.anomalies else None)
+            # an event also carries what the previous segment's end raised: keep this attempt's own
+            first = first or next((a for a in ev.anomalies if a.attempt == attempt), None)
     first = first or live.skill_finished()
     review = SegmentReview(episode, index, seg.action, seg.pre, seg.core, seg.post, NOMINAL, predicted=predicted)
     if first is not None:
