@@ -113,28 +113,32 @@ class SegmentAnomaly:
     frame: int | None = None
 
 
+def _getter(predictions: Mapping[int, int] | Sequence[int]):
+    if isinstance(predictions, Mapping):
+        return predictions.get
+    return lambda f: predictions[f] if 0 <= f < len(predictions) else None
+
+
 def segment_anomaly(
     predictions: Mapping[int, int] | Sequence[int],
     pre: tuple[int, int],
     post: tuple[int, int],
     core: tuple[int, int] | None = None,
-    window: int = DEFAULT_WINDOW,
+    window: int | Mapping[str, int] = DEFAULT_WINDOW,
 ) -> SegmentAnomaly:
     """Apply the rule over a segment's frames in order (pre, then core, then post).
 
     `predictions` maps a frame index to the predicted class (a sequence is indexed by frame);
     frames missing from it are skipped (treated as unobserved, they neither count nor break a run).
+    `window` is one streak length for both checked phases, or one per phase (`{"pre": k, "post": k}`, as
+    calibrated alarms give; a phase missing from it uses the default 8).
     """
-    get = (
-        predictions.get
-        if isinstance(predictions, Mapping)
-        else (lambda f: predictions[f] if 0 <= f < len(predictions) else None)
-    )
-    filt = ConsecutiveMismatchFilter(window)
+    get = _getter(predictions)
+    per_phase = window if isinstance(window, Mapping) else {"pre": window, "post": window}
     phases = [("pre", pre)] + ([("core", core)] if core is not None else []) + [("post", post)]
     for name, (start, end) in phases:
         length = max(0, end - start)
-        filt.reset()
+        filt = ConsecutiveMismatchFilter(per_phase.get(name, DEFAULT_WINDOW))
         for frame in range(start, end):
             pred = get(frame)
             if pred is None:
@@ -142,6 +146,25 @@ def segment_anomaly(
             if filt.update(name, int(pred), phase_length=length):
                 return SegmentAnomaly(True, name, frame)
     return SegmentAnomaly(False)
+
+
+def longest_mismatch_run(
+    predictions: Mapping[int, int] | Sequence[int], phase: str, frames: tuple[int, int]
+) -> tuple[int, int]:
+    """(longest run of consecutive mismatching frames in the phase, the phase's length in frames).
+
+    The quantity the rule thresholds: a window of k fires on this phase iff the run reaches min(k, length).
+    Unobserved frames neither count nor break a run, as in `segment_anomaly`.
+    """
+    get = _getter(predictions)
+    run = best = 0
+    for frame in range(*frames):
+        pred = get(frame)
+        if pred is None:
+            continue
+        run = run + 1 if is_mismatch(phase, int(pred)) else 0
+        best = max(best, run)
+    return best, max(0, frames[1] - frames[0])
 
 
 def segment_anomalous(
