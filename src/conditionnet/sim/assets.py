@@ -170,6 +170,31 @@ def make_cloth(p, client: int, rgba, pos, quat) -> int:
     return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=1.0)
 
 
+def make_distractor(p, client: int, d) -> int:
+    """A visual-only object standing on the table (`layout.Distractor`): no collision, no mass."""
+    rgba = [*d.rgb, 1.0]
+    if d.shape == "box":
+        vis = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=[d.size, d.size, d.height / 2], rgbaColor=rgba, physicsClientId=client
+        )
+        z = d.height / 2
+    elif d.shape == "cylinder":
+        vis = p.createVisualShape(
+            p.GEOM_CYLINDER, radius=d.size, length=d.height, rgbaColor=rgba, physicsClientId=client
+        )
+        z = d.height / 2
+    else:
+        vis = p.createVisualShape(p.GEOM_SPHERE, radius=d.size, rgbaColor=rgba, physicsClientId=client)
+        z = d.size
+    return p.createMultiBody(
+        baseMass=0,
+        baseCollisionShapeIndex=-1,
+        baseVisualShapeIndex=vis,
+        basePosition=[d.xy[0], d.xy[1], TABLE_TOP_Z + z],
+        physicsClientId=client,
+    )
+
+
 def make_dirt(p, client: int, rgba, xy, radius: float) -> int:
     """A visual-only stain on the table top (no collision: it costs the physics nothing)."""
     vis = p.createVisualShape(

@@ -22,6 +22,32 @@ NUM_STAGES = 7
 CAMERA_NAMES: tuple[str, ...] = ("front", "side")
 
 
+PALETTES = ("train", "novel")
+
+
+@dataclass(frozen=True)
+class Looks:
+    """Departures from the look the shipped and default models were trained on, to measure how far a model
+    generalises (docs/simulation.md, "Looks"). All off by default; at the defaults an episode is drawn and
+    rendered exactly as without them. Their random choices come from a stream of their own, so turning one on
+    changes the look of an episode, never its layout, timing or labels."""
+
+    camera_offset: float = 0.0  # m: each camera's eye moved this far in a random direction (training jitter: 0.02)
+    palette: str = "train"  # "novel": bottle, cup, cloth and table colours drawn away from the training palette
+    light: float = 1.0  # scales the ambient and diffuse light (training: 1.0; 0.6 dim, 1.4 bright)
+    distractors: int = 0  # visual-only objects (no collision) at free spots of the table, 0-6
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.camera_offset <= 0.3:
+            raise ValueError(f"Looks.camera_offset must be in [0, 0.3] m, got {self.camera_offset}")
+        if self.palette not in PALETTES:
+            raise ValueError(f"Looks.palette must be one of {PALETTES}, got {self.palette!r}")
+        if not 0.2 <= self.light <= 2.0:
+            raise ValueError(f"Looks.light must be in [0.2, 2.0], got {self.light}")
+        if not 0 <= int(self.distractors) <= 6:
+            raise ValueError(f"Looks.distractors must be in [0, 6], got {self.distractors}")
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     """How the world is simulated and rendered (fixed for a whole dataset)."""
@@ -38,6 +64,7 @@ class SceneConfig:
     fov_deg: float = 50.0
     randomize: bool = True  # per-episode poses, colours, light, camera jitter
     robot_visual: str = "collision"  # "collision": low-poly meshes (3x faster to render), "full": visual meshes
+    looks: Looks = Looks()  # held-out looks for robustness measurements (camera, palette, light, distractors)
 
     def __post_init__(self) -> None:
         if self.robot_visual not in ("collision", "full"):

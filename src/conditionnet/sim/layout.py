@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import colorsys
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .camera import DEFAULT_CAMERAS, CameraPose
-from .config import Randomization, Scenario, SceneConfig
+from .config import Looks, Randomization, Scenario, SceneConfig
 from .geometry import quat_from_axis_angle, rotate
 
 # Nominal layout on the table (world frame; the robot base stands at the origin on the table top).
@@ -38,6 +39,25 @@ class EpisodeDraw:
     cameras: dict[str, CameraPose]
     dirt_spots: list[tuple[tuple[float, float], float]]  # ((x, y), radius) of each stain
     noise_seed: int  # seeds the draws made while the episode runs (juice jitter, knock direction)
+    distractors: list[Distractor] = field(default_factory=list)  # `Looks.distractors`
+
+
+@dataclass
+class Distractor:
+    """A visual-only object on the table (`Looks.distractors`): it is seen, never touched."""
+
+    shape: str  # box | cylinder | sphere
+    xy: tuple[float, float]
+    size: float  # half extent / radius, m
+    height: float  # m (box and cylinder)
+    rgb: tuple[float, float, float]
+
+
+# Free table spots for distractors: off the objects' homes, the wipe area, the arm's paths and the cameras'
+# lines of sight to the task objects.
+DISTRACTOR_SPOTS = ((0.40, -0.42), (0.64, -0.40), (0.80, -0.30), (0.26, -0.28), (0.82, 0.42), (0.46, 0.44))
+# per-(episode seed) stream for the looks, separate from the episode's own draws
+_LOOKS_STREAM = 0x100C5
 
 
 def draw_episode(
@@ -50,7 +70,45 @@ def draw_episode(
     light = _draw_light(r, rng)
     cameras = _draw_cameras(r, rng, config.cameras)
     spots = _draw_dirt_spots(rng, layout["wipe"], scenario.num_dirt)
-    return EpisodeDraw(layout, colours, light, cameras, spots, int(rng.integers(0, 2**31 - 1)))
+    draw = EpisodeDraw(layout, colours, light, cameras, spots, int(rng.integers(0, 2**31 - 1)))
+    if config.looks != Looks():
+        _apply_looks(draw, config.looks, np.random.default_rng([draw.noise_seed, _LOOKS_STREAM]), scenario)
+    return draw
+
+
+def _apply_looks(draw: EpisodeDraw, looks: Looks, rng, scenario: Scenario) -> None:
+    """Change what `looks` asks for, drawing from its own stream (the episode's other draws stay as they were)."""
+    if looks.camera_offset:
+        for pose in draw.cameras.values():
+            direction = rng.normal(size=3)
+            direction /= np.linalg.norm(direction) + 1e-12
+            pose.eye = tuple(np.array(pose.eye) + looks.camera_offset * direction)
+    if looks.palette == "novel":
+        for name in ("bottle", "cup", "cloth", "table"):
+            if name not in scenario.colours:  # a scenario's explicit colour wins, as for the training palette
+                draw.colours[name] = _novel_colour(PALETTE[name], rng)
+    spots = rng.permutation(len(DISTRACTOR_SPOTS))[: looks.distractors]
+    for k in spots:
+        x, y = DISTRACTOR_SPOTS[k]
+        draw.distractors.append(
+            Distractor(
+                shape=str(rng.choice(["box", "cylinder", "sphere"])),
+                xy=(x + rng.uniform(-0.02, 0.02), y + rng.uniform(-0.02, 0.02)),
+                size=float(rng.uniform(0.02, 0.035)),
+                height=float(rng.uniform(0.04, 0.10)),
+                rgb=colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.5, 0.9), rng.uniform(0.4, 0.9)),
+            )
+        )
+
+
+def _novel_colour(train_rgb, rng, min_distance: float = 0.35) -> tuple[float, float, float]:
+    """A saturated colour at least `min_distance` (RGB) from the training colour and its jitter range."""
+    train = np.asarray(train_rgb)
+    for _ in range(100):
+        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.45, 0.9), rng.uniform(0.35, 0.85)))
+        if np.linalg.norm(rgb - train) >= min_distance + Randomization().colour:
+            break
+    return tuple(float(v) for v in rgb)
 
 
 def _draw_layout(r: Randomization, rng) -> dict[str, tuple[float, float, float]]:

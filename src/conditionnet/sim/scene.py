@@ -117,6 +117,8 @@ class BartendingScene:
         self.arm.motors_off()
         self.juice = Juice(self)
         build_stage(self, self.scenario)
+        for d in self.distractors:
+            assets.make_distractor(self.p, self.client, d)
 
     def _load_table_and_robot(self) -> None:
         p, c = self.p, self.client
@@ -142,6 +144,7 @@ class BartendingScene:
         self.light_direction = draw.light_direction
         self.cameras = draw.cameras
         self.dirt_spots = draw.dirt_spots
+        self.distractors = draw.distractors
         self.noise_rng = np.random.default_rng(draw.noise_seed)
 
     # ------------------------------------------------------------------ time

@@ -1,0 +1,56 @@
+"""Held-out looks (`SceneConfig.looks`): they change how an episode looks, never what happens in it."""
+
+import numpy as np
+import pytest
+
+from conditionnet.sim.config import Looks, Randomization, Scenario, SceneConfig
+from conditionnet.sim.layout import PALETTE, draw_episode
+
+
+def _draw(looks: Looks, seed: int = 4):
+    return draw_episode(SceneConfig(looks=looks), Randomization(), Scenario(), np.random.default_rng(seed))
+
+
+def test_default_looks_draw_exactly_the_training_episode():
+    a, b = _draw(Looks()), draw_episode(SceneConfig(), Randomization(), Scenario(), np.random.default_rng(4))
+    assert a.layout == b.layout and a.colours == b.colours and a.noise_seed == b.noise_seed
+    assert a.distractors == [] and [c.eye for c in a.cameras.values()] == [c.eye for c in b.cameras.values()]
+
+
+def test_looks_change_appearance_but_not_layout_dirt_or_the_episode_noise():
+    base = _draw(Looks())
+    moved = _draw(Looks(camera_offset=0.1, palette="novel", distractors=3))
+    assert moved.layout == base.layout and moved.dirt_spots == base.dirt_spots and moved.noise_seed == base.noise_seed
+    for name in ("front", "side"):
+        shift = np.linalg.norm(np.subtract(moved.cameras[name].eye, base.cameras[name].eye))
+        assert shift == pytest.approx(0.1)
+    for name in ("bottle", "cup", "cloth", "table"):
+        assert np.linalg.norm(np.subtract(moved.colours[name], PALETTE[name])) >= 0.35 + Randomization().colour
+    assert moved.colours["juice"] == base.colours["juice"]  # the liquid and the dirt keep their meaning
+    assert len(moved.distractors) == 3 and len({d.xy for d in moved.distractors}) == 3
+    assert _draw(Looks(distractors=3)).distractors == _draw(Looks(distractors=3)).distractors  # deterministic
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"camera_offset": 1.0}, "camera_offset"),
+        ({"palette": "neon"}, "palette"),
+        ({"light": 5}, "light"),
+        ({"distractors": 9}, "distractors"),
+    ],
+)
+def test_bad_looks_name_the_field(kwargs, field):
+    with pytest.raises(ValueError, match=f"Looks.{field}"):
+        Looks(**kwargs)
+
+
+def test_a_dim_scene_with_distractors_renders_differently():
+    from conditionnet.sim import BartendingScene
+
+    with BartendingScene(SceneConfig(cameras=("front",), image_size=(64, 64)), seed=2) as scene:
+        plain = scene.render()["front"]
+    looks = Looks(light=0.6, distractors=6)
+    with BartendingScene(SceneConfig(cameras=("front",), image_size=(64, 64), looks=looks), seed=2) as scene:
+        dim = scene.render()["front"]
+    assert dim.mean() < plain.mean() - 5  # less light
