@@ -23,6 +23,7 @@ import logging
 import os
 import time
 from collections.abc import Iterable, Iterator
+from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +54,7 @@ __all__ = [
     "FORMAT_NAME",
     "FORMAT_VERSION",
     "BuildStats",
+    "Executor",
     "FeatureCache",
     "FeaturesMissingError",
     "cache_dir_for",
@@ -63,6 +65,79 @@ __all__ = [
 
 class FeaturesMissingError(FileNotFoundError):
     """Requested features were never computed (or are stale); the message says how to compute them."""
+
+
+@dataclass(frozen=True)
+class Executor:
+    """Where `FeatureCache.build` encodes: "local" (this process) or "ray" (`workers` actors, each with
+    `threads` torch threads, on a local Ray or the cluster at `address`; docs/scaling.md)."""
+
+    kind: str = "local"
+    workers: int = 2
+    address: str | None = None
+    threads: int = 1
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("local", "ray"):
+            raise ValueError(f"executor must be 'local' or 'ray', got {self.kind!r}")
+        if self.workers < 1 or self.threads < 1:
+            raise ValueError(f"workers ({self.workers}) and threads ({self.threads}) must be >= 1")
+
+
+class VideoEncoderWorker:
+    """A Ray actor's state: the dataset and a copy of the encoder; `encode` returns one video's tokens."""
+
+    def __init__(self, data_dir: str, encoder, batch_size: int, threads: int):
+        import torch
+
+        from conditionnet.datasets import Dataset
+        from conditionnet.datasets.executors import check_visible
+
+        check_visible(Path(data_dir) / "dataset.json", "the dataset whose features are built")
+        torch.set_num_threads(threads)
+        self.ds, self.encoder, self.batch_size = Dataset(data_dir), encoder, batch_size
+
+    def encode(self, vid: str, eid: str, camera: str, todo: list[int]):
+        stats = BuildStats()
+        frames, tokens = FeatureCache._encode_frames(
+            self.ds, eid, camera, todo, self.encoder, self.batch_size, _Uncounted(), stats
+        )
+        return frames.numpy(), tokens.numpy(), stats.encode_seconds
+
+
+class _Uncounted:
+    """A progress bar that counts nothing: on Ray the parent counts a video when its tokens arrive."""
+
+    def update(self, n: int = 1) -> None:
+        pass
+
+
+def _encode_on_ray(ds, plan, source, encoder, batch_size, bar, stats, executor: Executor):
+    """(video id, frames, tokens) of every planned video, encoded by Ray actors, as they finish."""
+    from conditionnet.datasets.executors import map_on_actors, ray_session
+
+    with ray_session(executor.address) as ray:
+        actor_class = ray.remote(num_cpus=executor.threads)(VideoEncoderWorker)
+        enc = ray.put(encoder)
+        workers = max(1, min(executor.workers, len(plan)))
+        actors = [actor_class.remote(str(ds.root), enc, batch_size, executor.threads) for _ in range(workers)]
+        items = [(vid, *source[vid], todo) for vid, todo in plan]
+        try:
+            with closing(map_on_actors(ray, actors, "encode", items)) as results:
+                for (vid, eid, camera, _todo), result in results:
+                    if isinstance(result, BaseException):
+                        raise RuntimeError(
+                            f"episode {eid} camera {camera}: encoding on Ray failed ({result}); the videos encoded "
+                            "so far are cached, re-run the same command to resume"
+                        )
+                    frames, tokens, seconds = result
+                    stats.frames_encoded += len(frames)
+                    stats.encode_seconds += seconds
+                    bar.update(len(frames))
+                    yield vid, frames, tokens
+        finally:
+            for actor in actors:
+                ray.kill(actor)
 
 
 @dataclass
@@ -247,13 +322,18 @@ class FeatureCache:
         all_frames: bool = False,
         episode_ids: Iterable[str] | None = None,
         prune: bool = True,
+        executor: Executor | None = None,
     ) -> FeatureCache:
         """Compute the tokens of every labelled frame (or every frame) not cached yet; resumable.
 
         Frames are looked up by the video's content, so only frames never encoded for that video are
         encoded. ``prune``: afterwards drop the frames and shards that no dataset using this cache
         needs any more (each dataset's needs are read from its episodes as they are now).
+        ``executor``: where the videos are encoded (default: in this process); with ``Executor("ray")``
+        each video is a Ray task on an actor holding a copy of ``encoder``, and this process writes the
+        shards, so the cache is the same file for file.
         """
+        executor = executor or Executor()
         from conditionnet.datasets import Dataset
 
         t0 = time.perf_counter()
@@ -317,24 +397,30 @@ class FeatureCache:
             else:
                 stats.shards_skipped += 1
 
-        from tqdm.auto import tqdm
+        from conditionnet.datasets.progress import progress as progress_bar
 
-        bar = tqdm(total=sum(len(p[1]) for p in plan), unit="frame", desc="features", disable=not progress)
+        bar = progress_bar(total=sum(len(p[1]) for p in plan), unit="frame", desc="features", disable=not progress)
         try:
-            for vid, todo in plan:
-                eid, camera = source[vid]
-                for _ in range(3):
-                    frames, tokens = cls._encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats)
-                    held = store.merge(vid, frames.numpy(), tokens.numpy())
-                    todo = sorted(needs[vid] - held)
-                    if not todo:
-                        break
-                    log.info(
-                        "video %s: %d frames were pruned by a concurrent build meanwhile; encoding them again",
-                        vid[:12],
-                        len(todo),
-                    )
-                stats.shards_written += 1
+            encoded = (
+                _encode_on_ray(ds, plan, source, encoder, batch_size, bar, stats, executor)
+                if executor.kind == "ray"
+                else cls._encode_here(ds, plan, source, encoder, batch_size, bar, stats)
+            )
+            with closing(encoded):
+                for vid, frames, tokens in encoded:
+                    held = store.merge(vid, frames, tokens)
+                    for _ in range(2):
+                        todo = sorted(needs[vid] - held)
+                        if not todo:
+                            break
+                        log.info(
+                            "video %s: %d frames were pruned by a concurrent build meanwhile; encoding them again",
+                            vid[:12],
+                            len(todo),
+                        )
+                        f, t = cls._encode_frames(ds, *source[vid], todo, encoder, batch_size, bar, stats)
+                        held = store.merge(vid, f.numpy(), t.numpy())
+                    stats.shards_written += 1
         finally:
             bar.close()
 
@@ -382,6 +468,12 @@ class FeatureCache:
                 (store.root / "shards").rmdir()
             except OSError:
                 pass
+
+    @classmethod
+    def _encode_here(cls, ds, plan, source, encoder, batch_size, bar, stats) -> Iterator[tuple[str, Any, Any]]:
+        for vid, todo in plan:
+            frames, tokens = cls._encode_frames(ds, *source[vid], todo, encoder, batch_size, bar, stats)
+            yield vid, frames.numpy(), tokens.numpy()
 
     @staticmethod
     def _encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats):

@@ -46,6 +46,16 @@ def register(subparsers) -> None:
     p.add_argument("--episodes", nargs="*", default=None, metavar="ID", help="only these episode ids")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: encode in this process; ray: one Ray task per video on --workers actors (a local Ray, or "
+        "the cluster at --address), each with --threads torch threads (default 1); the same cache, file for "
+        "file (docs/scaling.md)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="--executor ray: encoder actors (default 2)")
+    p.add_argument("--address", help="--executor ray: Ray cluster address (auto, HOST:PORT, ray://HOST:PORT)")
+    p.add_argument(
         "--check",
         action="store_true",
         help="encode nothing: report per episode which needed frames are cached, stale (video changed "
@@ -63,6 +73,10 @@ def _features(args: argparse.Namespace) -> int:
         raise CLIError(f"--image-size must be a positive multiple of the patch size 14, got {args.image_size}")
     if args.batch_size < 1:
         raise CLIError(f"--batch-size must be >= 1, got {args.batch_size}")
+    if args.executor != "ray" and args.address:
+        raise CLIError("--address needs --executor ray")
+    if args.workers < 1:
+        raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if not (Path(args.dir) / "dataset.json").exists():
         raise CLIError(f"{args.dir}: no dataset.json; not a conditionnet dataset directory")
 
@@ -86,18 +100,27 @@ def _features(args: argparse.Namespace) -> int:
     print(f"precision: {enc.dtype} (asked {args.precision}); {threads} thread(s); CPU: {cpu_info().describe()}")
     if args.check:
         return _check(args, enc)
-    if args.runtime == "auto":
+    from conditionnet.datasets.executors import RayUnavailableError
+    from conditionnet.features.cache import Executor
+
+    if args.runtime == "auto" and args.executor == "local":
         from conditionnet.encoders.runtime import fastest_exact_backbone
 
-        enc = fastest_exact_backbone(enc, batch=args.batch_size)  # same tokens, same cache key; logs its choice
-    cache = FeatureCache.build(
-        args.dir,
-        enc,
-        batch_size=args.batch_size,
-        progress=not args.no_progress,
-        all_frames=args.all_frames,
-        episode_ids=args.episodes,
-    )
+        # same tokens, same cache key; logs its choice. Ray actors get the torch encoder (it pickles).
+        enc = fastest_exact_backbone(enc, batch=args.batch_size)
+    executor = Executor(args.executor, workers=args.workers, address=args.address, threads=max(1, args.threads))
+    try:
+        cache = FeatureCache.build(
+            args.dir,
+            enc,
+            batch_size=args.batch_size,
+            progress=not args.no_progress,
+            all_frames=args.all_frames,
+            episode_ids=args.episodes,
+            executor=executor,
+        )
+    except RayUnavailableError as exc:
+        raise CLIError(str(exc)) from None
     s = cache.build_stats
     print(f"features: {cache.root}  ({len(cache)} frames cached)")
     print(s.summary())

@@ -28,7 +28,15 @@ def register(subparsers) -> None:
         help="whole 6-action task episodes, one failure injected in about half (overrides the preset)",
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=2, help="processes (default 2)")
+    p.add_argument("--workers", type=int, default=2, help="processes, or Ray actors with --executor ray (default 2)")
+    p.add_argument(
+        "--executor",
+        choices=("pool", "ray"),
+        default="pool",
+        help="pool: processes of this machine; ray: Ray tasks, on a local Ray or the cluster at --address "
+        "(the same episodes, byte for byte; docs/scaling.md)",
+    )
+    p.add_argument("--address", help="--executor ray: Ray cluster address (auto, HOST:PORT, ray://HOST:PORT)")
     p.add_argument("--out", required=True, help="dataset directory (created, or resumed)")
     p.add_argument("--success-rate", type=float, help="fraction of planned successes (default 406/544)")
     p.add_argument("--image-size", type=int, default=224, help="square frame size in pixels")
@@ -88,12 +96,16 @@ def _generate(args: argparse.Namespace) -> int:
             scene=scene,
             preview=not args.no_preview,
             progress=not args.no_progress,
+            executor=args.executor,
+            address=args.address,
         )
     except ValueError as exc:
         raise CLIError(f"sim generate: {exc}") from None
+    from conditionnet.datasets.executors import RayUnavailableError
+
     try:
         report = generate(cfg)
-    except ValueError as exc:  # e.g. an existing dataset with other settings
+    except (ValueError, RayUnavailableError) as exc:  # e.g. an existing dataset with other settings
         raise CLIError(str(exc)) from None
     except KeyboardInterrupt:
         import sys

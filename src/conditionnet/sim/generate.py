@@ -1,9 +1,10 @@
-"""Generate a dataset of simulated demonstrations: deterministic per seed, resumable, multi-process.
+"""Generate a dataset of simulated demonstrations: deterministic per seed, resumable, multi-process or on Ray.
 
 Every episode's plan (action, failure kind and its random details) depends only on (seed, index), so
 a rerun with the same seed writes the same episodes, skips the ones already on disk, and any number of
-workers produce the same data. Each worker process owns one scene and one DatasetWriter on the shared
-directory (episodes are committed atomically); the parent shows progress, then writes the split.
+workers produce the same data. Each worker (a process of the pool, or a Ray actor on a local Ray or a
+cluster) owns one scene and one DatasetWriter on the shared directory (episodes are committed atomically)
+and runs one episode at a time (`EpisodeWorker`); the parent shows progress, then writes the split.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import signal
 import time
 import traceback
 from collections import Counter
+from contextlib import closing
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,8 +57,14 @@ class GenerateConfig:
     train_ratio: float = 0.7
     preview: bool = True
     progress: bool = True
+    executor: str = "pool"  # "pool": processes of this machine; "ray": Ray actors (docs/scaling.md)
+    address: str | None = None  # Ray cluster address; None: a local Ray (or the one this process joined)
 
     def __post_init__(self) -> None:
+        if self.executor not in ("pool", "ray"):
+            raise ValueError(f"executor must be 'pool' or 'ray', got {self.executor!r}")
+        if self.address and self.executor != "ray":
+            raise ValueError("a Ray address needs executor 'ray' (--executor ray)")
         if self.episodes < 0 or self.task_episodes < 0 or self.episodes + self.task_episodes < 1:
             raise ValueError(
                 f"episodes ({self.episodes}) and task_episodes ({self.task_episodes}) must be >= 0 "
@@ -178,9 +186,42 @@ def stale_episode(writer, spec: EpisodeSpec) -> str | None:
     )
 
 
-def _worker(cfg: GenerateConfig, keys: list[tuple[int, bool]], queue) -> None:
-    from .scene import BartendingScene
+class EpisodeWorker:
+    """One scene and one writer, reused for episode after episode: the body of a pool process and a Ray actor.
 
+    `run` returns the message the parent records: ("done", id, summary), ("skip", id, None) or ("error", id,
+    text); an episode's exception is caught and reported so the worker goes on with the next.
+    """
+
+    def __init__(self, cfg: GenerateConfig, on_ray: bool = False):
+        from .scene import BartendingScene
+
+        if on_ray:
+            from ..datasets.executors import check_visible
+
+            check_visible(cfg.out / "dataset.json", "the dataset being generated")
+        self.cfg = cfg
+        self.writer = _writer(cfg)
+        self.scene = BartendingScene(cfg.scene)
+
+    def run(self, index: int, whole_task: bool) -> tuple[str, str | None, Any]:
+        spec = plan_episode(self.cfg, index, whole_task)
+        if self.writer.has_episode(spec.episode_id):
+            stale = stale_episode(self.writer, spec)
+            return ("error", spec.episode_id, stale) if stale else ("skip", spec.episode_id, None)
+        t0 = time.perf_counter()
+        try:
+            summary = write_episode(self.writer, spec, self.scene)
+        except Exception:
+            return ("error", spec.episode_id, traceback.format_exc())
+        summary["seconds"] = time.perf_counter() - t0
+        return ("done", spec.episode_id, summary)
+
+    def close(self) -> None:
+        self.scene.close()
+
+
+def _worker(cfg: GenerateConfig, keys: list[tuple[int, bool]], queue) -> None:
     # This process reports only through `queue`: send its fd 1 (where PyBullet's C code prints, and
     # whose buffered output may surface at any later flush) to /dev/null so it cannot garble the bar.
     devnull = os.open(os.devnull, os.O_WRONLY)
@@ -188,30 +229,17 @@ def _worker(cfg: GenerateConfig, keys: list[tuple[int, bool]], queue) -> None:
     os.close(devnull)
 
     try:
-        writer = _writer(cfg)
-        scene = BartendingScene(cfg.scene)
+        worker = EpisodeWorker(cfg)
     except Exception:
         queue.put(("fatal", None, traceback.format_exc()))
         return
     try:
         for index, whole_task in keys:
-            spec = plan_episode(cfg, index, whole_task)
-            if writer.has_episode(spec.episode_id):
-                stale = stale_episode(writer, spec)
-                queue.put(("error", spec.episode_id, stale) if stale else ("skip", spec.episode_id, None))
-                continue
-            t0 = time.perf_counter()
-            try:
-                summary = write_episode(writer, spec, scene)
-            except Exception:
-                queue.put(("error", spec.episode_id, traceback.format_exc()))
-                continue
-            summary["seconds"] = time.perf_counter() - t0
-            queue.put(("done", spec.episode_id, summary))
+            queue.put(worker.run(index, whole_task))
     except KeyboardInterrupt:
         pass  # the parent asked us to stop; the unfinished episode was discarded
     finally:
-        scene.close()
+        worker.close()
         queue.put(("exit", None, None))
 
 
@@ -234,20 +262,59 @@ class GenerateReport:
 
 def generate(cfg: GenerateConfig) -> GenerateReport:
     """Write the episodes of `cfg` into `cfg.out` (skipping finished ones) and the split."""
-    from tqdm import tqdm
+    from ..datasets.progress import progress
 
     t0 = time.perf_counter()
     _writer(cfg)  # creates (or checks) dataset.json once, before workers race for it
     indices = episode_keys(cfg)
     workers = max(1, min(cfg.workers, len(indices)))
-    chunks = [indices[w::workers] for w in range(workers)]  # interleaved: actions spread evenly
     report = GenerateReport()
+    bar = progress(total=len(indices), desc="sim generate", unit="episode", disable=not cfg.progress, smoothing=0.1)
+    try:
+        if cfg.executor == "ray":
+            _run_ray(cfg, indices, workers, report, bar)
+        else:
+            _run_pool(cfg, indices, workers, report, bar)
+    finally:
+        bar.close()
+    report.seconds = time.perf_counter() - t0
+    writer = _writer(cfg)
+    report.split = writer.write_split(seed=cfg.seed, train_ratio=cfg.train_ratio)
+    if cfg.preview and report.split and (report.split["train"] or report.split["val"]):
+        from .preview import contact_sheet
+
+        report.preview = contact_sheet(cfg.out, cfg.out / "preview.png")
+    return report
+
+
+def _record(report: GenerateReport, bar, kind: str, eid: str | None, payload) -> None:
+    """Count one worker message ("fatal", "skip", "error" or "done") in the report and the bar."""
+    if kind == "fatal":
+        report.errors.append(("worker", payload))
+        log.error("worker failed to start:\n%s", payload)
+        return
+    bar.update(1)
+    if kind == "skip":
+        report.skipped += 1
+    elif kind == "error":
+        report.errors.append((eid, payload))
+        log.error("episode %s failed:\n%s", eid, payload)
+    else:
+        report.written += 1
+        report.frames += payload["frames"]
+        for _action, ok, met, failure, _intended in payload["segments"]:
+            report.outcomes["success" if ok and met else "failure"] += 1
+            report.kinds[failure] += 1
+        bar.set_postfix(ok=report.outcomes["success"], fail=report.outcomes["failure"])
+
+
+def _run_pool(cfg: GenerateConfig, indices, workers: int, report: GenerateReport, bar) -> None:
+    chunks = [indices[w::workers] for w in range(workers)]  # interleaved: actions spread evenly
     ctx = mp.get_context("spawn")  # a fresh interpreter: no inherited PyBullet/OpenGL state
     queue = ctx.Queue()
     procs = [ctx.Process(target=_worker, args=(cfg, chunk, queue), daemon=True) for chunk in chunks]
     for proc in procs:
         proc.start()
-    bar = tqdm(total=len(indices), desc="sim generate", unit="episode", disable=not cfg.progress, smoothing=0.1)
     exited = 0
     try:
         while exited < len(procs):
@@ -258,27 +325,10 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
                 if all(not proc.is_alive() for proc in procs):
                     break
                 continue
-            if kind == "exit":
+            if kind in ("exit", "fatal"):
                 exited += 1
-            elif kind == "fatal":
-                exited += 1
-                report.errors.append(("worker", payload))
-                log.error("worker failed to start:\n%s", payload)
-            elif kind == "skip":
-                report.skipped += 1
-                bar.update(1)
-            elif kind == "error":
-                report.errors.append((eid, payload))
-                log.error("episode %s failed:\n%s", eid, payload)
-                bar.update(1)
-            else:
-                report.written += 1
-                report.frames += payload["frames"]
-                for _action, ok, met, failure, _intended in payload["segments"]:
-                    report.outcomes["success" if ok and met else "failure"] += 1
-                    report.kinds[failure] += 1
-                bar.update(1)
-                bar.set_postfix(ok=report.outcomes["success"], fail=report.outcomes["failure"])
+            if kind != "exit":
+                _record(report, bar, kind, eid, payload)
     except BaseException:
         # interrupted: ask the workers to stop the same way (their unfinished episode is discarded
         # by the writer), so a re-run resumes cleanly
@@ -287,7 +337,6 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
                 os.kill(proc.pid, signal.SIGINT)
         raise
     finally:
-        bar.close()
         for proc in procs:
             proc.join(timeout=30)
             if proc.is_alive():  # pragma: no cover - a worker stuck in C code
@@ -300,14 +349,24 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
                 f"{len(crashed)} worker process(es) died, exit codes {crashed}; re-run the same command to resume",
             )
         )
-    report.seconds = time.perf_counter() - t0
-    writer = _writer(cfg)
-    report.split = writer.write_split(seed=cfg.seed, train_ratio=cfg.train_ratio)
-    if cfg.preview and report.split and (report.split["train"] or report.split["val"]):
-        from .preview import contact_sheet
 
-        report.preview = contact_sheet(cfg.out, cfg.out / "preview.png")
-    return report
+
+def _run_ray(cfg: GenerateConfig, indices, workers: int, report: GenerateReport, bar) -> None:
+    """The same episodes as Ray tasks: `workers` actors, each an EpisodeWorker (one CPU each)."""
+    from ..datasets.executors import map_on_actors, ray_session
+
+    with ray_session(cfg.address) as ray:
+        actor_class = ray.remote(num_cpus=1)(EpisodeWorker)
+        actors = [actor_class.remote(cfg, True) for _ in range(workers)]
+        try:
+            with closing(map_on_actors(ray, actors, "run", indices)) as results:
+                for (index, whole_task), result in results:
+                    if isinstance(result, BaseException):
+                        result = ("error", episode_id(cfg, index, whole_task), f"Ray task failed: {result}")
+                    _record(report, bar, *result)
+        finally:
+            for actor in actors:
+                ray.kill(actor)
 
 
 def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
@@ -324,4 +383,12 @@ def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
     return GenerateConfig(**values)
 
 
-__all__ = ["GenerateConfig", "GenerateReport", "PRESETS", "config_from_preset", "generate", "plan_episode"]
+__all__ = [
+    "EpisodeWorker",
+    "GenerateConfig",
+    "GenerateReport",
+    "PRESETS",
+    "config_from_preset",
+    "generate",
+    "plan_episode",
+]

@@ -1,0 +1,134 @@
+"""Where per-episode work runs: this machine's processes, or Ray tasks on a local Ray or a cluster.
+
+The simulator's generator and the feature cache both hand their per-episode (per-video) work to Ray the same
+way: `ray_session(address)` connects (or starts a local Ray), and `map_on_actors` runs the items on long-lived
+actors (each holds what is costly to build: a scene, an encoder) and yields results as tasks finish, so the
+caller keeps its progress bar. Ray is optional: it is imported only
+here, inside functions, and its absence is a `RayUnavailableError` that names the extra to install.
+
+On a cluster every node must see the dataset folder at the same path (a shared file system) and run the same
+conditionnet; `check_visible` makes a task stop with a clear message when its node does not.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+#: `pool`: processes of this machine (or this process); `ray`: Ray tasks
+EXECUTORS = ("pool", "ray")
+INSTALL_HINT = "pip install 'conditionnet[ray]'"
+CANCEL_GRACE_S = 10.0
+
+
+class RayUnavailableError(RuntimeError):
+    """Ray is not installed, or the cluster cannot be reached; the message says what to do."""
+
+
+def import_ray():
+    try:
+        import ray
+    except ImportError:
+        raise RayUnavailableError(
+            f"--executor ray needs the ray package, which is not installed; install it with `{INSTALL_HINT}` "
+            "(or use --executor pool)"
+        ) from None
+    return ray
+
+
+@contextmanager
+def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iterator[Any]:
+    """The `ray` module, connected: to `address` (a cluster, `auto`, or `ray://host:port`), to the Ray this
+    process already joined, or to a new local Ray with `num_cpus` CPUs (default: all) on loopback.
+
+    A Ray started here is shut down on exit; one that was already running is left as it was.
+    """
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        options: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING}
+        if address:
+            options["address"] = address
+        else:
+            options.update(num_cpus=num_cpus, _node_ip_address="127.0.0.1")
+        try:
+            ray.init(**options)
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f"the Ray cluster at {address}" if address else "a local Ray"
+            raise RayUnavailableError(
+                f"could not start or join {where}: {exc}; check the address (`ray status` on the head node) "
+                "or drop --address to run a local Ray"
+            ) from None
+        started = True
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def map_on_actors(ray, actors: list, method: str, items: Iterable[tuple]) -> Iterator[tuple[tuple, Any]]:
+    """Run `actor.<method>(*item)` for every item, one item per actor at a time (the next goes to whichever
+    actor is free); yield (item, result) as they finish, the result being the exception when the task failed.
+
+    An actor that died is dropped (its item yields the error); when none is left the remaining items yield a
+    RayUnavailableError. Leaving early (an interrupt, or the caller stopping) cancels what still runs: a running
+    task sees KeyboardInterrupt, as a pool worker does on Ctrl-C.
+    """
+    from ray.exceptions import RayActorError
+
+    todo = list(items)[::-1]
+    free = list(actors)
+    running: dict[Any, tuple[Any, tuple]] = {}
+    try:
+        while todo or running:
+            while free and todo:
+                actor, item = free.pop(), todo.pop()
+                running[getattr(actor, method).remote(*item)] = (actor, item)
+            if not running:  # every actor died
+                for item in todo[::-1]:
+                    yield item, RayUnavailableError("no Ray worker left (all died); re-run to resume")
+                return
+            (ref,), _ = ray.wait(list(running), num_returns=1)
+            actor, item = running.pop(ref)
+            try:
+                result = ray.get(ref)
+                free.append(actor)
+            except RayActorError as exc:
+                result = exc
+            except Exception as exc:  # the task raised: report it, the actor goes on
+                result = exc
+                free.append(actor)
+            yield item, result
+    finally:
+        for ref in running:
+            try:
+                ray.cancel(ref)
+            except Exception:  # already finished or gone
+                pass
+        if running:  # let the cancelled tasks discard their unfinished work before the caller kills the actors
+            ray.wait(list(running), num_returns=len(running), timeout=CANCEL_GRACE_S)
+
+
+def check_visible(path: Path, what: str) -> None:
+    """Raise when this node cannot see `path` (a cluster without the shared file system the docs require)."""
+    if not Path(path).exists():
+        raise RayUnavailableError(
+            f"{path} ({what}) is not visible on Ray node {os.uname().nodename}: every node must mount the dataset "
+            "folder at the same path (docs/scaling.md)"
+        )
+
+
+__all__ = [
+    "EXECUTORS",
+    "INSTALL_HINT",
+    "RayUnavailableError",
+    "map_on_actors",
+    "check_visible",
+    "import_ray",
+    "ray_session",
+]
