@@ -275,3 +275,18 @@ def test_the_documented_control_loop_runs_a_task(case, expected):
         assert kinds == [("pour juice into cup", "precondition violated")] and live.done == {"pick up bottle"}
     else:
         assert kinds == [] and live.done == set(ns["TASK"])
+
+
+def test_calibrated_windows_per_action_and_phase_replace_the_uniform_window():
+    live = LiveMonitor(TASK, windows={"pick up bottle": {"pre": 3, "post": 12}})
+    assert live.window_for("pick up bottle", "pre") == 3 and live.window_for("pour juice into cup", "pre") == 8
+    fired = []
+    for f in range(5):
+        fired += live.observe(probs(pick_up_bottle=UNSATISFIED), "pick up bottle", "pre", frame=f).anomalies
+    assert [(a.phase, a.frame, a.streak) for a in fired] == [("pre", 2, 3)]
+    fired = []
+    for f in range(10):  # 10 mismatching post frames: under this action's post window of 12
+        fired += live.observe(probs(pick_up_bottle=UNSATISFIED), "pick up bottle", "post", frame=10 + f).anomalies
+    assert fired == []
+    with pytest.raises(ValueError, match="windows"):
+        LiveMonitor(TASK, windows={"pick up bottle": {"pre": 0}})

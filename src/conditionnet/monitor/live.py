@@ -135,6 +135,7 @@ class LiveMonitor:
         model=None,
         *,
         window: int = DEFAULT_WINDOW,
+        windows: Mapping[str, Mapping[str, int]] | None = None,
         predecessors: Mapping[str, Sequence[str]] | None = None,
         on_event: Callable[[FrameEvent], None] | None = None,
     ):
@@ -146,6 +147,11 @@ class LiveMonitor:
         if int(window) < 1:
             raise ValueError(f"window: expected >= 1 consecutive frames, got {window}")
         self.window = int(window)
+        # calibrated alarms (`conditionnet calibrate`): a window per action and phase; others use `window`
+        self.windows = {a: {ph: int(k) for ph, k in w.items()} for a, w in (windows or {}).items()}
+        bad = [(a, ph, k) for a, w in self.windows.items() for ph, k in w.items() if k < 1]
+        if bad:
+            raise ValueError(f"windows: expected >= 1 consecutive frames, got {bad[0]}")
         self._predict = _as_predict(model)
         self.index = {a: i for i, a in enumerate(self.actions)}
         self.predecessors = self._check_predecessors(predecessors)
@@ -160,6 +166,10 @@ class LiveMonitor:
         self.current: _Attempt | None = None
         self.frames = 0
         self._reported = 0  # anomalies already in a FrameEvent
+
+    def window_for(self, action: str, phase: str | None) -> int:
+        """Consecutive mismatching frames that make an anomaly in this action's phase."""
+        return self.windows.get(action, {}).get(phase, self.window) if phase is not None else self.window
 
     def _check_predecessors(self, predecessors) -> dict[str, tuple[str, ...]]:
         if predecessors is None:
@@ -327,6 +337,7 @@ class LiveMonitor:
         filt = att.filter
         if filt is None:
             filt = att.filter = ConsecutiveMismatchFilter(self.window, repeat=att.repeat)
+        filt.window = self.window_for(att.action, phase)
         before = filt.triggered and filt.phase == phase
         if filt.phase != phase:
             att.streak_probs = []
@@ -338,14 +349,15 @@ class LiveMonitor:
         att.streak_probs = att.streak_probs + [p_mismatch] if filt.count else []
         if not fired or before:
             return None
-        short = phase_length is not None and filt.count < self.window
+        short = phase_length is not None and filt.count < filt.window
         return self._raise(att, phase, frame, "short-phase" if short else "consecutive", filt.count)
 
     def _end_phase(self, att: _Attempt) -> Anomaly | None:
         """The dataset rule for a phase shorter than the window: anomalous iff every judged frame mismatched."""
         phase, filt = att.phase, att.filter
         n = att.judged.get(phase, 0) if phase is not None else 0
-        if filt is None or filt.phase != phase or phase in att.anomaly_phases or n == 0 or n >= self.window:
+        window = self.window_for(att.action, phase)
+        if filt is None or filt.phase != phase or phase in att.anomaly_phases or n == 0 or n >= window:
             return None
         if filt.count != n:
             return None

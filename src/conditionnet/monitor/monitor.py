@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
@@ -55,6 +55,8 @@ log = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class MonitorConfig:
     window: int = DEFAULT_WINDOW  # consecutive mismatching frames for an anomaly
+    # calibrated alarms: action -> phase -> window (`conditionnet calibrate`); None: `window` everywhere
+    windows: Mapping[str, Mapping[str, int]] | None = None
     max_ticks: int = 3000
     idle_stop_ticks: int = 30  # stop after this many consecutive Idle ticks (nothing feasible)
     effect_wait_ticks: int = 40  # most extra ticks the effect check waits for enough evaluated frames
@@ -285,7 +287,7 @@ class Monitor:
         self.ctx = TreeContext(world, self.state, self._predicted, self._effect_verdict, self._pre_verdict)
         self.tree = build_tree(self.ctx, self.recoveries)
         # the anomaly rule per attempt, shared with robots and recordings (the tree keeps the decisions)
-        self.live = LiveMonitor(self.actions, window=config.window)
+        self.live = LiveMonitor(self.actions, window=config.window, windows=config.windows)
         self.latest: dict[str, int] = {}
         self.latest_probs: np.ndarray | None = None
         self.anomalies: list[AnomalyEvent] = []
@@ -337,7 +339,7 @@ class Monitor:
             return None  # a frame of this effect phase is still being evaluated
         n = self.live.judged(att.id, "post")
         streak = self._open_streak(att, "post")
-        if n >= self.config.window and streak == 0:
+        if n >= self.live.window_for(att.action, "post") and streak == 0:
             return True
         if att.post_ticks_after_skill < self.config.effect_wait_ticks:
             return None

@@ -33,6 +33,21 @@ def register(subparsers) -> None:
     )
     p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
     p.add_argument(
+        "--alarm",
+        choices=("window", "calibrated"),
+        default="window",
+        help="window: --window frames everywhere (the paper's rule); calibrated: the per-action, per-phase windows "
+        "of `conditionnet calibrate` for a nominal false-alarm rate <= --alpha",
+    )
+    p.add_argument(
+        "--alpha", type=float, default=0.01, help="with --alarm calibrated: the false-alarm bound (default 0.01)"
+    )
+    p.add_argument(
+        "--calibration",
+        default=None,
+        help="with --alarm calibrated: the calibration file (default RUN/calibration.json)",
+    )
+    p.add_argument(
         "--latency-ms",
         type=float,
         default=None,
@@ -70,6 +85,28 @@ def register(subparsers) -> None:
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
     p.add_argument("--tree", action="store_true", help="print the behaviour tree, write it to --out, then exit")
     p.set_defaults(func=_monitor)
+
+
+def _calibrated_windows(args) -> dict:
+    """action -> phase -> window for --alpha from the calibration file (pooled windows for unseen actions)."""
+    from conditionnet.cli import CLIError
+    from conditionnet.evaluation.calibration import windows_for
+    from conditionnet.monitor.runner import task_actions
+
+    if args.oracle:
+        raise CLIError("--alarm calibrated needs a model (--run); the oracle's labels need no calibration")
+    path = Path(args.calibration) if args.calibration else Path(args.run) / "calibration.json"
+    if not path.exists():
+        raise CLIError(
+            f"{path}: no calibration; make one with `conditionnet calibrate --run {args.run}` or pass --calibration"
+        )
+    alphas = json.loads(path.read_text(encoding="utf-8"))["alphas"]
+    entry = alphas.get(f"{args.alpha:g}")
+    if entry is None:
+        raise CLIError(f"{path}: no windows for alpha {args.alpha:g} (it has {', '.join(alphas)}); pass one of those")
+    windows = {a: windows_for(entry, a) for a in task_actions()}
+    print(f"calibrated alarms (alpha {args.alpha:g}, {path}): {windows}")
+    return windows
 
 
 def _worded_source(args):
@@ -162,6 +199,7 @@ def _monitor(args: argparse.Namespace) -> int:
         latency = 0.0
     cfg = MonitorConfig(
         window=args.window,
+        windows=_calibrated_windows(args) if args.alarm == "calibrated" else None,
         max_ticks=args.max_ticks,
         latency_s=latency,
         threaded=args.realtime,
