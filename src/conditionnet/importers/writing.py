@@ -69,10 +69,10 @@ def run_import(
 def _write_episodes(
     writer, checked: Sequence[CheckedPlan], cameras: Sequence[str], fmt: str, opts: ImportOptions, report: ImportReport
 ) -> None:
-    from tqdm import tqdm
+    from conditionnet.datasets.progress import progress
 
     try:
-        for plan, src_of_out, segments in tqdm(checked, desc=f"import {fmt}", unit="episode", leave=False):
+        for plan, src_of_out, segments in progress(checked, desc=f"import {fmt}", unit="episode", leave=False):
             if writer.has_episode(plan.episode_id):
                 report.skip(plan.episode_id, f"already in {opts.out} (resumed import; delete the folder to redo it)")
                 continue

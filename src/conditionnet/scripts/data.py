@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from collections import Counter
 
 
 def register(subparsers) -> None:
@@ -15,8 +14,13 @@ def register(subparsers) -> None:
     p.add_argument("--no-frames", action="store_true", help="check metadata only (do not decode videos)")
     p.set_defaults(func=_validate)
 
-    p = sub.add_parser("info", help="counts per action, success/failure and failure kind")
+    p = sub.add_parser(
+        "info",
+        help="counts per action, success/failure, failure kind, class balance and phase lengths (table + PNG)",
+    )
     p.add_argument("dir", help="dataset directory")
+    p.add_argument("--plot", help="PNG of the class balance and phase lengths (default DIR/info.png)")
+    p.add_argument("--no-plot", action="store_true", help="print the tables only")
     p.set_defaults(func=_info)
 
     p = sub.add_parser("split", help="write a seeded, stratified train/val split (split.json)")
@@ -154,39 +158,35 @@ def _validate(args: argparse.Namespace) -> int:
 
 
 def _info(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
     from conditionnet.datasets import Dataset
+    from conditionnet.datasets.summary import PLOT_FILE, markdown_tables, plot_summary, summarize
 
     ds = Dataset(args.dir)
-    per_action: Counter = Counter()
-    outcome: Counter = Counter()
-    kinds: Counter = Counter()
-    frames = 0
-    for eid in ds.episode_ids:
-        meta = ds.meta(eid)
-        frames += meta.num_frames
-        for seg in meta.segments:
-            ok = "success" if not seg.anomalous else "failure"
-            per_action[(seg.action, ok)] += 1
-            outcome[ok] += 1
-            kinds[seg.failure] += 1
+    s = summarize(ds)
     info = ds.info
     print(
         f"dataset {ds.root}  suite={info.suite}  fps={info.fps:g}  cameras={','.join(info.cameras)}  "
         f"image={info.image_size[0]}x{info.image_size[1]}  format v{info.version}"
     )
-    print(f"episodes: {len(ds)}  frames per camera: {frames}  segments: {sum(outcome.values())}")
-    print(f"success: {outcome['success']}  failure: {outcome['failure']}")
-    print("\n| action | success | failure |\n|---|---:|---:|")
-    for action in sorted({a for a, _ in per_action}):
-        print(f"| {action} | {per_action[(action, 'success')]} | {per_action[(action, 'failure')]} |")
-    print("\n| failure kind | segments |\n|---|---:|")
-    for kind, n in sorted(kinds.items(), key=lambda kv: (-kv[1], kv[0])):
-        print(f"| {kind} | {n} |")
+    print(f"episodes: {s.episodes}  frames per camera: {s.frames}  segments: {sum(s.outcome.values())}")
+    print(f"success: {s.outcome['success']}  failure: {s.outcome['failure']}")
+    totals = s.label_totals()
+    print("labelled frames: " + ", ".join(f"{c} {n}" for c, n in totals.items()))
+    print("")
+    print("\n".join(markdown_tables(s)))
     try:
         split = ds.split()
         print(f"\nsplit (seed {split.get('seed')}): train {len(split['train'])}, val {len(split['val'])}")
     except FileNotFoundError:
         print("\nsplit: none (run `conditionnet data split DIR`)")
+    if not args.no_plot:
+        plot = Path(args.plot) if args.plot else ds.root / PLOT_FILE
+        try:
+            print(f"plot: {plot_summary(s, plot, title=f'{ds.root.name}: {s.episodes} episodes')}")
+        except OSError as exc:  # a read-only dataset still gets its table
+            print(f"plot: not written ({exc}); pass --plot PATH to write it elsewhere")
     return 0
 
 
