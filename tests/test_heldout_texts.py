@@ -1,0 +1,33 @@
+"""The held-out phrasings (configs/texts/heldout_bartending.yaml) are out of training and usable by evaluate."""
+
+import re
+from pathlib import Path
+
+import yaml
+
+from conditionnet.evaluation.texts import load_texts
+
+ROOT = Path(__file__).resolve().parents[1]
+BANK = ROOT / "src" / "conditionnet" / "suites" / "paraphrases" / "bartending.yaml"
+HELDOUT = ROOT / "configs" / "texts" / "heldout_bartending.yaml"
+
+
+def bank_can_generate(sentence: str, bank: dict) -> bool:
+    objects = {o for name, variants in bank["objects"].items() for o in (name, *variants)}
+    for verb in bank["verbs"]:
+        for template in (verb["template"], *verb["variants"]):
+            pattern = "^" + re.sub(r"\\\{\d\\\}", "(.+)", re.escape(template)) + "$"
+            m = re.match(pattern, sentence)
+            if m and all(g in objects for g in m.groups()):
+                return True
+    return False
+
+
+def test_heldout_phrasings_are_sentences_the_training_bank_cannot_make():
+    bank = yaml.safe_load(BANK.read_text())
+    assert bank_can_generate("grab the towel", bank)  # the check itself finds bank sentences
+    texts = load_texts(
+        HELDOUT, [a["text"] for a in yaml.safe_load((BANK.parent.parent / "bartending.yaml").read_text())["actions"]]
+    )
+    assert len(texts) == 6 and all(len(v) >= 4 for v in texts.values())
+    assert [s for v in texts.values() for s in v if bank_can_generate(s, bank)] == []
