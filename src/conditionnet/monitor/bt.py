@@ -1,14 +1,17 @@
 """The execution behaviour tree (paper Fig. "behavior tree"), built with py_trees.
 
-Shape (one branch per task action, in priority order, then Idle):
+Shape (one branch per action of the suite's `task`, in that priority order, then Idle):
 
     Root (Selector, memory=False: re-evaluated every tick)
-    ├── pick up bottle (Sequence, memory=True)
+    ├── <first task action> (Sequence, memory=True)
     │   ├── Pre-Motion Execution        [Check precondition → Approach … → Pre-Motion finished]
     │   ├── Transition-Motion Execution [Has Pre-Motion finished? → core motion → Transition-Motion finished]
     │   └── Effect check                [Has Transition-Motion finished? → (Check effect and set flag | Recovery …)]
-    ├── pour juice into cup …
+    ├── <second task action> …
     └── Idle
+
+The suite file gives the branch order (`task`), each effect failure's recovery (`recoveries`) and the
+labels of the approach and core-motion nodes (`actions[].approach`, `actions[].core`); docs/suites.md.
 
 Why these choices:
 - The root has no memory so that priorities are re-evaluated every tick (a halted action hands over to
@@ -34,60 +37,26 @@ import py_trees
 from py_trees.common import Status
 
 from conditionnet.datasets.format import EFFECT, PRECONDITION
+from conditionnet.suites import Recovery, Suite, SuiteAction
 
 from .world import DONE, MonitorWorld, SkillHandle
 
-# -- recovery specifications (data) -------------------------------------------------------------------
+# -- what the suite says about each action ---------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class Recovery:
-    """What to do when an action's effect check fails: run `actions` in order, `tries` times at most."""
-
-    name: str
-    actions: tuple[str, ...]
-    tries: int = 1
-
-
-def default_recoveries(actions: Sequence[str]) -> dict[str, Recovery]:
-    """Recovery branches for the bartending vocabulary; other suites get one plain retry per action.
-
-    - a pick-up whose effect is missing (grasp missed, object slipped): grasp again, twice at most;
-    - a pour whose effect is missing (spill, nothing in the cup): the juice is gone, so clean up —
-      put the bottle down, take the cloth, wipe the spill (the task's own later steps, run now and
-      marked done);
-    - a wipe that leaves dirt: wipe again; a place that did not place: place again.
-    """
-    out: dict[str, Recovery] = {}
-    for a in actions:
-        if a.startswith("pick up "):
-            out[a] = Recovery(f"re-grasp {a[len('pick up ') :]}", (a,), tries=2)
-        elif a.startswith("pour "):
-            cleanup = tuple(x for x in ("place bottle on table", "pick up cloth", "wipe table") if x in actions)
-            out[a] = Recovery("wipe spill", cleanup, tries=1) if cleanup else Recovery("retry", (a,), 1)
-        else:
-            out[a] = Recovery(f"retry {a}", (a,), tries=1)
-    return out
+def default_recoveries(actions: Sequence[str], suite: Suite | None = None) -> dict[str, Recovery]:
+    """The suite's recovery of each action (`recoveries` in the suite file, limited to `actions`); one
+    plain retry per action without a suite."""
+    if suite is not None:
+        return suite.recoveries_for(actions)
+    return {a: Recovery(f"retry {a}", (a,), 1) for a in actions}
 
 
-#: The label of the core motion node per verb (the figure calls pouring's core motion "Tilt").
-CORE_NAMES = {"pick up": "Grasp and lift", "pour": "Tilt", "place": "Lower and release", "wipe": "Wipe strokes"}
-
-
-def _core_name(action: str) -> str:
-    for verb, name in CORE_NAMES.items():
-        if action.startswith(verb):
-            return name
-    return "Core motion"
-
-
-def _approach_name(action: str) -> str:
-    words = action.split()
-    if action.startswith("pour") and "into" in words:
-        return f"Approach {words[-1].capitalize()}"
-    if action.startswith("place") and "on" in words:
-        return f"Approach {words[-1]}"
-    return f"Approach {words[-1]}"
+def _labels(action: str, suite: Suite | None) -> SuiteAction:
+    """The action's entry in the suite (its node labels), or a generic one for an action it lacks."""
+    if suite is not None and action in suite.action_texts:
+        return suite.action(action)
+    return SuiteAction(action, "", ())
 
 
 # -- shared state --------------------------------------------------------------------------------------
@@ -176,7 +145,7 @@ class ExecutionState:
 class TreeContext:
     """The tree's view of the world and of the monitor's latest predictions."""
 
-    world: MonitorWorld
+    world: MonitorWorld | None  # None: a tree that is drawn, never ticked (`suite_tree`)
     state: ExecutionState
     predicted: Callable[[str], int | None]  # latest predicted class of an action (None: no result yet)
     effect_verdict: Callable[[Attempt], bool | None]  # True ok / False anomaly / None keep waiting
@@ -184,14 +153,20 @@ class TreeContext:
     pre_verdict: Callable[[Attempt], bool] = lambda att: True
     tick: int = 0
     _ticks_at_start: int = 0
+    # the task's suite (node labels, recoveries); None: the world's `suite`, if it has one
+    suite: Suite | None = None
+
+    @property
+    def task_suite(self) -> Suite | None:
+        return self.suite if self.suite is not None else getattr(self.world, "suite", None)
 
     def begin_tick(self, tick: int) -> None:
         self.tick = tick
-        self._ticks_at_start = self.world.ticks
+        self._ticks_at_start = self.world.ticks if self.world is not None else 0
 
     def can_move(self) -> bool:
         """At most one world tick per tree tick."""
-        return self.world.ticks == self._ticks_at_start
+        return self.world is not None and self.world.ticks == self._ticks_at_start
 
 
 # -- behaviours ----------------------------------------------------------------------------------------
@@ -412,7 +387,7 @@ def _execution(ctx: TreeContext, slot: _Slot, top_level: bool) -> list[py_trees.
         memory=True,
         children=[
             CheckPrecondition(ctx, slot, top_level),
-            Approach(_approach_name(slot.action), ctx, slot),
+            Approach(_labels(slot.action, ctx.task_suite).approach_label, ctx, slot),
             PreMotionFinished(ctx, slot),
         ],
     )
@@ -421,7 +396,7 @@ def _execution(ctx: TreeContext, slot: _Slot, top_level: bool) -> list[py_trees.
         memory=True,
         children=[
             HasFlag("Has Pre-Motion finished?", slot, "pre_finished"),
-            CoreMotion(_core_name(slot.action), ctx, slot),
+            CoreMotion(_labels(slot.action, ctx.task_suite).core_label, ctx, slot),
             SetFlag("Transition-Motion finished", slot, "transition_finished"),
         ],
     )
@@ -464,10 +439,18 @@ def action_branch(ctx: TreeContext, action: str, recovery: Recovery | None) -> A
 
 
 def build_tree(ctx: TreeContext, recoveries: dict[str, Recovery] | None = None) -> py_trees.composites.Selector:
-    """Root selector over the task's actions by priority (task order), then Idle."""
-    recoveries = default_recoveries(ctx.state.actions) if recoveries is None else recoveries
+    """Root selector over the task's actions by priority (task order), then Idle; recoveries default to
+    the suite's."""
+    recoveries = default_recoveries(ctx.state.actions, ctx.task_suite) if recoveries is None else recoveries
     children = [action_branch(ctx, a, recoveries.get(a)) for a in ctx.state.actions]
     return py_trees.composites.Selector("Root", memory=False, children=children + [Idle()])
+
+
+def suite_tree(suite: Suite) -> py_trees.composites.Selector:
+    """The tree of a suite's task, for drawing: no world, nothing predicted (any suite, with or without a
+    simulator)."""
+    ctx = TreeContext(None, ExecutionState(suite.task), lambda a: None, lambda att: None, suite=suite)
+    return build_tree(ctx)
 
 
 def render_tree(root: py_trees.behaviour.Behaviour, out_dir=None, name: str = "behavior_tree") -> dict[str, str]:

@@ -3,10 +3,13 @@
     from conditionnet.monitor import LiveMonitor
     from conditionnet.prediction import Predictor
 
-    live = LiveMonitor(["pick up bottle", "pour juice into cup"], Predictor.from_run("runs/full"))
-    live.skill_started("pick up bottle")            # skill status callbacks ...
+    from conditionnet.suites import load_suite
+
+    suite = load_suite("my_task.yaml")              # the task: its actions in priority order
+    live = LiveMonitor(suite.task, Predictor.from_run("runs/full"), predecessors=suite.predecessors(suite.task))
+    live.skill_started(suite.task[0])               # skill status callbacks ...
     live.phase_changed("pre")
-    event = live.step(frame)                        # ... or live.step(frame, "pick up bottle", "pre")
+    event = live.step(frame)                        # ... or live.step(frame, suite.task[0], "pre")
     event.probs, event.anomalies, event.feasible    # FrameEvent
 
 Frames are uint8 RGB arrays (H, W, 3) of any size. They are not resized here: the run's backbone (the
@@ -38,9 +41,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation, expected_class
-from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PRECONDITION
+from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PHASES, PRECONDITION
 
-PHASES = ("pre", "core", "post")
 #: What an anomaly in each phase means for the action.
 ANOMALY_KINDS = {"pre": "precondition violated", "post": "effect failed"}
 

@@ -269,7 +269,9 @@ class Monitor:
         self.actions = tuple(world.actions)
         self.index = {a: i for i, a in enumerate(self.actions)}
         self.triggers = list(triggers)
-        self.recoveries = default_recoveries(self.actions) if recoveries is None else recoveries
+        # the recoveries of the world's suite (a world without one: a plain retry per action)
+        suite = getattr(world, "suite", None)
+        self.recoveries = default_recoveries(self.actions, suite) if recoveries is None else recoveries
         # whose effect is each action's precondition (default: the previous action of the task)
         self.predecessors = (
             predecessors

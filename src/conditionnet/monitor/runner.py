@@ -13,41 +13,36 @@ from dataclasses import asdict
 from pathlib import Path
 
 from conditionnet.fileio import write_text_atomic
+from conditionnet.suites import Suite, load_suite
 
 from .monitor import Monitor, MonitorConfig, MonitorRun, write_jsonl
 from .outcome import ScenarioResult, score_run
 from .scenarios import ScenarioSpec, get_scenario
 from .summary import pass_rate_markdown, summary_markdown
+from .world import BARTENDING
 
 log = logging.getLogger(__name__)
 
 
-def _suite():
-    try:
-        from conditionnet.suites import load_suite
-
-        return load_suite("bartending")
-    except Exception:  # suite package absent or invalid: fall back to the simulator's task order
-        return None
-
-
-def task_actions() -> tuple[str, ...]:
-    """The bartending task order: `task` of the suite file when present, else the skill library's order."""
-    suite = _suite()
-    if suite is not None and getattr(suite, "task", None):
-        return tuple(suite.task)
-    from .world import BARTENDING_ACTIONS
-
-    return BARTENDING_ACTIONS
+def task_suite(suite: Suite | str | os.PathLike | None = None, world=None) -> Suite:
+    """`suite` (a Suite, a packaged name or a suite file); None: the world's suite, else the bartending
+    suite the simulator runs."""
+    if suite is None:
+        suite = getattr(world, "suite", None) or BARTENDING
+    return suite if isinstance(suite, Suite) else load_suite(suite)
 
 
-def task_predecessors(actions: Sequence[str]) -> dict[str, tuple[str, ...]]:
-    """For each action, the actions whose effect is its precondition (the suite's pre/post relations);
-    a pre-phase halt checks them for a lost effect (dropped bottle -> redo pick up bottle)."""
-    suite = _suite()
-    if suite is not None and hasattr(suite, "pre_equivalents"):
-        return {a: tuple(x for x in suite.pre_equivalents(a) if x in actions) for a in actions}
-    return {a: ((actions[i - 1],) if i > 0 else ()) for i, a in enumerate(actions)}
+def task_actions(suite: Suite | str | os.PathLike | None = None) -> tuple[str, ...]:
+    """The task order (`task`) of the suite: the tree's priorities."""
+    return task_suite(suite).task
+
+
+def task_predecessors(
+    actions: Sequence[str], suite: Suite | str | os.PathLike | None = None
+) -> dict[str, tuple[str, ...]]:
+    """For each action, the actions whose effect is its precondition (`Suite.predecessors`); a pre-phase
+    halt checks them for a lost effect (a dropped object: redo its pick-up)."""
+    return task_suite(suite).predecessors(actions)
 
 
 def training_renderer(run_dir: str | os.PathLike | None) -> str:
@@ -89,6 +84,7 @@ def run_scenario(
     progress: bool = False,
     renderer: str | None = None,
     precision: str = "auto",
+    suite: Suite | str | os.PathLike | None = None,
 ) -> ScenarioResult:
     """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
 
@@ -97,20 +93,22 @@ def run_scenario(
     `SimWorld(seed)` and an `OracleSource` or `ModelSource(run_dir)`. `renderer` (tiny/egl/auto) draws
     the sim camera; None uses the renderer the run's training data was generated with (`training_renderer`).
     `precision`: the model's compute precision (conditionnet.precision; auto: the hardware decides).
+    `suite`: the task (its scenarios, order and predecessors); None: the world's suite, else bartending.
     """
-    spec = get_scenario(scenario) if isinstance(scenario, str) else scenario
+    task = task_suite(suite, world)
+    spec = get_scenario(scenario, task) if isinstance(scenario, str) else scenario
     if run_dir is None and not oracle and source is None:
         raise ValueError("run_scenario needs a run directory, or oracle=True")
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    actions = task_actions() if world is None else tuple(world.actions)
+    actions = task.task if world is None else tuple(world.actions)
     if source is None:
         source = _default_source(run_dir, actions, oracle, precision)
     want_pixels = source.needs_image or (video and out is not None)
     own_world = world is None
     if world is None:
-        world = _sim_world(None if oracle else run_dir, seed, actions, image_size, camera, renderer)
+        world = _sim_world(task, None if oracle else run_dir, seed, actions, image_size, camera, renderer)
     config = _run_config(config, source.name, render=bool(video and out is not None))
 
     writer = None
@@ -125,7 +123,7 @@ def run_scenario(
         bar = tqdm(desc=spec.name, unit="tick", leave=False)
     t0 = time.perf_counter()
     try:
-        mon, run, events = _run_monitor(world, source, config, spec, actions, writer, bar)
+        mon, run, events = _run_monitor(world, source, config, spec, task.predecessors(actions), writer, bar)
     finally:
         if writer is not None:
             writer.close()
@@ -146,6 +144,7 @@ def _default_source(run_dir, actions: Sequence[str], oracle: bool, precision: st
 
 
 def _sim_world(
+    suite: Suite,
     trained_on: str | os.PathLike | None,
     seed: int,
     actions: Sequence[str],
@@ -154,6 +153,11 @@ def _sim_world(
     renderer: str | None,
 ):
     """A fresh SimWorld; `renderer` None draws like the training data of the run `trained_on`."""
+    if suite.simulator != "bartending":
+        raise ValueError(
+            f"suite {suite.name!r} ({suite.source}) has no simulator (its 'simulator' key is "
+            f"{suite.simulator or 'absent'}); run its scenarios on your robot's MonitorWorld: run_scenario(world=...)"
+        )
     from .simworld import SimWorld, SimWorldConfig
 
     if renderer is None:
@@ -172,7 +176,7 @@ def _run_config(config: MonitorConfig | None, source_name: str, render: bool) ->
 
 
 def _run_monitor(
-    world, source, config: MonitorConfig, spec: ScenarioSpec, actions: Sequence[str], writer, bar
+    world, source, config: MonitorConfig, spec: ScenarioSpec, predecessors: dict[str, tuple[str, ...]], writer, bar
 ) -> tuple[Monitor, MonitorRun, list[dict]]:
     """The monitor's run of one scenario, every event kept (and counted on `bar`), every frame to `writer`."""
     events: list[dict] = []
@@ -192,7 +196,7 @@ def _run_monitor(
         config,
         triggers=spec.triggers,
         on_event=on_event,
-        predecessors=task_predecessors(actions),
+        predecessors=predecessors,
         on_frame=on_frame if writer is not None else None,
     )
     return mon, mon.run(), events
@@ -241,7 +245,8 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
     if not oracle and kwargs.get("source") is None and kwargs.get("world") is None:
         from .condition_sources import ModelSource
 
-        kwargs["source"] = ModelSource.from_run(run_dir, task_actions(), kwargs.get("precision", "auto"))
+        actions = task_actions(kwargs.get("suite"))
+        kwargs["source"] = ModelSource.from_run(run_dir, actions, kwargs.get("precision", "auto"))
 
 
 def run_scenarios(

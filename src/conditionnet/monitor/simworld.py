@@ -15,7 +15,7 @@ import numpy as np
 
 from conditionnet.datasets.format import CONDITION_CLASSES
 
-from .world import DONE, Perturbation
+from .world import BARTENDING, DONE, Perturbation
 
 
 class SimSkill:
@@ -87,6 +87,7 @@ class SimWorld:
         with suppress_c_stdout():  # the EGL plugin prints its device choice with printf
             self.scene = BartendingScene(scene_cfg, seed=seed, scenario=scenario)
         self.library = SkillLibrary()
+        self.suite = BARTENDING
         self.actions = tuple(actions) if actions is not None else tuple(self.library.actions())
         self.camera = config.camera
         self.fps = float(self.scene.fps)

@@ -28,18 +28,13 @@ import numpy as np
 
 from conditionnet.datasets.format import EFFECT, PRECONDITION, UNSATISFIED
 from conditionnet.sim.perturbations import Perturbation
+from conditionnet.suites import Suite, load_suite
 
-PHASES = ("pre", "core", "post")
 DONE = "done"
 
-BARTENDING_ACTIONS: tuple[str, ...] = (
-    "pick up bottle",
-    "pour juice into cup",
-    "place bottle on table",
-    "pick up cloth",
-    "wipe table",
-    "place cloth on table",
-)
+#: The suite the simulator and `SymbolicBartending` run.
+BARTENDING: Suite = load_suite("bartending")
+BARTENDING_ACTIONS: tuple[str, ...] = BARTENDING.task
 
 
 @runtime_checkable
@@ -56,6 +51,9 @@ class SkillHandle(Protocol):
 
 @runtime_checkable
 class MonitorWorld(Protocol):
+    """`suite` (optional attribute): the task's suite; the monitor takes the recoveries and the tree's
+    labels from it (a world without one gets a plain retry per action)."""
+
     fps: float
     actions: tuple[str, ...]
     ticks: int  # control ticks advanced since reset
@@ -136,6 +134,7 @@ class SymbolicBartending:
         self.fps = float(fps)
         self.timing = timing
         self.actions = tuple(actions)
+        self.suite = BARTENDING
         self.state = SymbolicState()
         self.ticks = 0
 
@@ -160,32 +159,29 @@ class SymbolicBartending:
     def close(self) -> None:
         pass
 
-    # -- physics of the facts -------------------------------------------------------------------
-    def _complete(self, action: str) -> None:
+    # -- physics of the facts: an action acts through its verb and objects in the suite ------------
+    def _held(self) -> str | None:
         s = self.state
-        held = "bottle" if s.bottle == "held" else ("cloth" if s.cloth == "held" else None)
-        if action == "pick up bottle" and s.bottle == "table" and held is None:
+        return "bottle" if s.bottle == "held" else ("cloth" if s.cloth == "held" else None)
+
+    def _complete(self, action: str) -> None:
+        a = self.suite.action(action)
+        s, obj = self.state, a.objects[0]
+        if a.verb == "pick up" and getattr(s, obj) == "table" and self._held() is None:
             if s.grasp_miss_armed:
                 s.grasp_miss_armed = False
             else:
-                s.bottle = "held"
-        elif action == "pour juice into cup" and s.bottle == "held" and s.juice == "bottle":
+                setattr(s, obj, "held")
+        elif a.verb == "pour" and s.bottle == "held" and s.juice == "bottle":
             if not s.cup or s.push_armed:
                 s.juice, s.spill, s.table_clean = "spilled", True, False
                 s.push_armed = False
             else:
                 s.juice = "cup"
-        elif action == "place bottle on table" and s.bottle == "held":
-            s.bottle = "table"
-        elif action == "pick up cloth" and s.cloth == "table" and held is None:
-            if s.grasp_miss_armed:
-                s.grasp_miss_armed = False
-            else:
-                s.cloth = "held"
-        elif action == "wipe table" and s.cloth == "held":
+        elif a.verb == "place" and getattr(s, obj) == "held":
+            setattr(s, obj, "table")
+        elif a.verb == "wipe" and s.cloth == "held":
             s.table_clean, s.spill = True, False
-        elif action == "place cloth on table" and s.cloth == "held":
-            s.cloth = "table"
 
     def apply(self, perturbation: Perturbation) -> None:
         s, kind, args = self.state, perturbation.kind, perturbation.arguments()
@@ -228,28 +224,29 @@ class SymbolicBartending:
         if spilled:
             s.juice, s.spill, s.table_clean = "spilled", True, False
 
-    def measure(self, actions: Sequence[str]) -> dict[str, int]:
+    def _label(self, action: str) -> int:
+        """Precondition / effect of `action` from the facts, by its verb and first object."""
         s = self.state
-        hand_empty = s.bottle != "held" and s.cloth != "held"
+        verb, obj = self.suite.action(action).verb, self.suite.action(action).objects[0]
+        hand_empty = self._held() is None
         dirty = (not s.table_clean) or s.spill
+        if verb == "pick up":
+            pre, eff = getattr(s, obj) == "table" and hand_empty, getattr(s, obj) == "held"
+        elif verb == "pour":
+            pre = s.bottle == "held" and s.juice == "bottle" and s.cup
+            eff = s.bottle == "held" and s.juice == "cup" and s.cup and not s.spill
+        elif verb == "place":
+            pre, eff = getattr(s, obj) == "held", getattr(s, obj) == "table" and hand_empty
+        elif verb == "wipe":
+            pre, eff = s.cloth == "held" and dirty, s.cloth == "held" and not dirty
+        else:
+            raise KeyError(f"symbolic world has no facts for the verb {verb!r} of {action!r}")
+        return EFFECT if eff else (PRECONDITION if pre else UNSATISFIED)
 
-        def label(pre: bool, eff: bool) -> int:
-            return EFFECT if eff else (PRECONDITION if pre else UNSATISFIED)
-
-        table = {
-            "pick up bottle": label(s.bottle == "table" and hand_empty, s.bottle == "held"),
-            "pour juice into cup": label(
-                s.bottle == "held" and s.juice == "bottle" and s.cup,
-                s.bottle == "held" and s.juice == "cup" and s.cup and not s.spill,
-            ),
-            "place bottle on table": label(s.bottle == "held", s.bottle == "table" and hand_empty),
-            "pick up cloth": label(s.cloth == "table" and hand_empty, s.cloth == "held"),
-            "wipe table": label(s.cloth == "held" and dirty, s.cloth == "held" and not dirty),
-            "place cloth on table": label(s.cloth == "held", s.cloth == "table" and hand_empty),
-        }
+    def measure(self, actions: Sequence[str]) -> dict[str, int]:
         out = {}
         for a in actions:
-            if a not in table:
-                raise KeyError(f"symbolic world cannot measure {a!r}; it knows {tuple(table)}")
-            out[a] = table[a]
+            if a not in self.suite.action_texts:
+                raise KeyError(f"symbolic world cannot measure {a!r}; it knows {self.suite.action_texts}")
+            out[a] = self._label(a)
         return out

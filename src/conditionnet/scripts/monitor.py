@@ -1,8 +1,9 @@
-"""`conditionnet monitor`: run the bartending task on the simulated robot under execution monitoring.
+"""`conditionnet monitor`: run a suite's task on the simulated robot under execution monitoring.
 
     conditionnet monitor --oracle --scenario push_spill --out out/monitor
     conditionnet monitor --run runs/sim_paper --scenario all --out out/monitor
-    conditionnet monitor --tree            # print the behaviour tree and exit
+    conditionnet monitor --tree                          # print the behaviour tree and exit
+    conditionnet monitor --tree --suite my_task.yaml     # the tree of any suite (docs/suites.md)
 
 Writes, per scenario, events.jsonl, timeline.png, camera_overlay.mp4, summary.json and the tree; with
 several scenarios also summary.json / summary.md (one line per scenario) in --out.
@@ -24,6 +25,13 @@ def register(subparsers) -> None:
     )
     add_run_argument(p, required=False, help=RUN_HELP + "; omit with --oracle")
     p.add_argument("--oracle", action="store_true", help="use labels measured from the sim state instead of the model")
+    p.add_argument(
+        "--suite",
+        default="bartending",
+        metavar="NAME|FILE",
+        help="the task: a packaged suite or a suite YAML file (default bartending); --tree and --list work on "
+        "any suite, scenarios need one with a simulator",
+    )
     p.add_argument("--scenario", default="nominal", help="scenario name, comma-separated names, or 'all' (see --list)")
     p.add_argument("--out", default="monitor_out", help="output directory (default: monitor_out)")
     p.add_argument(
@@ -104,7 +112,7 @@ def _calibrated_windows(args) -> dict:
     entry = alphas.get(f"{args.alpha:g}")
     if entry is None:
         raise CLIError(f"{path}: no windows for alpha {args.alpha:g} (it has {', '.join(alphas)}); pass one of those")
-    windows = {a: windows_for(entry, a) for a in task_actions()}
+    windows = {a: windows_for(entry, a) for a in task_actions(_suite(args))}
     print(f"calibrated alarms (alpha {args.alpha:g}, {path}): {windows}")
     return windows
 
@@ -116,7 +124,7 @@ def _worded_source(args):
     from conditionnet.monitor.condition_sources import ModelSource
     from conditionnet.monitor.runner import task_actions
 
-    actions = list(task_actions())
+    actions = list(task_actions(_suite(args)))
     try:
         texts = {a: s[0] for a, s in load_texts(args.texts, actions).items()}
     except TextsFileError as exc:
@@ -142,14 +150,29 @@ def _seed_list(value: str) -> list[int]:
     return seeds
 
 
-def _scenario_list(value: str) -> list[str]:
+def _suite(args):
+    """The --suite, loaded and validated (a bad file stops with its key and the fix)."""
+    from conditionnet.cli import CLIError
+    from conditionnet.suites import SuiteError, load_suite
+
+    try:
+        return load_suite(args.suite)
+    except (SuiteError, FileNotFoundError) as exc:
+        raise CLIError(f"--suite: {exc}") from None
+
+
+def _scenario_list(value: str, suite) -> list[str]:
     from conditionnet.cli import CLIError
     from conditionnet.monitor.scenarios import scenario_names
 
-    names = list(scenario_names()) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
-    unknown = [n for n in names if n not in scenario_names()]
+    known = scenario_names(suite)
+    names = list(known) if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    unknown = [n for n in names if n not in known]
     if unknown or not names:
-        raise CLIError(f"--scenario: unknown {unknown or value!r}; choose from {', '.join(scenario_names())} or 'all'")
+        raise CLIError(
+            f"--scenario: unknown {unknown or value!r} in suite {suite.name!r}; choose from "
+            f"{', '.join(known) or '(none: the suite has no scenarios)'} or 'all'"
+        )
     return names
 
 
@@ -158,22 +181,19 @@ def _monitor(args: argparse.Namespace) -> int:
     from conditionnet.fileio import write_text_atomic
     from conditionnet.monitor.monitor import MonitorConfig
     from conditionnet.monitor.runner import run_scenario, run_scenarios, run_seeds
-    from conditionnet.monitor.scenarios import SCENARIOS
+    from conditionnet.monitor.scenarios import suite_scenarios
     from conditionnet.monitor.summary import pass_rate_markdown, summary_markdown
 
+    suite = _suite(args)
     if args.list:
-        for name, spec in SCENARIOS.items():
+        for name, spec in suite_scenarios(suite).items():
             print(f"{name:18s} {spec.description}")
             print(f"{'':18s} expects {list(spec.expected.anomalies) or 'no anomaly'} -> {spec.expected.task_result}")
         return 0
     if args.tree:
-        from conditionnet.monitor.bt import ExecutionState, TreeContext, build_tree, render_tree
-        from conditionnet.monitor.runner import task_actions
-        from conditionnet.monitor.world import SymbolicBartending
+        from conditionnet.monitor.bt import render_tree, suite_tree
 
-        actions = task_actions()
-        ctx = TreeContext(SymbolicBartending(actions=actions), ExecutionState(actions), lambda a: None, lambda a: None)
-        out = render_tree(build_tree(ctx), args.out)
+        out = render_tree(suite_tree(suite), args.out)
         print(out["text"])
         print(f"\nwritten: {', '.join(v for k, v in out.items() if k not in ('text',) and not k.endswith('error'))}")
         return 0
@@ -190,7 +210,12 @@ def _monitor(args: argparse.Namespace) -> int:
             print(f"warning: {stale}", file=sys.stderr)
     if args.window < 1:
         raise CLIError(f"--window must be >= 1, got {args.window}")
-    names = _scenario_list(args.scenario)
+    if suite.simulator != "bartending":
+        raise CLIError(
+            f"--suite {args.suite}: {suite.name!r} has no simulator to run scenarios on; --tree and --list work "
+            "on it, and a robot runs it through conditionnet.monitor.LiveMonitor (docs/suites.md)"
+        )
+    names = _scenario_list(args.scenario, suite)
     seeds = _seed_list(args.seed)
     if not args.oracle:
         apply_threads(args)
@@ -214,6 +239,7 @@ def _monitor(args: argparse.Namespace) -> int:
         progress=True,
         renderer=args.renderer,
         precision=args.precision,
+        suite=suite,
     )
     run_dir = None if args.oracle else args.run
     if args.texts and not args.oracle:

@@ -55,7 +55,7 @@ Image = str | RawImage
 class ConditionsRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
     images: list[Image] = Field(min_length=1, description="base64 PNG/JPEG files or raw pixel objects")
-    actions: list[str] = Field(min_length=1, description="action sentences, e.g. 'pick up bottle'")
+    actions: list[str] = Field(min_length=1, description="action sentences, e.g. 'open the drawer'")
 
 
 class StreamRequest(BaseModel):

@@ -24,7 +24,9 @@ def clean_actions(actions: Sequence[str], limits: ServeLimits, where: str = "act
     for i, a in enumerate(actions):
         text = " ".join(a.split())
         if not text:
-            raise RequestError(f"{where}[{i}]: empty action sentence; write the action, e.g. 'pick up bottle'")
+            raise RequestError(
+                f"{where}[{i}]: empty action sentence; write the action sentence, e.g. 'open the drawer'"
+            )
         if len(text) > limits.max_action_chars:
             raise RequestError(f"{where}[{i}]: {len(text)} characters exceed the limit of {limits.max_action_chars}")
         out.append(text)
