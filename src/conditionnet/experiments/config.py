@@ -131,6 +131,7 @@ class FinoSettings:
 class LatencySettings:
     enabled: bool = True
     actions: int = 6
+    suite: str = "bartending"  # whose task actions TP-VQA grounds into questions (a packaged name or a suite file)
     runs: int = 20
     warmup: int = 3
     image_size: int = 224

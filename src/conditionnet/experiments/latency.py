@@ -1,6 +1,6 @@
 """Size and speed of every row on this CPU: parameters per timestep and ms per monitoring step.
 
-A monitoring step is one camera frame checked against all task actions (6 for bartending):
+A monitoring step is one camera frame checked against all task actions (`latency.actions`, 6 by default):
 the frozen backbone runs once, then the row's per-frame modules for every action; text embeddings are
 computed once per task and are not part of a step (nor of the parameter count, as in the paper).
 bf16 is timed only where this CPU computes it natively (elsewhere it is emulated and never chosen by the
@@ -149,15 +149,9 @@ def _vqa_step(row: RowSpec, s, actions: int):
     from transformers import ViltConfig, ViltForQuestionAnswering
 
     from conditionnet.models.tp_vqa import ground
+    from conditionnet.suites import load_suite
 
-    task = [
-        "pick up bottle",
-        "pour juice into cup",
-        "place bottle on table",
-        "pick up cloth",
-        "wipe table",
-        "place cloth on table",
-    ]
+    task = list(load_suite(s.suite).task)
     questions = sum(len(p) + len(e) for p, e in (ground(a) for a in (task * 2)[:actions]))
     vc = (
         ViltConfig(

@@ -31,6 +31,7 @@ def register(subparsers) -> None:
 
     _add_import_parser(sub)
     _add_export_parser(sub)
+    _add_paraphrases_parser(sub)
 
 
 def _add_export_parser(sub) -> None:
@@ -201,4 +202,40 @@ def _split(args: argparse.Namespace) -> int:
     split = make_split(ds, seed=args.seed, train_ratio=args.train_ratio)
     path = write_split(ds.root, split)
     print(f"wrote {path}: train {len(split['train'])}, val {len(split['val'])} (seed {args.seed})")
+    return 0
+
+
+def _add_paraphrases_parser(sub) -> None:
+    p = sub.add_parser(
+        "paraphrases", help="start a paraphrase bank for a suite from its verbs and objects (docs/suites.md)"
+    )
+    p.add_argument("--suite", required=True, metavar="NAME|FILE", help="a packaged suite or a suite YAML file")
+    p.add_argument("--out", required=True, metavar="BANK.yaml", help="the bank file to write")
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    p.set_defaults(func=_paraphrases)
+
+
+def _paraphrases(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from conditionnet.cli import CLIError
+    from conditionnet.fileio import write_text_atomic
+    from conditionnet.suites import SuiteError, load_suite
+    from conditionnet.text import check_covers, dump_bank, starter_bank
+
+    try:
+        suite = load_suite(args.suite)
+    except (SuiteError, FileNotFoundError) as exc:
+        raise CLIError(f"--suite: {exc}") from None
+    out = Path(args.out)
+    if out.exists() and not args.force:
+        raise CLIError(f"--out {out}: exists; pass --force to replace it or choose another path")
+    bank = starter_bank(suite.name, suite.actions, suite.objects)
+    try:
+        check_covers(bank, suite.actions)
+    except ValueError as exc:
+        raise CLIError(f"{suite.source}: actions: {exc}") from None
+    write_text_atomic(out, dump_bank(bank, suite.source))
+    print(f"wrote {out}: {len(bank['verbs'])} verb frames, {len(bank['objects'])} objects from suite {suite.name!r}")
+    print(f"add `paraphrases: {out}` (relative to the suite file) to {suite.source} to train with it")
     return 0

@@ -2,9 +2,11 @@
 
 The paper had an LLM write 20 variants per action and object name, dropped those too far from the
 original meaning and kept the originals; training then samples a random verb and object phrasing for
-every triplet. Here the bank is a YAML file per suite (`conditionnet/suites/paraphrases/<suite>.yaml`,
-hand-written), and the meaning check is `ParaphraseBank.checked(text_encoder, ...)`, which drops every
-variant whose cosine to the canonical sentence is below a threshold.
+every triplet. Here the bank is a YAML file per suite: the one the suite file names (`paraphrases`), or the
+packaged `conditionnet/suites/paraphrases/<suite>.yaml`. A bank for a new suite is started from the suite's
+vocabulary with `conditionnet data paraphrases` (`conditionnet.text.starter`). The meaning check,
+`ParaphraseBank.checked(text_encoder, ...)`, applies to every bank training loads: it drops every variant
+whose cosine to the canonical sentence is below a threshold.
 
 Verb variants are *templates* ("fill the {1} with {0}" for "pour {0} into {1}") so that reorderings stay
 grammatical. An action that matches no template (a dataset from another suite) keeps its verb and only
@@ -227,18 +229,32 @@ def bundled_bank_path(suite: str) -> Path | None:
     return Path(str(path)) if path.is_file() else None
 
 
+def _suite_bank(path: Path, data: dict) -> ParaphraseBank | None:
+    """The bank a suite file names (`paraphrases`, relative to the file), else the packaged bank of its name."""
+    named = data.get("paraphrases")
+    if named:
+        bank = Path(str(named))
+        return ParaphraseBank.load(bank if bank.is_absolute() else path.parent / bank)
+    return load_paraphrase_bank(str(data.get("name", path.stem)))
+
+
 def load_paraphrase_bank(name_or_path: str | None) -> ParaphraseBank | None:
-    """The bank for a suite name (shipped with the package) or a YAML path; None (with a warning) if absent."""
+    """The bank for a suite name (shipped with the package), a bank YAML file, or a suite YAML file (the
+    bank it names, else the packaged one of its name); None (with a warning) if there is none."""
     if not name_or_path:
         return None
     p = Path(name_or_path)
     if p.suffix in (".yaml", ".yml") and p.exists():
-        return ParaphraseBank.load(p)
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+        if isinstance(data, dict) and "actions" in data:  # a suite file (a bank has no actions)
+            return _suite_bank(p, data)
+        return ParaphraseBank.from_dict(data, str(p))
     path = bundled_bank_path(str(name_or_path))
     if path is None:
         log.warning(
             "no paraphrase bank for suite %r (looked for conditionnet/suites/paraphrases/%s.yaml); "
-            "training uses the original action text",
+            "training uses the original action text. Start one with "
+            "`conditionnet data paraphrases --suite SUITE.yaml --out BANK.yaml` (docs/suites.md)",
             name_or_path,
             name_or_path,
         )

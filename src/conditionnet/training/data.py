@@ -11,7 +11,7 @@ Determinism. Everything random about batch `step` of `epoch` on `rank` comes fro
 
 Swap augmentation (probability `swap_prob`, only for successful, precondition-met triplets), from the
 suite's relations "post-state of A ≡ pre-state of B":
-- inverse pair (post A ≡ pre B and post B ≡ pre A, e.g. pick up bottle <-> place bottle on table):
+- inverse pair (post A ≡ pre B and post B ≡ pre A, e.g. "pick up X" <-> "place X on Y"):
   the sample becomes (I+, I-, B): I+ is B's precondition, I- is B's effect; it stays in the consistency
   loss (e_B = -e_A is a real transition of B).
 - one-way forward (post A ≡ pre B only): (I-, I+, B) with I+ labelled B's precondition and I- unlabelled.
@@ -21,7 +21,7 @@ Among the applicable options one is chosen uniformly.
 
 Other-action samples (probability `other_action_prob`, episodes with measured `conditions` only, i.e.
 simulated ones): the same two frames with the text of another task action B, labelled with B's measured
-state at each frame (e.g. "pour juice into cup: unsatisfied" while the robot holds the cloth). They
+state at each frame (e.g. B unsatisfied while the robot holds an object B does not use). They
 generalise the swap beyond the relations table: the monitor asks every action about every frame, and a
 "next feasible action" is only as good as the model's answer for actions it is not executing. They leave
 the consistency loss (the frames are not a transition of B).
