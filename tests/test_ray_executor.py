@@ -7,6 +7,7 @@ import hashlib
 import json
 import shutil
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -55,6 +56,52 @@ def test_generate_on_ray_writes_the_pools_bytes_and_resumes(tmp_path, ray):
     assert digests(tmp_path / "ray") == b
 
 
+def test_an_interrupted_ray_run_leaves_no_partial_episode_and_resumes(tmp_path, ray, monkeypatch):
+    import conditionnet.sim.generate as gen
+
+    record = gen._record
+
+    def interrupt_after_first(report, bar, kind, eid, payload):
+        record(report, bar, kind, eid, payload)
+        raise KeyboardInterrupt  # as Ctrl-C in the parent while the other actor is mid-episode
+
+    monkeypatch.setattr(gen, "_record", interrupt_after_first)
+    cfg = _sim_config(tmp_path / "d", "ray")
+    with pytest.raises(KeyboardInterrupt):
+        generate(cfg)
+    episodes = tmp_path / "d" / "episodes"
+    assert [p.name for p in episodes.iterdir() if p.name.startswith(".tmp-")] == []
+    assert 1 <= len(list(episodes.iterdir())) < 3
+    monkeypatch.setattr(gen, "_record", record)
+    resumed = generate(cfg)
+    assert resumed.skipped >= 1 and resumed.written + resumed.skipped == 3 and not resumed.errors
+
+
+def test_map_on_actors_reports_failures_and_abandoned_items(ray):
+    from conditionnet.datasets.executors import map_on_actors
+
+    @ray.remote(num_cpus=1)
+    class Square:
+        def run(self, x, seconds):
+            import time
+
+            time.sleep(seconds)
+            if x == 3:
+                raise ValueError("three")
+            return x * x
+
+    got = dict(map_on_actors(ray, [Square.remote(), Square.remote()], "run", [(i, 0) for i in range(5)]))
+    assert {k[0]: v for k, v in got.items() if not isinstance(v, Exception)} == {0: 0, 1: 1, 2: 4, 4: 16}
+    assert "three" in str(got[(3, 0)])
+    abandoned = []
+    actors = [Square.remote(), Square.remote()]
+    results = map_on_actors(ray, actors, "run", [(1, 0), (2, 30)], on_abandon=abandoned.append)
+    assert next(results) == ((1, 0), 1)
+    t0 = time.perf_counter()
+    results.close()  # the caller stops early: the 30 s task is killed, not waited for
+    assert abandoned == [(2, 30)] and time.perf_counter() - t0 < 10
+
+
 def cache_contents(features: Path) -> dict[str, object]:
     """Every file of a feature cache by content: shards as (metadata, frames, tokens) digests, because
     safetensors writes its metadata map in a random order (two builds in one process differ in bytes too),
@@ -98,6 +145,8 @@ def test_cli_options_and_their_errors(tmp_path, capsys):
     data = make_synthetic_dataset(tmp_path / "ds", episodes=1, image_size=32)
     assert main(["features", str(data), "--address", "auto"]) == 2
     assert "--address needs --executor ray" in capsys.readouterr().err
+    assert main(["features", str(data), "--executor", "ray", "--device", "cuda"]) == 2
+    assert "encodes on CPU actors" in capsys.readouterr().err
 
 
 def test_without_ray_the_error_names_the_extra(monkeypatch):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,6 @@ from typing import Any
 #: `pool`: processes of this machine (or this process); `ray`: Ray tasks
 EXECUTORS = ("pool", "ray")
 INSTALL_HINT = "pip install 'conditionnet[ray]'"
-CANCEL_GRACE_S = 10.0
 
 
 class RayUnavailableError(RuntimeError):
@@ -71,13 +70,16 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
             ray.shutdown()
 
 
-def map_on_actors(ray, actors: list, method: str, items: Iterable[tuple]) -> Iterator[tuple[tuple, Any]]:
+def map_on_actors(
+    ray, actors: list, method: str, items: Iterable[tuple], on_abandon: Callable[[tuple], None] | None = None
+) -> Iterator[tuple[tuple, Any]]:
     """Run `actor.<method>(*item)` for every item, one item per actor at a time (the next goes to whichever
     actor is free); yield (item, result) as they finish, the result being the exception when the task failed.
 
     An actor that died is dropped (its item yields the error); when none is left the remaining items yield a
-    RayUnavailableError. Leaving early (an interrupt, or the caller stopping) cancels what still runs: a running
-    task sees KeyboardInterrupt, as a pool worker does on Ctrl-C.
+    RayUnavailableError. The actors are killed when the generator ends; leaving early (an interrupt, or the
+    caller stopping) kills them mid-task, since `ray.cancel` does not stop a running actor task, and then
+    calls `on_abandon(item)` for each item that was running, so the caller can remove its partial output.
     """
     from ray.exceptions import RayActorError
 
@@ -105,13 +107,14 @@ def map_on_actors(ray, actors: list, method: str, items: Iterable[tuple]) -> Ite
                 free.append(actor)
             yield item, result
     finally:
-        for ref in running:
+        for actor in actors:
             try:
-                ray.cancel(ref)
-            except Exception:  # already finished or gone
+                ray.kill(actor)
+            except Exception:  # already dead
                 pass
-        if running:  # let the cancelled tasks discard their unfinished work before the caller kills the actors
-            ray.wait(list(running), num_returns=len(running), timeout=CANCEL_GRACE_S)
+        if on_abandon is not None:
+            for _, item in running.values():
+                on_abandon(item)
 
 
 def check_visible(path: Path, what: str) -> None:

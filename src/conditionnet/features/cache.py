@@ -122,22 +122,18 @@ def _encode_on_ray(ds, plan, source, encoder, batch_size, bar, stats, executor: 
         workers = max(1, min(executor.workers, len(plan)))
         actors = [actor_class.remote(str(ds.root), enc, batch_size, executor.threads) for _ in range(workers)]
         items = [(vid, *source[vid], todo) for vid, todo in plan]
-        try:
-            with closing(map_on_actors(ray, actors, "encode", items)) as results:
-                for (vid, eid, camera, _todo), result in results:
-                    if isinstance(result, BaseException):
-                        raise RuntimeError(
-                            f"episode {eid} camera {camera}: encoding on Ray failed ({result}); the videos encoded "
-                            "so far are cached, re-run the same command to resume"
-                        )
-                    frames, tokens, seconds = result
-                    stats.frames_encoded += len(frames)
-                    stats.encode_seconds += seconds
-                    bar.update(len(frames))
-                    yield vid, frames, tokens
-        finally:
-            for actor in actors:
-                ray.kill(actor)
+        with closing(map_on_actors(ray, actors, "encode", items)) as results:
+            for (vid, eid, camera, _todo), result in results:
+                if isinstance(result, BaseException):
+                    raise RuntimeError(
+                        f"episode {eid} camera {camera}: encoding on Ray failed ({result}); the videos encoded "
+                        "so far are cached, re-run the same command to resume"
+                    )
+                frames, tokens, seconds = result
+                stats.frames_encoded += len(frames)
+                stats.encode_seconds += seconds
+                bar.update(len(frames))
+                yield vid, frames, tokens
 
 
 @dataclass

@@ -75,6 +75,11 @@ def _features(args: argparse.Namespace) -> int:
         raise CLIError(f"--batch-size must be >= 1, got {args.batch_size}")
     if args.executor != "ray" and args.address:
         raise CLIError("--address needs --executor ray")
+    if args.executor == "ray" and args.device != "cpu":
+        raise CLIError(
+            f"--executor ray encodes on CPU actors; --device {args.device} is for --executor local "
+            "(run it on the GPU machine)"
+        )
     if args.workers < 1:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if not (Path(args.dir) / "dataset.json").exists():

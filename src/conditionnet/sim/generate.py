@@ -15,6 +15,7 @@ import math
 import multiprocessing as mp
 import os
 import queue as queue_module
+import shutil
 import signal
 import time
 import traceback
@@ -358,15 +359,17 @@ def _run_ray(cfg: GenerateConfig, indices, workers: int, report: GenerateReport,
     with ray_session(cfg.address) as ray:
         actor_class = ray.remote(num_cpus=1)(EpisodeWorker)
         actors = [actor_class.remote(cfg, True) for _ in range(workers)]
-        try:
-            with closing(map_on_actors(ray, actors, "run", indices)) as results:
-                for (index, whole_task), result in results:
-                    if isinstance(result, BaseException):
-                        result = ("error", episode_id(cfg, index, whole_task), f"Ray task failed: {result}")
-                    _record(report, bar, *result)
-        finally:
-            for actor in actors:
-                ray.kill(actor)
+
+        def discard(key: tuple[int, bool]) -> None:
+            # an interrupted run kills its actors mid-episode: remove what they had begun, as the pool's writer does
+            for tmp in (cfg.out / "episodes").glob(f".tmp-{episode_id(cfg, *key)}-*"):
+                shutil.rmtree(tmp, ignore_errors=True)
+
+        with closing(map_on_actors(ray, actors, "run", indices, on_abandon=discard)) as results:
+            for (index, whole_task), result in results:
+                if isinstance(result, BaseException):
+                    result = ("error", episode_id(cfg, index, whole_task), f"Ray task failed: {result}")
+                _record(report, bar, *result)
 
 
 def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
