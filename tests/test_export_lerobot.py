@@ -1,7 +1,7 @@
 """`data export --format lerobot`: a LeRobotDataset v3.0 with subtasks and condition labels, and its round trip.
 
 lerobot itself does not install beside our torch (it pins an older one), so the layout is checked against
-LeRobot's v3.0 schema as its dataset code reads it: info.json keys and path templates, the default frame
+LeRobot's v3.0 schema as its dataset code reads it (docs/import.md, "Export to LeRobot"): info.json keys and path templates, the default frame
 features, meta/tasks.parquet and meta/subtasks.parquet indexed by their text (pandas metadata), the episodes'
 data and video locations, and video timestamps that select each episode's frames.
 """
