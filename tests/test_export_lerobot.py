@@ -179,3 +179,19 @@ def test_importer_reads_lerobot_subtask_annotations(tmp_path):
         ("pick up bottle", 0, 5),
         ("pour juice into cup", 5, 12),
     ]
+
+
+def test_a_full_video_file_rolls_over_to_the_next(tmp_path):
+    src = make_source(tmp_path / "src")
+    out = tmp_path / "lerobot"
+    report = export_lerobot(src, out, video_file_mb=1e-6, progress=False)  # every episode fills a file
+    assert report.video_files == 4  # 2 episodes x 2 cameras
+    eps = pq.read_table(out / "meta/episodes/chunk-000/file-000.parquet").to_pylist()
+    key = "videos/observation.images.front"
+    assert [(e[f"{key}/file_index"], e[f"{key}/from_timestamp"]) for e in eps] == [(0, 0.0), (1, 0.0)]
+    assert (out / "videos/observation.images.front/chunk-000/file-001.mp4").is_file()
+    back = tmp_path / "back"
+    import_dataset("lerobot", out, back, size=SIZE, video="png")
+    assert Dataset(back).meta("task-a").num_frames == 13
+    frames = list(Dataset(back).iter_frames("task-a", "front"))
+    assert abs(float(frames[0][..., 0].mean()) - 40) < 3  # task-a's own first frame, not act-b's
