@@ -241,6 +241,8 @@ class _Motion(py_trees.behaviour.Behaviour):
             self.feedback_message = "halted by an anomaly"
             return Status.FAILURE
         if att.skill is None:
+            if self.ctx.world is None:
+                raise RuntimeError("this tree was built to be drawn (no world); give TreeContext a world to tick it")
             att.skill = self.ctx.world.start(att.action)
         if att.skill.phase != self.phase:
             return Status.SUCCESS
