@@ -17,6 +17,7 @@ from conditionnet.monitor.bt import render_tree, suite_tree
 from conditionnet.monitor.condition_sources import OracleSource, one_hot
 from conditionnet.monitor.runner import run_scenario
 from conditionnet.monitor.scenarios import suite_scenarios
+from conditionnet.monitor.summary import pass_rate_markdown
 from conditionnet.suites import SuiteError, load_suite
 
 KITCHEN = """\
@@ -154,12 +155,19 @@ def test_monitor_tree_cli_draws_any_suite_and_scenarios_need_a_simulator(kitchen
 def test_kitchen_scenarios_run_on_the_robots_world_with_the_suite_recovery(kitchen_file):
     suite = load_suite(kitchen_file)
     assert list(suite_scenarios(suite)) == ["nominal", "spoon_grasp_fail"]
+    results = []
     for name in ("nominal", "spoon_grasp_fail"):
         world = KitchenWorld(suite)
         res = run_scenario(None, name, None, oracle=True, world=world, source=OracleSource(TASK), video=False)
         assert res.passed, (name, res.problems)
         assert res.done == list(TASK)
+        results.append(res)
     assert res.decision is not None and "re-grasp spoon" in res.decision
+    # the pass-rate table takes "expected anomaly detected" from each result's own expectation
+    rows = {
+        line.split("|")[1].strip(): line.split("|")[5].strip() for line in pass_rate_markdown(results).splitlines()[2:4]
+    }
+    assert rows == {"nominal": "-", "spoon_grasp_fail": "1/1"}
 
 
 def test_live_monitor_feasible_actions_follow_the_kitchen_task(kitchen_file):

@@ -46,6 +46,7 @@ class ScenarioResult:
     # frames the tree checks (pre/post); None when the world was not measured
     truth_agreement: float | None = None
     false_alarms_real: int = 0  # false alarms at whose frame the sim also measured a mismatch
+    expects_anomaly: bool = False  # the scenario's expectation lists an anomaly to detect
     files: dict[str, str] = field(default_factory=dict)
 
     def row(self) -> dict:
@@ -172,6 +173,7 @@ def score_run(
         problems=problems,
         task_result=run.task_result,
         expected_task_result=spec.expected.task_result,
+        expects_anomaly=bool(spec.expected.anomalies),
         perturbation_frame=pert_frame,
         anomaly_frame=first.frame if first else None,
         detection_delay_frames=(first.frame - pert_frame) if (first and pert_frame is not None) else None,

@@ -6,7 +6,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from .outcome import ScenarioResult
-from .scenarios import SCENARIOS
 
 _TRUTH_NOTE = (
     "\n*model = sim*: share of the checked (pre/post) frames on which the answer for the running "
@@ -78,10 +77,7 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
 
 
 def _pass_rate_line(name: str, rs: Sequence[ScenarioResult]) -> str:
-    # a scenario not in the catalogue (a spec passed in directly) expects an anomaly if any run found one
-    expects = (
-        bool(SCENARIOS[name].expected.anomalies) if name in SCENARIOS else any(r.anomaly_frame is not None for r in rs)
-    )
+    expects = any(r.expects_anomaly for r in rs)
     detected = [r for r in rs if r.anomaly_frame is not None]
     delays = sorted(r.detection_delay_frames for r in rs if r.detection_delay_frames is not None)
     delay = f"{delays[len(delays) // 2]}" if delays else "-"
