@@ -214,6 +214,9 @@ def test_starter_bank_covers_the_suite_and_the_meaning_check_applies(kitchen_fil
         def encode(self, texts):
             return torch.tensor([[0.0, 1.0] if "shut" in t else [1.0, 0.0] for t in texts])
 
+    packaged = load_paraphrase_bank(load_suite("bartending").source)  # the packaged suite names its bank
+    assert packaged is not None and packaged.name == "bartending" and len(packaged.frames) >= 4
+
     checked = bank.checked(Encoder(), TASK)
     assert "shut the {0}" not in checked.options("close drawer")[0]
     assert any("shut" in v for v in checked.dropped["verb:close {0}"])

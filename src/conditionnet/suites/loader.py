@@ -229,13 +229,18 @@ class _Reader:
         result = entry.get("task_result", "finished")
         if result not in TASK_RESULTS:
             self.fail(f"{key}.task_result", f"{result!r} is not a task result", f"use one of {', '.join(TASK_RESULTS)}")
-        nexts = {k: self.next_action(f"{key}.{k}", entry.get(k)) for k in ("next_action", "next_action_if_done")}
         not_done = tuple(
             self.known_action(f"{key}.not_done[{j}]", a) for j, a in enumerate(entry.get("not_done") or [])
         )
         decision = entry.get("decision")
-        return SuiteExpectation(tuple(anomalies), None if decision is None else str(decision), **nexts,
-                                task_result=result, not_done=not_done)  # fmt: skip
+        return SuiteExpectation(
+            anomalies=tuple(anomalies),
+            decision=None if decision is None else str(decision),
+            next_action=self.next_action(f"{key}.next_action", entry.get("next_action")),
+            next_action_if_done=self.next_action(f"{key}.next_action_if_done", entry.get("next_action_if_done")),
+            task_result=result,
+            not_done=not_done,
+        )
 
     def next_action(self, key: str, value) -> str | None:
         if value is None or value == IDLE:
