@@ -229,6 +229,9 @@ def test_swap_relations_come_from_the_suite_file(kitchen_file):
     rel = load_relations(str(kitchen_file))
     assert rel.pairs == {(TASK[0], TASK[1]), (TASK[1], TASK[2])}
     assert sorted((o.kind, o.action) for o in rel.options(TASK[1])) == [("backward", TASK[0]), ("forward", TASK[2])]
+    kitchen_file.write_text(KITCHEN.replace("pre_of: close drawer", "pre_of: wash spoon"), encoding="utf-8")
+    with pytest.raises(SuiteError, match=r"relations\[1\]\.pre_of"):  # a broken suite file stops training
+        load_relations(str(kitchen_file))
 
 
 @pytest.mark.parametrize(

@@ -138,24 +138,34 @@ class Relations:
         return {x for pair in self.pairs for x in pair}
 
 
+def _relations_file(path: Path) -> list:
+    """The relations in a YAML file: a suite file (validated, so its errors name the key and the fix) or a
+    file with just a `relations` list."""
+    import yaml
+
+    data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    if isinstance(data, dict) and "actions" in data:
+        from conditionnet.suites import load_suite
+
+        return list(load_suite(path).relations)
+    return list(data.get("relations") or []) if isinstance(data, dict) else []
+
+
 def load_relations(name_or_path: str | None) -> Relations:
     """Relations of a suite (by name, via conditionnet.suites) or a suite YAML file; empty if unknown."""
     if not name_or_path:
         return Relations()
-    raw = None
     path = Path(name_or_path)
-    try:
-        if path.suffix in (".yaml", ".yml") and path.exists():
-            import yaml
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        raw = _relations_file(path)
+    else:
+        try:
+            from conditionnet.suites import load_suite
 
-            raw = (yaml.safe_load(path.read_text(encoding="utf-8")) or {}).get("relations", [])
-        else:
-            from conditionnet.suites import load_suite  # written by the simulator package
-
-            raw = getattr(load_suite(str(name_or_path)), "relations", [])
-    except Exception as exc:  # noqa: BLE001 - an unknown suite (imported data) still trains, without swaps
-        log.warning("no swap relations for suite %r (%s); pre/post swap augmentation is off", name_or_path, exc)
-        return Relations()
+            raw = list(load_suite(str(name_or_path)).relations)
+        except Exception as exc:  # noqa: BLE001 - an unknown suite (imported data) still trains, without swaps
+            log.warning("no swap relations for suite %r (%s); pre/post swap augmentation is off", name_or_path, exc)
+            return Relations()
     pairs = []
     for i, rel in enumerate(raw or []):
         get = rel.get if isinstance(rel, dict) else (lambda k, r=rel: getattr(r, k, None))
