@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Generator, Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -72,7 +72,7 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
 
 def map_on_actors(
     ray, actors: list, method: str, items: Iterable[tuple], on_abandon: Callable[[tuple], None] | None = None
-) -> Iterator[tuple[tuple, Any]]:
+) -> Generator[tuple[tuple, Any], None, None]:
     """Run `actor.<method>(*item)` for every item, one item per actor at a time (the next goes to whichever
     actor is free); yield (item, result) as they finish, the result being the exception when the task failed.
 

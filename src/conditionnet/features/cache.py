@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Iterable, Iterator
+from collections.abc import Generator, Iterable, Iterator
 from contextlib import closing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -466,9 +466,12 @@ class FeatureCache:
                 pass
 
     @classmethod
-    def _encode_here(cls, ds, plan, source, encoder, batch_size, bar, stats) -> Iterator[tuple[str, Any, Any]]:
+    def _encode_here(
+        cls, ds, plan, source, encoder, batch_size, bar, stats
+    ) -> Generator[tuple[str, Any, Any], None, None]:
         for vid, todo in plan:
-            frames, tokens = cls._encode_frames(ds, *source[vid], todo, encoder, batch_size, bar, stats)
+            eid, camera = source[vid]
+            frames, tokens = cls._encode_frames(ds, eid, camera, todo, encoder, batch_size, bar, stats)
             yield vid, frames.numpy(), tokens.numpy()
 
     @staticmethod
