@@ -54,3 +54,16 @@ def test_a_dim_scene_with_distractors_renders_differently():
     with BartendingScene(SceneConfig(cameras=("front",), image_size=(64, 64), looks=looks), seed=2) as scene:
         dim = scene.render()["front"]
     assert dim.mean() < plain.mean() - 5  # less light
+
+
+def test_sim_generate_takes_the_looks_and_records_them(tmp_path, capsys):
+    import json
+
+    from conditionnet.cli import main
+
+    assert main(["sim", "generate", "--episodes", "1", "--light", "5", "--out", str(tmp_path / "bad")]) == 2
+    assert "Looks.light" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+    argv = ["sim", "generate", "--episodes", "1", "--workers", "1", "--palette", "novel", "--distractors", "2"]
+    assert main([*argv, "--cameras", "front", "--image-size", "64", "--out", str(tmp_path / "d"), "--no-preview"]) == 0
+    scene = json.loads((tmp_path / "d" / "dataset.json").read_text())["extra"]["scene"]
+    assert scene["looks"] == {"camera_offset": 0.0, "palette": "novel", "light": 1.0, "distractors": 2}

@@ -48,6 +48,16 @@ def register(subparsers) -> None:
         default="tiny",
         help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL",
     )
+    looks = p.add_argument_group(
+        "held-out looks (docs/simulation.md, 'Looks'): for measuring robustness; off by default"
+    )
+    looks.add_argument("--camera-offset", type=float, default=0.0, help="m each camera's eye moves, random direction")
+    looks.add_argument("--fov", type=float, default=50.0, help="camera field of view in degrees (training: 50)")
+    looks.add_argument(
+        "--palette", choices=("train", "novel"), default="train", help="novel: object and table colours unseen"
+    )
+    looks.add_argument("--light", type=float, default=1.0, help="scale of ambient and diffuse light (training: 1.0)")
+    looks.add_argument("--distractors", type=int, default=0, help="visual-only objects on the table (0-6)")
     p.add_argument("--no-preview", action="store_true", help="skip the contact sheet (preview.png)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_generate)
@@ -68,7 +78,7 @@ def register(subparsers) -> None:
 
 def _generate(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError
-    from conditionnet.sim.config import SceneConfig
+    from conditionnet.sim.config import Looks, SceneConfig
     from conditionnet.sim.generate import config_from_preset, generate
 
     if args.preset is None and args.episodes is None and args.task_episodes is None:
@@ -80,8 +90,16 @@ def _generate(args: argparse.Namespace) -> int:
     if args.image_size < 32:
         raise CLIError(f"sim generate --image-size: {args.image_size} is too small; use >= 32 (default 224)")
     try:
+        looks = Looks(
+            camera_offset=args.camera_offset, palette=args.palette, light=args.light, distractors=args.distractors
+        )
         scene = SceneConfig(
-            image_size=(args.image_size, args.image_size), cameras=cameras, fps=args.fps, renderer=args.renderer
+            image_size=(args.image_size, args.image_size),
+            cameras=cameras,
+            fps=args.fps,
+            renderer=args.renderer,
+            fov_deg=args.fov,
+            looks=looks,
         )
         _ = scene.substeps
         cfg = config_from_preset(
