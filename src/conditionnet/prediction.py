@@ -2,7 +2,7 @@
 
     from conditionnet.prediction import Predictor
     pred = Predictor.from_run("runs/full")
-    probs = pred.predict(images, ["pick up bottle", "pour juice into cup"])   # (N, A, 3)
+    probs = pred.predict(images, ["open drawer", "close drawer"])   # (N, A, 3): the run's action sentences
     # columns: CONDITION_CLASSES = (precondition, effect, unsatisfied)
 
 Per frame the backbone and the State Transformer run once and the Condition Transformer once per

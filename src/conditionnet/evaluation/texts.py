@@ -2,10 +2,10 @@
 
 FILE is YAML, action (its canonical text) -> list of sentences:
 
-    pour juice into cup:
-      - fill the cup with juice
-      - tip the bottle over the cup
-    pick up bottle: [grab the bottle, lift the bottle]
+    open drawer:                 # an action of the dataset, in its canonical text
+      - pull the drawer open
+      - slide the drawer out
+    close drawer: [push the drawer shut, shut the drawer]
 
 For every action and sentence, the action's segments (every camera) are judged with that sentence instead
 of the canonical one: condition F1 over their labelled frames and anomaly F1 over the segments, beside the
@@ -37,7 +37,9 @@ def load_texts(path: str | Path, known_actions: list[str] | None = None) -> dict
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except OSError as exc:
-        raise TextsFileError(f"{path}: cannot read it ({exc.strerror}); pass a YAML file of action: [sentences]") from None
+        raise TextsFileError(
+            f"{path}: cannot read it ({exc.strerror}); pass a YAML file of action: [sentences]"
+        ) from None
     except yaml.YAMLError as exc:
         raise TextsFileError(f"{path}: not valid YAML ({exc})") from None
     if not isinstance(data, dict) or not data:

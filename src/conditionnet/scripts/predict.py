@@ -1,4 +1,4 @@
-"""`conditionnet predict --run RUN_DIR --image IMG --action "pick up bottle" [--action ...]`."""
+"""`conditionnet predict --run RUN_DIR --image IMG --action TEXT [--action ...]`."""
 
 from __future__ import annotations
 

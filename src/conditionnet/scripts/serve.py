@@ -70,7 +70,7 @@ def build_server(args):
         predictor = Predictor.from_run(args.run, amp=args.precision)
     except RunError as exc:
         raise CLIError(str(exc)) from None
-    predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), ["pick up bottle"])  # loads both encoders now
+    predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), ["warm up"])  # loads both encoders now
     app = create_app(predictor, limits, name=str(args.run))
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         log.warning(

@@ -240,6 +240,8 @@ def _size_note(size: int) -> str:
 
 
 def model_card(name: str, m: dict) -> str:
+    from conditionnet.suites import load_suite
+
     t, v, s = m["trained_on"], m["validation"], m["scenarios"]
     a, c = v["anomaly_detection"], v["condition_learning"]
     minutes = (t["training_seconds"] or 0) / 60
@@ -254,7 +256,7 @@ uses that frame by frame to detect anomalies and recover.
 
     conditionnet monitor --run pretrained:{name} --scenario all --out mon
     conditionnet evaluate --run pretrained:{name} --data DATASET
-    Predictor.from_run("pretrained:{name}").predict(frames, ["pour juice into cup"])
+    Predictor.from_run("pretrained:{name}").predict(frames, {list(load_suite(t["suite"]).task[:2])})
 
 ## What it is
 
