@@ -70,12 +70,23 @@ def run(args) -> int:
 
 def recipe(work: Path) -> list[list[str]]:
     """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features, and the
-    CPU monitoring config (docs/results.md) with training seed 1."""
+    CPU monitoring config (docs/results.md) with training seed 1, shortened to 20 epochs (1,160 steps) so a
+    remake trains in about an hour on a 2-core AVX2 CPU."""
     data, run = work / "data", work / "run"
     return [
         ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2", "--out", str(data)],
         ["features", str(data), "--image-size", "168"],
-        ["train", "--data", str(data), "--out", str(run), "--config", "configs/train_monitor_cpu.yaml", "seed=1"],
+        [
+            "train",
+            "--data",
+            str(data),
+            "--out",
+            str(run),
+            "--config",
+            "configs/train_monitor_cpu.yaml",
+            "seed=1",
+            "optim.epochs=20",
+        ],
         ["evaluate", "--run", str(run)],
     ]
 
