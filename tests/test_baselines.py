@@ -21,7 +21,11 @@ from test_baselines_fixtures import make_tiny_clip, make_tiny_vilt
 
 @pytest.fixture(scope="module")
 def tiny_ds(tmp_path_factory):
-    root = make_synthetic_dataset(tmp_path_factory.mktemp("bl") / "d", episodes=12, image_size=32, failure_rate=0.3)
+    # Bartending actions, which TP-VQA's skill templates ground.
+    actions = ("pick up bottle", "place bottle on table", "wipe table")
+    root = make_synthetic_dataset(
+        tmp_path_factory.mktemp("bl") / "d", episodes=12, image_size=32, failure_rate=0.3, actions=actions
+    )
     return Dataset(root)
 
 

@@ -176,7 +176,7 @@ def test_info_cli_counts(tmp_path, capsys):
     root = make_synthetic_dataset(tmp_path / "s", episodes=6, failure_rate=0.0)
     assert main(["data", "info", str(root)]) == 0
     out = capsys.readouterr().out
-    assert "episodes: 6" in out and "| pick up bottle | 2 | 0 |" in out and "success: 6" in out
+    assert "episodes: 6" in out and "| lift block | 2 | 0 |" in out and "success: 6" in out
 
 
 def test_measured_conditions_round_trip_and_bad_ones_name_the_field(tmp_path):

@@ -79,9 +79,7 @@ def test_cli_evaluate_and_info(trained, capsys):
     from conditionnet.cli import main
 
     data, run = trained
-    from conditionnet.text.paraphrases import bundled_bank_path
-
-    bank = bundled_bank_path("bartending")
+    bank = data / "toy_paraphrases.yaml"
     assert (
         main(
             [
@@ -104,7 +102,7 @@ def test_cli_evaluate_and_info(trained, capsys):
 
     with open(run / "eval-paraphrased" / "segments.csv", newline="") as fh:
         texts = {r["text"] for r in csv.DictReader(fh)}
-    assert texts - {"pick up bottle", "place bottle on table"}  # paraphrases were used
+    assert texts - {"lift block", "lower block"}  # paraphrases were used
     assert main(["info", str(run)]) == 0
     text = capsys.readouterr().out
     assert "trainable" in text and "per timestep" in text

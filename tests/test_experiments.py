@@ -50,7 +50,9 @@ def tiny_config(**extra):
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
-    return make_synthetic_dataset(tmp_path_factory.mktemp("exp") / "data", episodes=12, image_size=32)
+    # Bartending actions: the rows paraphrase with the bartending bank and TP-VQA grounds them with its skills.
+    actions = ("pick up bottle", "place bottle on table", "wipe table")
+    return make_synthetic_dataset(tmp_path_factory.mktemp("exp") / "data", episodes=12, image_size=32, actions=actions)
 
 
 # ---- config -------------------------------------------------------------------------------------

@@ -17,8 +17,8 @@ from conditionnet.testing import write_toy_dataset
 from fixtures_import import make_failure, make_folder, make_lerobot_v21
 
 
-class BottleModel:
-    """Reads the toy scene: the green bottle high up is in the gripper (picked), low down is on the table."""
+class BlockModel:
+    """Reads the toy scene: the green block high up is in the gripper (lifted), low down is on the table."""
 
     def predict(self, images, actions):
         out = np.full((len(images), len(actions), 3), 0.05, np.float32)
@@ -28,8 +28,8 @@ class BottleModel:
             rows = np.nonzero(green.any(axis=1))[0]
             in_hand = rows.size > 0 and rows.mean() < im.shape[0] * 0.5
             for j, a in enumerate(actions):
-                picked_shows = EFFECT if a.startswith("pick") else PRECONDITION
-                out[i, j, picked_shows if in_hand else (PRECONDITION if a.startswith("pick") else EFFECT)] = 0.9
+                lifted_shows = EFFECT if a.startswith("lift") else PRECONDITION
+                out[i, j, lifted_shows if in_hand else (PRECONDITION if a.startswith("lift") else EFFECT)] = 0.9
         return out
 
 
@@ -65,12 +65,12 @@ def patch_encoder(monkeypatch):
 
 def test_review_agrees_with_the_labels_and_flags_the_failed_grasp(toy, tmp_path):
     ds = Dataset(toy)
-    review = review_dataset(ds, BottleModel(), run_name="bottle", progress=False)
+    review = review_dataset(ds, BlockModel(), run_name="block", progress=False)
     segs = review.segments
     labelled = [(s.episode, s.action, s.label) for s in segs]
     assert [(s.episode, s.action, s.verdict) for s in segs] == labelled  # the scene is read right: all agree
     failed = [s for s in segs if s.verdict == "effect failed"]
-    assert failed and all(s.action == "pick up bottle" for s in failed)
+    assert failed and all(s.action == "lift block" for s in failed)
     for s in failed:  # the alarm is raised inside the post phase, on the window-th mismatching frame
         assert s.post[0] <= s.alarm_frame < s.post[1] and s.alarm_frame == s.post[0] + min(8, s.post[1] - s.post[0]) - 1
         assert s.confidence == pytest.approx(0.95, abs=1e-3)

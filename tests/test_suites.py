@@ -274,11 +274,17 @@ def test_bad_perturbation_parameters_name_the_scenario(kitchen_file):
         suite_scenarios(load_suite(kitchen_file))
 
 
-def test_the_monitor_training_experiments_text_and_service_name_no_suite_action():
-    """Only suites/ and the simulator's skills name the bartending actions; the rest reads the suite."""
+def test_no_file_outside_suites_sim_and_pretrained_names_a_bartending_action():
+    """Only the suite, the simulator's skills and the shipped models name the bartending actions; the rest
+    (test doubles and toy data included) reads the suite, so another task needs no code change."""
     src = Path(__file__).resolve().parents[1] / "src" / "conditionnet"
     actions = load_suite("bartending").task
-    for package in ("monitor", "training", "experiments", "text", "serve"):
-        for path in sorted((src / package).rglob("*.py")):
-            text = path.read_text(encoding="utf-8")
-            assert not [a for a in actions if a in text], path
+    allowed = {"suites", "sim", "pretrained"}
+    found = []
+    for path in sorted(p for p in src.rglob("*") if p.is_file()):
+        rel = path.relative_to(src)
+        if rel.parts[0] in allowed or "__pycache__" in rel.parts:
+            continue
+        lines = path.read_bytes().decode("utf-8", errors="replace").splitlines()
+        found += [f"{rel}:{n}: {a!r}" for n, line in enumerate(lines, 1) for a in actions if a in line]
+    assert not found, "bartending action strings outside suites/, sim/, pretrained/:\n" + "\n".join(found)

@@ -28,7 +28,7 @@ def test_real_encoders_train_evaluate_predict(tmp_path):
                 "model.head_hidden=64",
                 "optim.epochs=2",
                 "data.batch_size=8",
-                "data.paraphrase_bank=bartending",
+                f"data.paraphrase_bank={data / 'toy_paraphrases.yaml'}",
                 f"data.relations={data / 'toy_suite.yaml'}",
                 "progress=false",
             ]
@@ -43,7 +43,7 @@ def test_real_encoders_train_evaluate_predict(tmp_path):
 
     img = tmp_path / "f.png"
     Image.fromarray(np.full((224, 224, 3), 200, np.uint8)).save(img)
-    assert main(["predict", "--run", str(run), "--image", str(img), "--action", "pick up bottle"]) == 0
+    assert main(["predict", "--run", str(run), "--image", str(img), "--action", "lift block"]) == 0
 
 
 def test_bartending_bank_meaning_check_with_minilm():

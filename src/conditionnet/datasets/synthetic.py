@@ -16,7 +16,7 @@ import numpy as np
 from .format import Segment
 from .writer import DatasetWriter
 
-DEFAULT_ACTIONS = ("pick up bottle", "place bottle on table", "wipe table")
+DEFAULT_ACTIONS = ("lift block", "lower block", "sweep floor")
 _COLOURS = ((220, 40, 40), (40, 180, 60), (40, 80, 220), (200, 180, 40), (160, 60, 200), (40, 200, 200))
 
 

@@ -1,9 +1,10 @@
 """A tiny drawn-scene dataset and a tiny image encoder, for tests, benchmarks and smoke runs.
 
 `write_toy_dataset` writes episodes in the real dataset format (DatasetWriter): a grey gripper and a
-coloured bottle on a table; "pick up bottle" moves the bottle from the table into the gripper,
-"place bottle on table" puts it back. Failed grasps leave the bottle on the table, so pre and post
-frames differ exactly where the labels say they should. `PatchColorEncoder` stands in for DINOv2 with
+coloured block on a table; "lift block" moves the block from the table into the gripper, "lower block"
+puts it back down. Failed grasps leave the block on the table, so pre and post frames differ exactly
+where the labels say they should. Its swap relations (`toy_suite.yaml`) and a paraphrase bank for its two
+actions (`toy_paraphrases.yaml`) are written beside the data. `PatchColorEncoder` stands in for DINOv2 with
 the same interface (mean colour per patch, projected), so the real feature cache can be exercised in
 seconds.
 """
@@ -18,22 +19,31 @@ import torch
 TOY_RELATIONS_YAML = """\
 name: toy
 relations:
-  - {post_of: pick up bottle, pre_of: place bottle on table}
-  - {post_of: place bottle on table, pre_of: pick up bottle}
+  - {post_of: lift block, pre_of: lower block}
+  - {post_of: lower block, pre_of: lift block}
+"""
+
+TOY_PARAPHRASES_YAML = """\
+name: toy
+verbs:
+  - {verb: lift, template: "lift {0}", variants: ["lift the {0}", "raise the {0}", "lift up the {0}"]}
+  - {verb: lower, template: "lower {0}", variants: ["lower the {0}", "set down the {0}", "put the {0} down"]}
+objects:
+  block: [cube, brick]
 """
 
 
-def _scene(rng: np.random.Generator, size: int, bottle_in_hand: bool, bottle_x: float, gripper_x: float) -> np.ndarray:
+def _scene(rng: np.random.Generator, size: int, block_in_hand: bool, block_x: float, gripper_x: float) -> np.ndarray:
     img = np.full((size, size, 3), 235, np.uint8)
     img[int(size * 0.75) :, :] = (150, 110, 70)  # table
     gx = int(np.clip(gripper_x + rng.normal(0, 0.01), 0.1, 0.9) * size)
     gy = int(size * (0.2 + rng.normal(0, 0.01)))
     img[max(0, gy - 4) : gy + 4, max(0, gx - 6) : gx + 6] = (90, 90, 90)  # gripper
-    if bottle_in_hand:
+    if block_in_hand:
         bx, by = gx, gy + 10
     else:
-        bx, by = int(np.clip(bottle_x, 0.1, 0.9) * size), int(size * 0.62)
-    img[max(0, by - 10) : by + 10, max(0, bx - 7) : bx + 7] = (30, 160, 60)  # bottle
+        bx, by = int(np.clip(block_x, 0.1, 0.9) * size), int(size * 0.62)
+    img[max(0, by - 10) : by + 10, max(0, bx - 7) : bx + 7] = (30, 160, 60)  # block
     noise = rng.integers(-6, 7, img.shape)
     return np.clip(img.astype(np.int16) + noise, 0, 255).astype(np.uint8)
 
@@ -47,7 +57,7 @@ def write_toy_dataset(
     seed: int = 0,
     phase_frames: int = 6,
 ) -> Path:
-    """Episodes of "pick up bottle" then (if it worked) "place bottle on table"; writes split.json."""
+    """Episodes of "lift block" then (if it worked) "lower block"; writes split.json."""
     from conditionnet.datasets import DatasetWriter, Segment
 
     rng = np.random.default_rng(seed)
@@ -70,35 +80,36 @@ def write_toy_dataset(
                 }
             )
 
-        for _ in range(n):  # pick up: pre
+        for _ in range(n):  # lift: pre
             add(False, x0, 0.5)
-        for k in range(n):  # core: gripper moves down to the bottle
+        for k in range(n):  # core: gripper moves down to the block
             add(False, x0, 0.5 + (x0 - 0.5) * (k + 1) / n)
-        pick_post = len(frames)
-        for _ in range(n):  # post: bottle in hand, or still on the table after a miss
+        lift_post = len(frames)
+        for _ in range(n):  # post: block in hand, or still on the table after a miss
             add(not fail, x0, x0)
         segments.append(
             Segment(
-                "pick up bottle",
+                "lift block",
                 (0, n),
                 (n, 2 * n),
-                (pick_post, pick_post + n),
+                (lift_post, lift_post + n),
                 success=not fail,
                 failure="grasp_miss" if fail else "none",
             )
         )
         if not fail:
-            for k in range(n):  # place: core, moving to x1
+            for k in range(n):  # lower: core, moving to x1
                 add(True, x0, x0 + (x1 - x0) * (k + 1) / n)
             start = len(frames)
             for _ in range(n):
                 add(False, x1, x1)
             segments.append(
-                Segment("place bottle on table", (pick_post, pick_post + n), (pick_post + n, start), (start, start + n))
+                Segment("lower block", (lift_post, lift_post + n), (lift_post + n, start), (start, start + n))
             )
         writer.write_episode(f"toy-{e:03d}", iter(frames), segments)
     writer.write_split(seed=seed)
     (Path(root) / "toy_suite.yaml").write_text(TOY_RELATIONS_YAML)
+    (Path(root) / "toy_paraphrases.yaml").write_text(TOY_PARAPHRASES_YAML)
     return Path(root)
 
 
