@@ -6,7 +6,9 @@ import argparse
 
 
 def register(subparsers) -> None:
-    parser = subparsers.add_parser("data", help="validate, summarise, split or import datasets")
+    parser = subparsers.add_parser(
+        "data", help="validate, summarise, split, import, export datasets; starter paraphrase banks"
+    )
     sub = parser.add_subparsers(dest="data_command", metavar="ACTION", required=True)
 
     p = sub.add_parser("validate", help="check every episode; report problems; exit 1 if any error")

@@ -8,7 +8,7 @@ from conditionnet.scripts import add_precision_argument, add_run_argument, add_t
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "evaluate",
-        help="score a run on its validation split (anomaly detection + condition learning)",
+        help="score a run (its validation split, or every episode of data it never saw): anomaly detection + condition learning",
         description="Writes RUN_DIR/eval/ (or eval-paraphrased/): metrics.json, report.md, confusion-matrix "
         "PNGs, per-frame predictions.csv, segments.csv and timelines/*.png.",
     )

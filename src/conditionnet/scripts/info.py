@@ -14,7 +14,7 @@ from pathlib import Path
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "info",
-        help="describe a training run (parameters, progress, metrics) or a dataset",
+        help="describe a training run, a shipped model (pretrained:NAME: its card) or a dataset",
         description="For a run directory: model, parameter counts (trainable, and per timestep with the "
         "frozen backbone), training progress and evaluation metrics. For a dataset: its header and counts.",
     )
