@@ -13,12 +13,14 @@ violated; `success` false: effect failed) and the agreement is scored with the e
 the caller passes in (`score`; this layer does not import `conditionnet.evaluation`).
 
 `write_review` writes review.json, review.md (the flagged segments sorted by confidence first, for curating
-a dataset) and one timeline PNG per episode (timelines/<episode>.png, the monitor's figure).
+a dataset) and one timeline PNG per episode (timelines/<episode>.png, the monitor's figure). `review_dataset(...,
+rerun=FILE.rrd)` also writes a rerun recording per episode (`monitor/recording.py`).
 """
 
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -64,6 +66,7 @@ class EpisodeReview:
     num_frames: int
     segments: list[SegmentReview]
     timeline: str | None = None
+    recording: str | None = None  # the episode's rerun recording (.rrd), when one was written
 
 
 @dataclass
@@ -173,8 +176,12 @@ def review_dataset(
     batch: int = 16,
     run_name: str = "",
     progress: bool = True,
+    rerun: str | os.PathLike | None = None,
 ) -> Review:
-    """Replay `episodes` (default all) of a `conditionnet.datasets.Dataset` through a LiveMonitor on `model`."""
+    """Replay `episodes` (default all) of a `conditionnet.datasets.Dataset` through a LiveMonitor on `model`.
+
+    `rerun`: write each episode's replay as a rerun recording: to that file for one episode, else to
+    <stem>-<episode>.rrd beside it (`recording.recording_path`; needs rerun-sdk)."""
     episodes = list(ds.episode_ids if episodes is None else episodes)
     camera = camera or ds.info.cameras[0]
     if camera not in ds.info.cameras:
@@ -188,8 +195,16 @@ def review_dataset(
     out = []
     with tqdm(total=total, desc="review", unit="frame", disable=not progress) as bar:
         for e in episodes:
-            live = LiveMonitor(actions, model, window=window)  # one robot run per episode
-            out.append(review_episode(live, ds, e, camera, labels, batch, bar))
+            events: list = []  # the replay's FrameEvents, kept only for a recording
+            live = LiveMonitor(actions, model, window=window, on_event=events.append if rerun is not None else None)
+            out.append(review_episode(live, ds, e, camera, labels, batch, bar))  # one robot run per episode
+            if rerun is not None:
+                from .recording import recording_path, write_review_recording
+
+                path = recording_path(rerun, e if len(episodes) > 1 else None)
+                frames = ds.iter_frames(e, camera)  # every frame, also those no segment checks
+                write_review_recording(path, actions, out[-1], events, frames, fps=ds.meta(e).fps)
+                out[-1].recording = str(path)
     return Review(str(ds.root), run_name, camera, window, actions, labels, out)
 
 
@@ -251,6 +266,7 @@ def review_json(review: Review) -> dict:
                 "episode": e.episode,
                 "num_frames": e.num_frames,
                 "timeline": e.timeline,
+                "recording": e.recording,
                 "segments": [s.row() for s in e.segments],
             }
             for e in review.episodes

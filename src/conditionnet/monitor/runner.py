@@ -1,6 +1,7 @@
 """Running scenarios: one (`run_scenario`: the monitor on a world, then events.jsonl, timeline.png,
-camera_overlay.mp4, summary.json and the tree into its folder), several (`run_scenarios`: summary.json and
-summary.md over them) and each on several scene seeds (`run_seeds`: pass_rate.md)."""
+camera_overlay.mp4, summary.json and the tree into its folder, and with `rerun=` a rerun recording), several
+(`run_scenarios`: summary.json and summary.md over them) and each on several scene seeds (`run_seeds`:
+pass_rate.md)."""
 
 from __future__ import annotations
 
@@ -85,6 +86,7 @@ def run_scenario(
     renderer: str | None = None,
     precision: str = "auto",
     suite: Suite | str | os.PathLike | None = None,
+    rerun: str | os.PathLike | None = None,
 ) -> ScenarioResult:
     """Run one scenario on the simulator and write its artefacts to `out_dir` (None: write nothing).
 
@@ -94,6 +96,7 @@ def run_scenario(
     the sim camera; None uses the renderer the run's training data was generated with (`training_renderer`).
     `precision`: the model's compute precision (conditionnet.precision; auto: the hardware decides).
     `suite`: the task (its scenarios, order and predecessors); None: the world's suite, else bartending.
+    `rerun`: write a rerun recording (.rrd) of the run there (`monitor/recording.py`; needs rerun-sdk).
     """
     task = task_suite(suite, world)
     spec = get_scenario(scenario, task) if isinstance(scenario, str) else scenario
@@ -109,7 +112,12 @@ def run_scenario(
     own_world = world is None
     if world is None:
         world = _sim_world(task, None if oracle else run_dir, seed, actions, image_size, camera, renderer)
-    config = _run_config(config, source.name, render=bool(video and out is not None))
+    config = _run_config(config, source.name, render=bool(video and out is not None) or rerun is not None)
+    recording = None
+    if rerun is not None:
+        from .recording import RerunRecording
+
+        recording = RerunRecording(rerun, actions, name=f"{spec.name} ({source.name}, seed {seed})", fps=world.fps)
 
     writer = None
     if video and out is not None and want_pixels:
@@ -123,15 +131,19 @@ def run_scenario(
         bar = tqdm(desc=spec.name, unit="tick", leave=False)
     t0 = time.perf_counter()
     try:
-        mon, run, events = _run_monitor(world, source, config, spec, task.predecessors(actions), writer, bar)
+        mon, run, events = _run_monitor(world, source, config, spec, task.predecessors(actions), writer, bar, recording)
     finally:
         if writer is not None:
             writer.close()
+        if recording is not None:
+            recording.close()
         if bar is not None:
             bar.close()
         if own_world:
             world.close()
     result = score_run(spec, run, events, source.name, seed, actions, time.perf_counter() - t0)
+    if recording is not None:
+        result.files["rerun"] = str(recording.path)
     if out is not None:
         _write_artefacts(out, spec, source.name, run, events, mon, result, writer is not None, timeline)
     return result
@@ -176,19 +188,31 @@ def _run_config(config: MonitorConfig | None, source_name: str, render: bool) ->
 
 
 def _run_monitor(
-    world, source, config: MonitorConfig, spec: ScenarioSpec, predecessors: dict[str, tuple[str, ...]], writer, bar
+    world,
+    source,
+    config: MonitorConfig,
+    spec: ScenarioSpec,
+    predecessors: dict[str, tuple[str, ...]],
+    writer,
+    bar,
+    recording=None,
 ) -> tuple[Monitor, MonitorRun, list[dict]]:
-    """The monitor's run of one scenario, every event kept (and counted on `bar`), every frame to `writer`."""
+    """The monitor's run of one scenario, every event kept (and counted on `bar`), every frame to `writer`;
+    events and frames also to the rerun `recording`."""
     events: list[dict] = []
 
     def on_event(e: dict) -> None:
         events.append(e)
+        if recording is not None:
+            recording.monitor_event(e)
         if bar is not None:
             bar.update(1)
 
     def on_frame(image, info) -> None:
         if writer is not None and image is not None:
             writer.write(image, info)
+        if recording is not None:
+            recording.image(info["frame"], image)
 
     mon = Monitor(
         world,
@@ -197,7 +221,7 @@ def _run_monitor(
         triggers=spec.triggers,
         on_event=on_event,
         predecessors=predecessors,
-        on_frame=on_frame if writer is not None else None,
+        on_frame=on_frame if writer is not None or recording is not None else None,
     )
     return mon, mon.run(), events
 
@@ -252,12 +276,19 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
 def run_scenarios(
     run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0, **kwargs
 ) -> list[ScenarioResult]:
-    """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md."""
+    """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md.
+
+    With `rerun=FILE.rrd` each scenario is recorded to FILE-<name>.rrd (`recording.recording_path`)."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _load_model_once(run_dir, oracle, kwargs)
+    rerun = kwargs.pop("rerun", None)
     results = []
     for name in names:
+        if rerun is not None:
+            from .recording import recording_path
+
+            kwargs["rerun"] = recording_path(rerun, name)
         res = run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
         log.info("%s: %s (%s)", name, "pass" if res.passed else "FAIL", "; ".join(res.problems) or res.task_result)
         results.append(res)
@@ -272,13 +303,18 @@ def run_seeds(
     """Every scenario on every scene seed (out_dir/seed-<s>/<name>/), then pass_rate.md and summary.json.
 
     One seed is one scene (layout, colours, light, camera jitter); a pass rate over several says more
-    about a model than one scene does.
+    about a model than one scene does. With `rerun=FILE.rrd` each run is recorded to FILE-seed-<s>-<name>.rrd.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _load_model_once(run_dir, oracle, kwargs)
+    rerun = kwargs.pop("rerun", None)
     results: list[ScenarioResult] = []
     for seed in seeds:
+        if rerun is not None:
+            from .recording import recording_path
+
+            kwargs["rerun"] = recording_path(rerun, f"seed-{seed}")
         results += run_scenarios(run_dir, names, out / f"seed-{seed}", oracle=oracle, seed=seed, **kwargs)
         _write_json(out / "summary.json", [r.row() for r in results])
         write_text_atomic(out / "pass_rate.md", pass_rate_markdown(results))

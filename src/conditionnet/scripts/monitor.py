@@ -6,7 +6,8 @@
     conditionnet monitor --tree --suite my_task.yaml     # the tree of any suite (docs/suites.md)
 
 Writes, per scenario, events.jsonl, timeline.png, camera_overlay.mp4, summary.json and the tree; with
-several scenarios also summary.json / summary.md (one line per scenario) in --out.
+several scenarios also summary.json / summary.md (one line per scenario) in --out. `--rerun FILE.rrd` also
+records each run for the rerun viewer (FILE-<scenario>.rrd, FILE-seed-N-<scenario>.rrd for several).
 """
 
 from __future__ import annotations
@@ -80,6 +81,14 @@ def register(subparsers) -> None:
         help="sim camera renderer (default: the one the run's training data was generated with, else tiny)",
     )
     p.add_argument("--no-video", action="store_true", help="skip the overlay MP4 (the oracle then renders nothing)")
+    p.add_argument(
+        "--rerun",
+        default=None,
+        metavar="FILE.rrd",
+        help="also write a rerun recording: camera, per-action probabilities, phases, anomalies and the running "
+        "node on the frame timeline (open with `rerun FILE.rrd`; several scenarios: FILE-<scenario>.rrd, "
+        "several seeds: FILE-seed-<s>-<scenario>.rrd; needs pip install 'conditionnet[rerun]')",
+    )
     add_threads_argument(p)
     p.add_argument(
         "--texts",
@@ -150,6 +159,19 @@ def _seed_list(value: str) -> list[int]:
     return seeds
 
 
+def check_rerun(path: str) -> None:
+    """Stop before the run when rerun-sdk is missing or the recording's name is not an .rrd file."""
+    from conditionnet.cli import CLIError
+    from conditionnet.monitor.recording import RerunMissingError, import_rerun
+
+    if not path.endswith(".rrd"):
+        raise CLIError(f"--rerun {path}: give a file name ending in .rrd (the rerun viewer opens those)")
+    try:
+        import_rerun()
+    except RerunMissingError as exc:
+        raise CLIError(f"--rerun: {exc}") from None
+
+
 def _suite(args):
     """The --suite, loaded and validated (a bad file stops with its key and the fix)."""
     from conditionnet.cli import CLIError
@@ -217,6 +239,8 @@ def _monitor(args: argparse.Namespace) -> int:
         )
     names = _scenario_list(args.scenario, suite)
     seeds = _seed_list(args.seed)
+    if args.rerun:
+        check_rerun(args.rerun)
     if not args.oracle:
         apply_threads(args)
     latency = None if args.latency_ms is None else args.latency_ms / 1e3
@@ -240,6 +264,7 @@ def _monitor(args: argparse.Namespace) -> int:
         renderer=args.renderer,
         precision=args.precision,
         suite=suite,
+        rerun=args.rerun,
     )
     run_dir = None if args.oracle else args.run
     if args.texts and not args.oracle:
@@ -259,5 +284,8 @@ def _monitor(args: argparse.Namespace) -> int:
     for r in results:
         for problem in r.problems:
             print(f"[{r.scenario}] {problem}")
+    recordings = [r.files["rerun"] for r in results if "rerun" in r.files]
+    if recordings:
+        print(f"rerun recordings (open with `rerun FILE.rrd`): {', '.join(recordings)}")
     print(f"outputs in {args.out}")
     return 0 if all(r.passed for r in results) else 1

@@ -8,7 +8,8 @@ went as planned.
 Writes review.md (agreement with the labels, the flagged segments sorted by confidence, every segment),
 review.json and timelines/<episode>.png. Works on any dataset in the conditionnet format (`conditionnet data
 import` writes one from LeRobot, folders of frames, FINO-Net's FAILURE data, ...); `--no-labels` for
-recordings whose success flags were not annotated.
+recordings whose success flags were not annotated. `--rerun FILE.rrd` also records the replay for the rerun
+viewer (one episode: FILE; several: FILE-<episode>.rrd).
 """
 
 from __future__ import annotations
@@ -34,6 +35,14 @@ def register(subparsers) -> None:
     p.add_argument("--no-labels", action="store_true", help="ignore the segments' success flags (not annotated)")
     p.add_argument("--no-timelines", action="store_true", help="skip the per-episode timeline PNGs")
     p.add_argument("--batch-size", type=int, default=16, help="frames per model call (default 16)")
+    p.add_argument(
+        "--rerun",
+        default=None,
+        metavar="FILE.rrd",
+        help="also write a rerun recording of each episode: camera, per-action probabilities, phases, alarms and "
+        "verdicts on the frame timeline (several episodes: FILE-<episode>.rrd; "
+        "needs pip install 'conditionnet[rerun]')",
+    )
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -76,6 +85,10 @@ def run(args) -> int:
     episodes = select_episodes(ds, args.episodes)
     if not episodes:
         raise CLIError(f"{ds.root}: no episodes to review (--episodes {args.episodes!r})")
+    if args.rerun:
+        from conditionnet.scripts.monitor import check_rerun
+
+        check_rerun(args.rerun)
     apply_threads(args)
     try:
         predictor = Predictor.from_run(args.run, amp=args.precision)
@@ -91,6 +104,7 @@ def run(args) -> int:
             labels=not args.no_labels,
             batch=args.batch_size,
             run_name=str(args.run),
+            rerun=args.rerun,
         )
     except ValueError as exc:
         raise CLIError(str(exc)) from None
@@ -111,4 +125,7 @@ def _print_summary(review, files: dict) -> None:
         print(
             f"agreement with the labels: {a['agreeing']}/{a['segments']} verdicts; anomaly F1 {a['anomaly']['f1']:.3f}"
         )
+    recordings = [e.recording for e in review.episodes if e.recording]
+    if recordings:
+        print(f"rerun recordings (open with `rerun FILE.rrd`): {', '.join(recordings)}")
     print(f"report: {files['markdown']}")
