@@ -33,7 +33,7 @@ def read_rrd(path) -> dict[str, list[tuple[int | None, dict]]]:
     from rerun.chunk import RrdReader
 
     reader = RrdReader(path)
-    assert len(reader.recordings()) == 1
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1  # the data and its default layout
     rows: dict[str, list[tuple[int | None, dict]]] = defaultdict(list)
     for chunk in reader.stream().collect().stream():
         batch = chunk.to_record_batch()
