@@ -25,6 +25,9 @@ import numpy as np
 from conditionnet.scripts import add_threads_argument, apply_threads
 
 REFERENCE = Path("tests/data/pretrained_bartending_reference.npz")
+# The scenario runs' inference latency: the measured monitor step at 168 px on a 2-core AVX2-only CPU
+# (docs/performance.md), fixed so the card's pass rate does not depend on what else the machine is doing.
+SHIP_LATENCY_MS = 90.0
 SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, never tuned on
 
 
@@ -39,6 +42,12 @@ def register(subparsers) -> None:
     p.add_argument("--name", default="bartending", help="shipped model name (default bartending)")
     p.add_argument("--dest", default=None, help="folder to write (default: the package's pretrained/NAME)")
     p.add_argument("--scenes", default=SHIP_SCENES, help=f"monitoring scene seeds scored (default {SHIP_SCENES})")
+    p.add_argument(
+        "--latency-ms",
+        type=float,
+        default=SHIP_LATENCY_MS,
+        help=f"scenario runs' inference latency (default {SHIP_LATENCY_MS:g})",
+    )
     p.add_argument("--reference", default=str(REFERENCE), help=f"regression fixture to write (default {REFERENCE})")
     add_threads_argument(p)
     p.set_defaults(func=run)
@@ -58,7 +67,7 @@ def run(args) -> int:
     loaded = load_run(run_dir)
     summary = json.loads((run_dir / "train_summary.json").read_text(encoding="utf-8"))
     data_dir = Path(summary["data_dir"])
-    metrics = _measure(run_dir, data_dir, args.scenes)
+    metrics = _measure(run_dir, data_dir, args.scenes, args.latency_ms)
     metrics["trained_on"] = _provenance(loaded.config, summary, data_dir)
     metrics["commands"] = commands
     dest = Path(args.dest) if args.dest else _package_dir() / args.name
@@ -114,9 +123,10 @@ def _package_dir() -> Path:
     return Path(pretrained.__file__).parent
 
 
-def _measure(run_dir: Path, data_dir: Path, scenes: str) -> dict:
+def _measure(run_dir: Path, data_dir: Path, scenes: str, latency_ms: float) -> dict:
     """Validation metrics (the run's eval/, computed if missing) and the scenario pass rate over `scenes`."""
     from conditionnet.evaluation import evaluate_run
+    from conditionnet.monitor.monitor import MonitorConfig
     from conditionnet.monitor.runner import run_seeds
     from conditionnet.monitor.scenarios import SCENARIOS
     from conditionnet.scripts.monitor import _seed_list
@@ -131,7 +141,8 @@ def _measure(run_dir: Path, data_dir: Path, scenes: str) -> dict:
     rows = json.loads((mon_dir / "summary.json").read_text()) if (mon_dir / "summary.json").exists() else []
     if len(rows) != len(seeds) * len(SCENARIOS):
         t0 = time.perf_counter()
-        results = run_seeds(run_dir, list(SCENARIOS), mon_dir, seeds, video=False, progress=True)
+        config = MonitorConfig(latency_s=latency_ms / 1e3)
+        results = run_seeds(run_dir, list(SCENARIOS), mon_dir, seeds, config=config, video=False, progress=True)
         rows = [r.row() for r in results]
         print(f"scenarios: {len(rows)} runs in {time.perf_counter() - t0:.0f} s")
     keep = ("accuracy", "precision", "recall", "f1", "support")
@@ -148,6 +159,7 @@ def _measure(run_dir: Path, data_dir: Path, scenes: str) -> dict:
                 if not r["passed"]
             ],
             "false_alarms": sum(int(r["false_alarms"] or 0) for r in rows),
+            "latency_ms": latency_ms,
         },
     }
 
@@ -297,8 +309,9 @@ Validation split of its own dataset ({v["episodes"]} episodes never trained on, 
 | anomaly detection | {a["accuracy"]:.3f} | {a["precision"]:.3f} | {a["recall"]:.3f} | **{a["f1"]:.3f}** | {a["support"]} |
 | condition learning | {c["accuracy"]:.3f} | {c["precision"]:.3f} | {c["recall"]:.3f} | **{c["f1"]:.3f}** | {c["support"]} |
 
-Monitoring scenarios (all six, scenes {s["scenes"][0]}–{s["scenes"][-1]}): **{s["passed"]}/{s["runs"]}** reached their
-expected outcome; {s["false_alarms"]} false alarms in all. Runs that did not: {failed}.
+Monitoring scenarios (all six, held-out scenes {s["scenes"][0]}–{s["scenes"][-1]}, inference latency
+{s.get("latency_ms", 0):g} ms per frame): **{s["passed"]}/{s["runs"]}** reached their expected outcome;
+{s["false_alarms"]} false alarms in all. Runs that did not: {failed}.
 
 ## Limits
 
