@@ -158,30 +158,63 @@ def test_stream_applies_the_streak_rule_server_side(colour_server):
     assert httpx.get(f"{colour_server}/v1/streams/{sid}").status_code == 404
 
 
+class GatedModel(ColourModel):
+    """Each inference waits for `gate`: a test holds the model busy for exactly as long as it needs."""
+
+    def __init__(self):
+        super().__init__()
+        self.gate = threading.Event()
+
+    def predict(self, images, actions):
+        assert self.gate.wait(20), "the test never opened the gate"
+        return super().predict(images, actions)
+
+
+def wait_until(url: str, condition, what: str, timeout: float = 20.0) -> dict:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        health = httpx.get(f"{url}/healthz").json()
+        if condition(health):
+            return health
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting until {what}: {health}")
+
+
 def test_newest_frame_rule_drops_overtaken_and_late_frames():
-    model = ColourModel(delay=0.4)
-    with Server(create_app(model, LIMITS)) as url:
+    model = GatedModel()
+    with Server(create_app(model, LIMITS)) as url, ThreadPoolExecutor(3) as pool:
         sid = httpx.post(f"{url}/v1/streams", json={"actions": TASK}).json()["stream"]
 
         def send(i: int):
-            time.sleep(0.1 * i)  # arrive in order while frame 0 is being evaluated
             body = {"image": png_b64(grey(200)), "action": TASK[0], "phase": "pre", "frame": i}
-            return httpx.post(f"{url}/v1/streams/{sid}/frames", json=body, timeout=10).json()
+            return httpx.post(f"{url}/v1/streams/{sid}/frames", json=body, timeout=30).json()
 
-        with ThreadPoolExecutor(3) as pool:
-            answers = list(pool.map(send, range(3)))
+        first = pool.submit(send, 0)
+        wait_until(url, lambda h: h["busy"], "frame 0 is being evaluated")
+        second = pool.submit(send, 1)
+        wait_until(url, lambda h: h["waiting"] == 1, "frame 1 waits")
+        third = pool.submit(send, 2)
+        wait_until(url, lambda h: h["dropped"] == 1, "frame 2 overtook frame 1")
+        model.gate.set()
+        answers = [first.result(), second.result(), third.result()]
         late = httpx.post(f"{url}/v1/streams/{sid}/frames", json={"image": png_b64(grey(200)), "frame": 1}).json()
 
-        def ask(i: int):
-            time.sleep(0.1 * i)
-            return httpx.post(f"{url}/v1/conditions", json={"images": [png_b64(grey(9))], "actions": TASK}, timeout=10)
+        model.gate.clear()
 
-        with ThreadPoolExecutor(3) as pool:
-            codes = [r.status_code for r in pool.map(ask, range(3))]
+        def ask():
+            return httpx.post(f"{url}/v1/conditions", json={"images": [png_b64(grey(9))], "actions": TASK}, timeout=30)
+
+        running = pool.submit(ask)
+        wait_until(url, lambda h: h["busy"], "a request is being evaluated")
+        queued = pool.submit(ask)
+        wait_until(url, lambda h: h["waiting"] == 1, "a second request waits")
+        refused = ask()  # one running, one waiting (max_waiting=1): no slot left
+        model.gate.set()
+        codes = [running.result().status_code, queued.result().status_code, refused.status_code]
         health = httpx.get(f"{url}/healthz").json()
     assert [a["status"] for a in answers] == ["evaluated", "dropped", "evaluated"]
     assert "superseded" in answers[1]["reason"] and late["status"] == "dropped" and "late" in late["reason"]
-    assert codes == [200, 200, 429]  # one running, one waiting (max_waiting=1), the third refused
+    assert codes == [200, 200, 429]
     assert health["dropped"] >= 1 and health["refused"] == 1 and model.calls == 4
 
 
@@ -352,12 +385,14 @@ def test_gate_one_at_a_time_newest_per_key_and_cancelled_waiters_free_their_slot
 
     async def scenario():
         gate, running, order = NewestFrameGate(max_waiting=1), [], []
+        release = threading.Event()  # a0 holds the model until every other job is queued
 
         def job(name):
             def run():
                 running.append(name)
                 assert len(running) == 1, running  # never two at once
-                time.sleep(0.05)
+                if name == "a0":
+                    assert release.wait(20)
                 order.append(name)
                 running.remove(name)
                 return name
@@ -376,6 +411,8 @@ def test_gate_one_at_a_time_newest_per_key_and_cancelled_waiters_free_their_slot
         gone = asyncio.create_task(gate.run(job("e"), key="e"))
         await asyncio.sleep(0.01)
         gone.cancel()  # a client that went away while waiting
+        await asyncio.sleep(0.01)
+        release.set()
         results = await asyncio.gather(first, older, other, newer, single)
         after = await gate.run(job("f"), key="a")  # the gate is free again
         return results, refused, order, after, gate
