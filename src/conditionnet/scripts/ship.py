@@ -174,7 +174,9 @@ def _provenance(cfg, summary: dict, data_dir: Path) -> dict:
         commit_id = commit.stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         commit_id = None
-    episodes = len(list((data_dir / "episodes").iterdir()))
+    from conditionnet.datasets import Dataset
+
+    episodes = len(Dataset(data_dir).episode_ids)  # finished episodes only (not a crashed writer's leftovers)
     return {
         "suite": header.get("suite"),
         # datasets written before the field existed come from the first simulator version
