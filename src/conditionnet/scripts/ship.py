@@ -208,6 +208,7 @@ def _write_folder(dest: Path, run_dir: Path, loaded, metrics: dict, name: str) -
     tmp.mkdir(parents=True)
     state = {k: v.detach().to(torch.bfloat16).contiguous() for k, v in loaded.model.state_dict().items()}
     save_file(state, str(tmp / "model.safetensors"), metadata={"format": "pt", "source": "conditionnet ship"})
+    (tmp / "model.safetensors").chmod(0o644)  # package data: readable by every user of the install
     shutil.copy2(run_dir / "config.yaml", tmp / "config.yaml")
     write_json_atomic(tmp / "metrics.json", metrics)
     write_text_atomic(tmp / "README.md", model_card(name, metrics))
