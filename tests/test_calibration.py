@@ -21,7 +21,7 @@ from conditionnet.evaluation.calibration import (
     windows_for,
 )
 from conditionnet.runs.config import load_config
-from conditionnet.testing import write_toy_dataset
+from conditionnet.testing import TINY_MODEL, write_toy_dataset
 from conditionnet.training.loop import train
 
 torch.set_num_threads(1)
@@ -82,15 +82,7 @@ def tiny(tmp_path_factory):
     data = write_toy_dataset(root / "toy", episodes=12)
     heldout = write_toy_dataset(root / "heldout", episodes=8, seed=5)
     tiny_cfg = [
-        "model.width=32",
-        "model.num_heads=4",
-        "model.token_dim=32",
-        "model.text_dim=32",
-        "model.head_hidden=32",
-        "model.num_patches=16",
-        "data.batch_size=8",
-        "features.text_encoder=hash",
-        "features.source=synthetic",
+        *TINY_MODEL,
         "optim.lr=3e-3",
         "progress=false",
         "num_threads=1",

@@ -7,21 +7,13 @@ import torch
 
 from conditionnet.evaluation.metrics import classification_metrics
 from conditionnet.runs.config import load_config
-from conditionnet.testing import write_toy_dataset
+from conditionnet.testing import TINY_MODEL, write_toy_dataset
 from conditionnet.training.loop import train
 
 torch.set_num_threads(1)
 
 TINY = [
-    "model.width=32",
-    "model.num_heads=4",
-    "model.token_dim=32",
-    "model.text_dim=32",
-    "model.head_hidden=32",
-    "model.num_patches=16",
-    "data.batch_size=8",
-    "features.text_encoder=hash",
-    "features.source=synthetic",
+    *TINY_MODEL,
     "optim.lr=3e-3",
     "optim.weight_decay=0.01",
     "progress=false",

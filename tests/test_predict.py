@@ -7,7 +7,7 @@ import torch
 from conditionnet.prediction import Predictor
 from conditionnet.runs import RunError, load_run
 from conditionnet.runs.config import load_config
-from conditionnet.testing import HashTextEncoder, PatchColorEncoder, write_toy_dataset
+from conditionnet.testing import TINY_MODEL, HashTextEncoder, PatchColorEncoder, write_toy_dataset
 from conditionnet.training.loop import train
 
 torch.set_num_threads(1)
@@ -21,15 +21,7 @@ def run_dir(tmp_path_factory):
     cfg = load_config(
         None,
         [
-            "model.width=32",
-            "model.num_heads=4",
-            "model.token_dim=32",
-            "model.text_dim=32",
-            "model.head_hidden=32",
-            "model.num_patches=16",
-            "data.batch_size=8",
-            "features.text_encoder=hash",
-            "features.source=synthetic",
+            *TINY_MODEL,
             "progress=false",
             "num_threads=1",
             "optim.epochs=1",

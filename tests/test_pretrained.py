@@ -17,7 +17,7 @@ from conditionnet.evaluation.report import episodes_to_score, evaluate_run
 from conditionnet.pretrained import PretrainedError, resolve_run, simulator_mismatch
 from conditionnet.runs import load_run
 from conditionnet.runs.config import load_config
-from conditionnet.testing import write_toy_dataset
+from conditionnet.testing import TINY_MODEL, write_toy_dataset
 from conditionnet.training.loop import train
 
 torch.set_num_threads(1)
@@ -33,15 +33,7 @@ def tiny(tmp_path_factory):
     cfg = load_config(
         None,
         [
-            "model.width=32",
-            "model.num_heads=4",
-            "model.token_dim=32",
-            "model.text_dim=32",
-            "model.head_hidden=32",
-            "model.num_patches=16",
-            "data.batch_size=8",
-            "features.text_encoder=hash",
-            "features.source=synthetic",
+            *TINY_MODEL,
             "progress=false",
             "num_threads=1",
             "optim.epochs=1",

@@ -86,22 +86,14 @@ def tiny_predictor(tmp_path_factory):
 
     from conditionnet.prediction import Predictor
     from conditionnet.runs.config import load_config
-    from conditionnet.testing import HashTextEncoder, PatchColorEncoder, write_toy_dataset
+    from conditionnet.testing import TINY_MODEL, HashTextEncoder, PatchColorEncoder, write_toy_dataset
     from conditionnet.training.loop import train
 
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("serve")
     data = write_toy_dataset(root / "toy", episodes=4)
     overrides = [
-        "model.width=32",
-        "model.num_heads=4",
-        "model.token_dim=32",
-        "model.text_dim=32",
-        "model.head_hidden=32",
-        "model.num_patches=16",
-        "data.batch_size=8",
-        "features.text_encoder=hash",
-        "features.source=synthetic",
+        *TINY_MODEL,
         "progress=false",
         "num_threads=1",
         "optim.epochs=1",

@@ -4,6 +4,6 @@ from conditionnet.testing import HashTextEncoder, SyntheticTokens, write_toy_dat
 """
 
 from .doubles import HashTextEncoder, SyntheticTokens
-from .toy import PatchColorEncoder, write_toy_dataset
+from .toy import TINY_MODEL, PatchColorEncoder, write_toy_dataset
 
-__all__ = ["HashTextEncoder", "PatchColorEncoder", "SyntheticTokens", "write_toy_dataset"]
+__all__ = ["TINY_MODEL", "HashTextEncoder", "PatchColorEncoder", "SyntheticTokens", "write_toy_dataset"]

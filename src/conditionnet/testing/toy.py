@@ -150,3 +150,18 @@ class PatchColorEncoder:
         patches = patches.permute(0, 2, 3, 1, 4, 5).reshape(b, self.grid * self.grid, -1)
         tokens = (patches - 0.5) @ self._proj * 4 + self._pos
         return torch.cat([tokens.mean(1, keepdim=True), tokens], dim=1)
+
+
+#: Config overrides for a ConditionNET small enough to train in seconds on the toy data: synthetic tokens
+#: (SyntheticTokens, 16 patches of 32 dims) and the weight-free hash text encoder.
+TINY_MODEL = [
+    "model.width=32",
+    "model.num_heads=4",
+    "model.token_dim=32",
+    "model.text_dim=32",
+    "model.head_hidden=32",
+    "model.num_patches=16",
+    "data.batch_size=8",
+    "features.text_encoder=hash",
+    "features.source=synthetic",
+]
