@@ -319,6 +319,7 @@ class FeatureCache:
         episode_ids: Iterable[str] | None = None,
         prune: bool = True,
         executor: Executor | None = None,
+        frame_fraction: float = 1.0,
     ) -> FeatureCache:
         """Compute the tokens of every labelled frame (or every frame) not cached yet; resumable.
 
@@ -328,9 +329,14 @@ class FeatureCache:
         ``executor``: where the videos are encoded (default: in this process); with ``Executor("ray")``
         each video is a Ray task on an actor holding a copy of ``encoder``, and this process writes the
         shards, so the cache is the same file for file.
+        ``frame_fraction`` < 1: only that share of the frames, a fixed choice per episode, camera and frame
+        (`conditionnet.encoders.augment.frame_selected`); for augmented views, opened with ``require=None``.
         """
+        if not 0.0 < frame_fraction <= 1.0:
+            raise ValueError(f"frame_fraction must be in (0, 1], got {frame_fraction}")
         executor = executor or Executor()
         from conditionnet.datasets import Dataset
+        from conditionnet.encoders.augment import frame_selected
 
         t0 = time.perf_counter()
         data_dir = Path(data_dir)
@@ -360,7 +366,9 @@ class FeatureCache:
                 k = f"{eid}/{camera}"
                 videos[k] = vid
                 source.setdefault(vid, (eid, camera))
-                needs.setdefault(vid, set()).update(labelled)
+                needs.setdefault(vid, set()).update(
+                    f for f in labelled if frame_selected(eid, camera, f, frame_fraction)
+                )
                 if previous.get(k) not in (None, vid):
                     stats.videos_changed.append(k)
                     log.info(

@@ -54,12 +54,64 @@ def other_feature_settings(data_dir: str | Path, encoder) -> list[dict]:
     return found
 
 
-def open_token_source(cfg, data_dir: str | Path, ds, strict_settings: bool = False):
+class ViewedTokens:
+    """The clean cache plus its augmented views: ``tokens`` reads the clean tokens, ``view_tokens`` view ``v``
+    (1-based) where that view holds the frame, else the clean tokens (views may cover a share of the frames)."""
+
+    def __init__(self, clean, views: list):
+        self.clean, self.views = clean, views
+
+    def tokens(self, episode_id: str, camera: str, frame: int):
+        return self.clean.tokens(episode_id, camera, frame)
+
+    def tokens_many(self, episode_id: str, camera: str, frames):
+        return self.clean.tokens_many(episode_id, camera, frames)
+
+    def view_tokens(self, view: int, episode_id: str, camera: str, frame: int):
+        cache = self.views[view - 1]
+        if cache.has(episode_id, camera, frame):
+            return cache.tokens(episode_id, camera, frame)
+        return self.clean.tokens(episode_id, camera, frame)
+
+    def __len__(self) -> int:
+        return len(self.clean)
+
+
+def open_views(cfg, data_dir: str | Path, clean) -> ViewedTokens:
+    """``clean`` with the ``cfg.features.augment_views`` augmented views of the dataset's cache."""
+    from conditionnet.encoders.augment import AugmentedEncoder
+    from conditionnet.features.cache import FeatureCache, FeaturesMissingError
+
+    enc = load_image_encoder_for(cfg)
+    views = []
+    for v in range(1, cfg.features.augment_views + 1):
+        try:
+            views.append(FeatureCache.open(data_dir, AugmentedEncoder(enc, v), require=None, accept_other_dtype=False))
+        except FeaturesMissingError:
+            raise FeaturesMissingError(
+                f"{Path(data_dir) / 'features'}: no augmented view {v} for features.augment_views="
+                f"{cfg.features.augment_views}; make them with `conditionnet features {data_dir} --image-size "
+                f"{enc.image_size} --augment-views {cfg.features.augment_views}`, or set features.augment_views=0"
+            ) from None
+    covered = [len(c) for c in views]
+    log.info("augmented views: %s frames cached per view (clean: %d)", covered, len(clean))
+    return ViewedTokens(clean, views)
+
+
+def open_token_source(cfg, data_dir: str | Path, ds, strict_settings: bool = False, views: bool = False):
     """The dataset's feature cache for the configured image encoder (built once if missing and allowed).
 
     ``strict_settings`` (evaluation): when the dataset has features only from another backbone or input size,
     raise FeatureSettingsError naming the command that makes the right ones, rather than encode it again.
+    ``views`` (training): with ``features.augment_views`` > 0, a ViewedTokens of the cache and its views.
     """
+    source = _open_clean(cfg, data_dir, ds, strict_settings)
+    if views and getattr(cfg.features, "augment_views", 0) > 0 and cfg.features.source != "synthetic":
+        return open_views(cfg, data_dir, source)
+    return source
+
+
+def _open_clean(cfg, data_dir: str | Path, ds, strict_settings: bool):
     if cfg.features.source == "synthetic":
         from conditionnet.testing import SyntheticTokens
 

@@ -74,6 +74,11 @@ class FeatureConfig:
     # model.num_patches=144) halves the per-frame cost on a small CPU (docs/results.md, latency)
     image_size: int = 224
     build_if_missing: bool = True  # compute the cache once if the dataset has none
+    # augmented views (conditionnet.encoders.augment): training reads views 1..augment_views of the cache
+    # (`conditionnet features DATA --augment-views K`) and swaps each training frame for one of its views
+    # with probability augment_prob; a frame without a cached view stays clean
+    augment_views: int = 0
+    augment_prob: float = 0.5
     text_encoder: str = "minilm"  # "minilm" | "clip"
     text_path: str = ""
 
@@ -97,6 +102,8 @@ class TrainConfig:
     def validate(self) -> TrainConfig:
         checks = [
             (self.data.batch_size >= 1, "data.batch_size must be >= 1"),
+            (self.features.augment_views >= 0, "features.augment_views must be an integer >= 0 (0: no views)"),
+            (0.0 <= self.features.augment_prob <= 1.0, "features.augment_prob must be in [0, 1]"),
             (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),
             (0.0 <= self.data.other_action_prob <= 1.0, "data.other_action_prob must be in [0, 1]"),
             (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),

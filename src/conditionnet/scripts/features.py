@@ -44,6 +44,27 @@ def register(subparsers) -> None:
     p.add_argument("--all-frames", action="store_true", help="also encode unlabelled (core) frames")
     p.add_argument("--device", default="cpu", help="torch device (default cpu)")
     p.add_argument("--episodes", nargs="*", default=None, metavar="ID", help="only these episode ids")
+    p.add_argument(
+        "--split",
+        choices=("train", "val"),
+        default=None,
+        help="only the episodes of this part of DIR/split.json (e.g. train: views are read only in training)",
+    )
+    p.add_argument(
+        "--augment-views",
+        type=int,
+        default=0,
+        metavar="K",
+        help="also cache K augmented views of the frames (camera pose, colour, light, clutter, noise; "
+        "docs/training.md); training reads them with features.augment_views=K. The clean tokens are made too",
+    )
+    p.add_argument(
+        "--augment-fraction",
+        type=float,
+        default=1.0,
+        metavar="F",
+        help="with --augment-views: give views to this share of the frames, a fixed choice (default 1)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--executor",
@@ -84,6 +105,12 @@ def _features(args: argparse.Namespace) -> int:
         raise CLIError(f"--workers must be >= 1, got {args.workers}")
     if not (Path(args.dir) / "dataset.json").exists():
         raise CLIError(f"{args.dir}: no dataset.json; not a conditionnet dataset directory")
+    if args.augment_views < 0:
+        raise CLIError(f"--augment-views must be >= 0, got {args.augment_views}")
+    if not 0.0 < args.augment_fraction <= 1.0:
+        raise CLIError(f"--augment-fraction must be in (0, 1], got {args.augment_fraction}")
+    if args.split and args.episodes:
+        raise CLIError("give --split or --episodes, not both")
 
     from conditionnet.datasets import Dataset
     from conditionnet.encoders import WeightsNotFoundError, load_image_encoder
@@ -94,6 +121,13 @@ def _features(args: argparse.Namespace) -> int:
         unknown = sorted(set(args.episodes) - set(Dataset(args.dir).episode_ids))
         if unknown:
             raise CLIError(f"--episodes: not in {args.dir}: {', '.join(unknown)}")
+    if args.split:
+        try:
+            args.episodes = list(Dataset(args.dir).split()[args.split])
+        except FileNotFoundError:
+            raise CLIError(
+                f"--split {args.split}: {args.dir} has no split.json (make one with `conditionnet data split`)"
+            ) from None
     threads = apply_threads(args)
     try:
         enc = load_image_encoder(
@@ -106,6 +140,7 @@ def _features(args: argparse.Namespace) -> int:
     if args.check:
         return _check(args, enc)
     from conditionnet.datasets.executors import RayUnavailableError
+    from conditionnet.encoders.augment import AugmentedEncoder
     from conditionnet.features.cache import Executor
 
     if args.runtime == "auto" and args.executor == "local":
@@ -124,14 +159,31 @@ def _features(args: argparse.Namespace) -> int:
             episode_ids=args.episodes,
             executor=executor,
         )
+        _report(cache, enc.dtype)
+        for view in range(1, args.augment_views + 1):
+            cache = FeatureCache.build(
+                args.dir,
+                AugmentedEncoder(enc, view),
+                batch_size=args.batch_size,
+                progress=not args.no_progress,
+                all_frames=args.all_frames,
+                episode_ids=args.episodes,
+                executor=executor,
+                frame_fraction=args.augment_fraction,
+            )
+            print(f"augmented view {view} of {args.augment_views}:")
+            _report(cache, enc.dtype)
     except RayUnavailableError as exc:
         raise CLIError(str(exc)) from None
+    return 0
+
+
+def _report(cache, dtype: str) -> None:
     s = cache.build_stats
     print(f"features: {cache.root}  ({len(cache)} frames cached)")
     print(s.summary())
     enc_fps = s.frames_encoded / s.encode_seconds if s.encode_seconds > 0 else 0.0
-    print(f"frames/s: {s.frames_per_second:.2f} end to end, {enc_fps:.2f} encoder only ({enc.dtype})")
-    return 0
+    print(f"frames/s: {s.frames_per_second:.2f} end to end, {enc_fps:.2f} encoder only ({dtype})")
 
 
 def _check(args: argparse.Namespace, enc) -> int:

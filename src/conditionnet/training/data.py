@@ -19,6 +19,10 @@ suite's relations "post-state of A ≡ pre-state of B":
 One-way samples leave the consistency loss (their images are not a transition of the new action).
 Among the applicable options one is chosen uniformly.
 
+Augmented views (`features.augment_views` K > 0, `features.augment_prob` p): each image of a training
+triplet is replaced by one of the K cached augmented views of its frame with probability p
+(conditionnet.encoders.augment); labels and text are unchanged, since a view changes the look, not the state.
+
 Other-action samples (probability `other_action_prob`, episodes with measured `conditions` only, i.e.
 simulated ones): the same two frames with the text of another task action B, labelled with B's measured
 state at each frame (e.g. B unsatisfied while the robot holds an object B does not use). They
@@ -31,7 +35,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Protocol
 
@@ -223,6 +227,7 @@ class TripletSpec:
     labels: tuple[int, int]
     consistency: bool
     swap: str  # "", a SwapOption kind, or "other" (another action's measured state)
+    views: tuple[int, int] = (0, 0)  # augmented view of each image (0: the clean frame; features.augment_views)
 
 
 def _rng(*keys: int) -> np.random.Generator:
@@ -244,6 +249,8 @@ class TripletSampler:
         rank: int = 0,
         world_size: int = 1,
         other_action_prob: float = 0.0,
+        views: int = 0,
+        view_prob: float = 0.0,
     ):
         if not units:
             raise ValueError("no training units: the training split has no segment with pre and post frames")
@@ -256,6 +263,7 @@ class TripletSampler:
         self.paraphrase = paraphrase
         self.rank, self.world_size = rank, world_size
         self.other_action_prob = other_action_prob
+        self.views, self.view_prob = views, view_prob
         known = set(text.actions)
         self._known = known
         self._options = {a: [o for o in self.relations.options(a) if o.action in known] for a in known}
@@ -277,7 +285,16 @@ class TripletSampler:
     def batch(self, epoch: int, step: int) -> list[TripletSpec]:
         units = self.epoch_units(epoch)[step * self.batch_size : (step + 1) * self.batch_size]
         rng = _rng(self.seed, epoch, step, self.rank, 0xBA7C)
-        return [self.triplet(u, rng) for u in units]
+        specs = [self.triplet(u, rng) for u in units]
+        if self.views > 0:
+            # a generator of their own: the triplets are the same as in a run without views
+            vrng = _rng(self.seed, epoch, step, self.rank, 0x71E5)
+            specs = [replace(s, views=self._draw_views(vrng)) for s in specs]
+        return specs
+
+    def _draw_views(self, rng: np.random.Generator) -> tuple[int, int]:
+        pre, post = (int(rng.integers(1, self.views + 1)) if rng.random() < self.view_prob else 0 for _ in range(2))
+        return pre, post
 
     def triplet(self, unit: SegmentUnit, rng: np.random.Generator, augment: bool = True) -> TripletSpec:
         seg = unit.segment
@@ -333,10 +350,18 @@ class TokenSource(Protocol):
     def tokens(self, episode_id: str, camera: str, frame: int) -> torch.Tensor: ...
 
 
+def _tokens(source: TokenSource, spec: TripletSpec, slot: int) -> torch.Tensor:
+    frame = spec.first_frame if slot == 0 else spec.second_frame
+    view = spec.views[slot]
+    if view:  # a ViewedTokens (conditionnet.features.loading) when the sampler draws views
+        return source.view_tokens(view, spec.unit.episode_id, spec.camera, frame)  # type: ignore[attr-defined]
+    return source.tokens(spec.unit.episode_id, spec.camera, frame)
+
+
 def collate(specs: Sequence[TripletSpec], source: TokenSource, text: TextTable) -> dict[str, torch.Tensor]:
     """Stack a batch: tokens_pre/tokens_post (B, T, D), text (B, text_dim), labels (B, 2), consistency_mask (B,)."""
-    first = [source.tokens(s.unit.episode_id, s.camera, s.first_frame) for s in specs]
-    second = [source.tokens(s.unit.episode_id, s.camera, s.second_frame) for s in specs]
+    first = [_tokens(source, s, 0) for s in specs]
+    second = [_tokens(source, s, 1) for s in specs]
     rows = torch.tensor([s.text_row for s in specs], dtype=torch.long)
     return {
         "tokens_pre": torch.stack([torch.as_tensor(t) for t in first]),

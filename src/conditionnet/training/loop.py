@@ -206,8 +206,8 @@ def train(
     _reconcile_config(run)
     _set_compute(run)
     ds = _load_units(run)
-    _build_text(run, ds, text_encoder)
-    run.source = token_source if token_source is not None else open_token_source(run.cfg, run.data_dir, ds)
+    run.source = token_source if token_source is not None else open_token_source(run.cfg, run.data_dir, ds, views=True)
+    _build_text(run, ds, text_encoder)  # after the source: the sampler draws views only if it has them
     _build_model(run)
     _open_run_dir(run)
     global_step, epoch, interrupted, tps = _run_epochs(run)
@@ -299,6 +299,8 @@ def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
         run.rank,
         run.world,
         cfg.data.other_action_prob,
+        cfg.features.augment_views if hasattr(run.source, "view_tokens") else 0,
+        cfg.features.augment_prob,
     )
     run.val_specs = run.sampler.fixed_triplets(run.val_units, cfg.data.val_triplets, cfg.seed)
 
