@@ -31,3 +31,29 @@ def test_heldout_phrasings_are_sentences_the_training_bank_cannot_make():
     )
     assert len(texts) == 6 and all(len(v) >= 4 for v in texts.values())
     assert [s for v in texts.values() for s in v if bank_can_generate(s, bank)] == []
+
+
+BANK_HOLDOUT = ROOT / "configs" / "texts" / "bank_holdout_bartending.yaml"
+
+
+def test_bank_holdout_phrasings_are_sentences_the_training_bank_cannot_make():
+    # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
+    # training could sample: check every sentence the bank makes for its action (ParaphraseBank.enumerate
+    # with no cap gives all of them), and the template match above across all object names.
+    import numpy as np
+
+    from conditionnet.text.paraphrases import ParaphraseBank, tidy
+
+    bank = yaml.safe_load(BANK.read_text())
+    texts = load_texts(
+        BANK_HOLDOUT,
+        [a["text"] for a in yaml.safe_load((BANK.parent.parent / "bartending.yaml").read_text())["actions"]],
+    )
+    assert len(texts) == 6 and all(len(v) == 4 for v in texts.values())
+    loaded = ParaphraseBank.load(BANK)
+    made = []
+    for action, sentences in texts.items():
+        generated = {tidy(s).lower() for s in loaded.enumerate(action, 10**7, np.random.default_rng(0))}
+        assert "pick up the rag" in generated or action != "pick up cloth"  # the enumeration is the full bank
+        made += [s for s in sentences if tidy(s).lower() in generated or bank_can_generate(s, bank)]
+    assert made == []
