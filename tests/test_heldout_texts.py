@@ -57,3 +57,21 @@ def test_bank_holdout_phrasings_are_sentences_the_training_bank_cannot_make():
         assert "pick up the rag" in generated or action != "pick up cloth"  # the enumeration is the full bank
         made += [s for s in sentences if tidy(s).lower() in generated or bank_can_generate(s, bank)]
     assert made == []
+
+
+def test_holdout_phrasings_command_writes_wordings_the_training_half_cannot_make(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    out = tmp_path / "split"
+    assert main(["data", "holdout-phrasings", "--suite", "bartending", "--holdout", "0.25", "--out", str(out)]) == 0
+    assert "24 sentences" in capsys.readouterr().out
+    train = yaml.safe_load((out / "train_bank.yaml").read_text())
+    heldout = yaml.safe_load((out / "heldout_bank.yaml").read_text())
+    texts = load_texts(out / "heldout_texts.yaml")
+    assert len(texts) == 6 and all(len(v) == 4 for v in texts.values())
+    assert [s for v in texts.values() for s in v if bank_can_generate(s, train)] == []
+    assert bank_can_generate("grab the towel", yaml.safe_load(BANK.read_text()))
+    # the halves share only the canonical wordings
+    for t, h in zip(train["verbs"], heldout["verbs"]):
+        assert not set(t["variants"]) & set(h["variants"])
+    assert main(["data", "holdout-phrasings", "--suite", "bartending", "--holdout", "1.5", "--out", str(out)]) == 2

@@ -13,6 +13,7 @@ from __future__ import annotations
 import hashlib
 import os
 import random
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +22,9 @@ import yaml
 
 from conditionnet.fileio import write_text_atomic
 from conditionnet.text.paraphrases import ParaphraseBank, VerbFrame
+
+# an object slot of an escaped template (re.escape turns {0} into \{0\})
+_SLOT_RE = re.compile(r"\\\{\d\\\}")
 
 
 def _split(variants: list[str], holdout: float, rng: random.Random) -> tuple[list[str], list[str]]:
@@ -99,3 +103,34 @@ def heldout_sentence(bank: ParaphraseBank, action: str, key: str) -> str:
     """
     h = int.from_bytes(hashlib.blake2b(f"{key}|{action}".encode(), digest_size=8).digest(), "little")
     return bank.sample(action, np.random.default_rng(h))
+
+
+def can_make(bank: ParaphraseBank, sentence: str) -> bool:
+    """Whether ``sentence`` is one the bank can produce: a variant template of some frame filled with object
+    names (any object's variants) of the bank."""
+    names = {v.lower() for vs in bank.objects.values() for v in vs}
+    target = " ".join(sentence.split()).lower()
+    for frame in bank.frames:
+        for template in frame.variants:
+            regex = "^" + _SLOT_RE.sub("(.+)", re.escape(" ".join(template.split()).lower())) + "$"
+            m = re.match(regex, target)
+            if m and all(g in names for g in m.groups()):
+                return True
+    return False
+
+
+def holdout_phrasings(split: BankSplit, actions: list[str], per_action: int, seed: int = 0) -> dict[str, list[str]]:
+    """Up to ``per_action`` sentences per action made from the held-out half only and which the training half
+    cannot make: a `--texts` file (conditionnet.evaluation.texts) of wordings no model trained on the training
+    half has seen. Actions the bank does not cover are left out."""
+    out: dict[str, list[str]] = {}
+    for i, action in enumerate(actions):
+        if not split.eval.covers(action):
+            continue
+        rng = np.random.default_rng([seed, i])
+        pool = [s for s in split.eval.enumerate(action, 50 * per_action, rng) if s != action]
+        rng.shuffle(pool)
+        picked = [s for s in pool if not can_make(split.train, s)][:per_action]
+        if picked:
+            out[action] = picked
+    return out

@@ -34,6 +34,7 @@ def register(subparsers) -> None:
     _add_import_parser(sub)
     _add_export_parser(sub)
     _add_paraphrases_parser(sub)
+    _add_holdout_parser(sub)
 
 
 def _add_export_parser(sub) -> None:
@@ -240,4 +241,71 @@ def _paraphrases(args: argparse.Namespace) -> int:
     write_text_atomic(out, dump_bank(bank, suite.source))
     print(f"wrote {out}: {len(bank['verbs'])} verb frames, {len(bank['objects'])} objects from suite {suite.name!r}")
     print(f"add `paraphrases: {out}` (relative to the suite file) to {suite.source} to train with it")
+    return 0
+
+
+def _add_holdout_parser(sub) -> None:
+    p = sub.add_parser(
+        "holdout-phrasings",
+        help="split a paraphrase bank into a training half and held-out wordings, with a --texts file of the latter",
+        description=(
+            "Shuffle each verb frame's and each object's variants (seeded) and hold out --holdout of them. Writes "
+            "OUT/train_bank.yaml (train with data.paraphrase_bank=OUT/train_bank.yaml), OUT/heldout_bank.yaml and "
+            "OUT/heldout_texts.yaml: --per-action sentences per action made only from held-out wordings, none of "
+            "which the training half can make (conditionnet evaluate --texts OUT/heldout_texts.yaml)."
+        ),
+    )
+    p.add_argument("--suite", required=True, metavar="NAME|FILE", help="the suite whose actions and bank to use")
+    p.add_argument("--bank", default=None, metavar="NAME|FILE", help="the bank to split (default: the suite's)")
+    p.add_argument("--holdout", type=float, default=0.2, help="share of variants held out (default 0.2)")
+    p.add_argument("--per-action", type=int, default=4, help="held-out sentences per action (default 4)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the three files into")
+    p.set_defaults(func=_holdout_phrasings)
+
+
+def _holdout_phrasings(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import yaml
+
+    from conditionnet.cli import CLIError
+    from conditionnet.experiments.paraphrase_split import holdout_phrasings, split_bank, write_bank
+    from conditionnet.fileio import write_text_atomic
+    from conditionnet.suites import SuiteError, load_suite
+    from conditionnet.text import load_paraphrase_bank
+
+    if not 0.0 < args.holdout < 1.0:
+        raise CLIError(f"--holdout must be in (0, 1), got {args.holdout}")
+    if args.per_action < 1:
+        raise CLIError(f"--per-action must be >= 1, got {args.per_action}")
+    try:
+        suite = load_suite(args.suite)
+    except (SuiteError, FileNotFoundError) as exc:
+        raise CLIError(f"--suite: {exc}") from None
+    try:
+        bank = load_paraphrase_bank(args.bank or suite.name)
+    except (OSError, ValueError) as exc:
+        raise CLIError(f"--bank: {exc}") from None
+    if bank is None:
+        raise CLIError(f"suite {suite.name!r} has no paraphrase bank; start one with `conditionnet data paraphrases`")
+    split = split_bank(bank, args.holdout, args.seed)
+    actions = [a.text for a in suite.actions]
+    texts = holdout_phrasings(split, actions, args.per_action, args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_bank(split.train, out / "train_bank.yaml")
+    write_bank(split.eval, out / "heldout_bank.yaml")
+    header = (
+        f"# Wordings held out of {bank.name} (--holdout {args.holdout}, --seed {args.seed}): made only from the\n"
+        "# held-out half, and none of them a sentence the training half can make. Train with\n"
+        f"#   data.paraphrase_bank={out / 'train_bank.yaml'}\n# and score with `conditionnet evaluate --texts` this file.\n"
+    )
+    write_text_atomic(out / "heldout_texts.yaml", header + yaml.safe_dump(texts, sort_keys=False, allow_unicode=True))
+    missing = [a for a in actions if a not in texts]
+    print(
+        f"wrote {out}/train_bank.yaml, heldout_bank.yaml and heldout_texts.yaml ({sum(map(len, texts.values()))} sentences)"
+    )
+    if missing:
+        print(f"no held-out sentence for: {', '.join(missing)} (the bank does not cover them)")
     return 0
