@@ -12,6 +12,7 @@ from conditionnet.datasets import Dataset
 from conditionnet.datasets.format import EFFECT, PRECONDITION
 from conditionnet.evaluation.metrics import classification_metrics
 from conditionnet.importers import import_dataset
+from conditionnet.monitor.live import UNCERTAIN
 from conditionnet.monitor.review import VERDICTS, review_dataset, write_review
 from conditionnet.testing import write_toy_dataset
 from fixtures_import import make_failure, make_folder, make_lerobot_v21
@@ -106,7 +107,11 @@ def _check_outputs(out, ds: Dataset, labels: bool = True) -> dict:
     assert [e["episode"] for e in data["episodes"]] == ds.episode_ids
     rows = [s for e in data["episodes"] for s in e["segments"]]
     assert len(rows) == sum(len(ds.meta(e).segments) for e in ds.episode_ids)
-    assert all(s["verdict"] in VERDICTS for s in rows)
+    assert all(s["verdict"] in (*VERDICTS, UNCERTAIN) for s in rows)
+    # an uncertain segment raised no alarm and names the checked phases nothing confirmed
+    assert all(s["alarm_frame"] is None and s["unverified"] for s in rows if s["verdict"] == UNCERTAIN)
+    assert data["counts"][UNCERTAIN] == len(data["uncertain"]) == sum(s["verdict"] == UNCERTAIN for s in rows)
+    assert data["counts"]["frames_uncertain"] == sum(s["uncertain"] for s in rows) <= data["counts"]["frames_checked"]
     assert all(s["alarm_frame"] is None or s["pre"][0] <= s["alarm_frame"] < s["post"][1] for s in rows)
     confidences = [s["confidence"] for s in data["flagged"]]
     assert confidences == sorted(confidences, reverse=True)

@@ -6,6 +6,12 @@
 Both read a run's per-frame predictions on every (segment, camera) of the scored episodes (the evaluation's
 episode choice: a run's own validation split, or all of a dataset it never saw). The rule and the
 guarantee are in `conditionnet.evaluation.calibration`.
+
+A frame whose most probable class is below `min_confidence` is left out of a unit's predictions, as the
+monitor leaves out an `uncertain` answer (neither a match nor a mismatch; `conditionnet.monitor.live`), so the
+windows are calibrated on the rule the monitor applies. The value is recorded with the calibration data.
+
+    windows, info = calibrated_windows("RUN/calibration.json", 0.01, actions)  # what monitor and review use
 """
 
 from __future__ import annotations
@@ -20,10 +26,13 @@ import numpy as np
 
 from conditionnet.anomaly import segment_anomaly
 
-from .calibration import PHASES, calibrate_windows, phase_scores, windows_for
+from .calibration import PHASES, CalibrationError, calibrate_windows, phase_scores, windows_for
 
 log = logging.getLogger(__name__)
 UNIFORM_WINDOWS = (1, 2, 3, 4, 6, 8, 10, 12, 16)
+# the monitor's default (`conditionnet.monitor.live.DEFAULT_MIN_CONFIDENCE`, which this layer cannot import;
+# tests/test_uncertain.py checks they agree)
+DEFAULT_MIN_CONFIDENCE = 0.5
 
 
 @dataclass
@@ -32,10 +41,29 @@ class UnitPrediction:
     camera: str
     action: str
     segment: object  # datasets.Segment
-    predicted: dict[int, int]  # frame -> predicted class for this segment's action
+    predicted: dict[int, int]  # frame -> predicted class for this segment's action (confident frames only)
 
 
-def unit_predictions(run_spec, data_dir, split: str | None = None, precision: str = "auto", progress: bool = True):
+def confident_classes(probs: dict, frames, index: int, min_confidence: float) -> dict[int, int]:
+    """frame -> class of the frames whose most probable class reaches `min_confidence` (the others are
+    uncertain, so unobserved for the rule)."""
+    out = {}
+    for f in frames:
+        row = np.asarray(probs[(f, index)])
+        best = int(np.argmax(row))
+        if float(row[best]) >= min_confidence:
+            out[f] = best
+    return out
+
+
+def unit_predictions(
+    run_spec,
+    data_dir,
+    split: str | None = None,
+    precision: str = "auto",
+    progress: bool = True,
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+):
     """Frame predictions of every (segment, camera) the evaluation would score; (units, what was scored)."""
     from tqdm.auto import tqdm
 
@@ -59,9 +87,14 @@ def unit_predictions(run_spec, data_dir, split: str | None = None, precision: st
             texts = {(eid, i, cam): seg.action for i, seg in segs}
             probs = segment_probabilities(predictor, source, eid, cam, segs, texts)
             for i, seg in segs:
-                pred = {f: int(np.argmax(probs[(f, i)])) for f in seg.frame_labels()}
+                pred = confident_classes(probs, seg.frame_labels(), i, min_confidence)
                 units.append(UnitPrediction(eid, cam, seg.action, seg, pred))
-    return units, {"episodes": len(episode_ids), "split": scored, "data": str(data_dir)}
+    return units, {
+        "episodes": len(episode_ids),
+        "split": scored,
+        "data": str(data_dir),
+        "min_confidence": min_confidence,
+    }
 
 
 def calibrate_units(units: list[UnitPrediction], alphas) -> dict:
@@ -75,9 +108,41 @@ def calibrate_units(units: list[UnitPrediction], alphas) -> dict:
     }
 
 
-def calibrate_run(run_spec, data_dir, alphas=(0.05, 0.01), split=None, precision="auto", progress=True) -> dict:
-    units, scored = unit_predictions(run_spec, data_dir, split, precision, progress)
+def calibrate_run(
+    run_spec,
+    data_dir,
+    alphas=(0.05, 0.01),
+    split=None,
+    precision="auto",
+    progress=True,
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
+) -> dict:
+    units, scored = unit_predictions(run_spec, data_dir, split, precision, progress, min_confidence)
     return calibrate_units(units, alphas) | {"calibration_data": scored, "run": str(run_spec)}
+
+
+def calibrated_windows(path: str | os.PathLike, alpha: float, actions) -> tuple[dict[str, dict[str, int]], dict]:
+    """action -> phase -> window for `alpha` from a calibration file (the pooled windows for an action it did
+    not see), and what the windows rest on: `path`, `alpha`, and the `min_confidence` of the calibration (None
+    for a file made before uncertain answers were left out: every frame was judged).
+
+    CalibrationError when the file is unreadable or has no windows for `alpha` (the message lists those it has)."""
+    import json
+
+    path = Path(path)
+    try:
+        calibration = json.loads(path.read_text(encoding="utf-8"))
+        alphas = calibration["alphas"]
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise CalibrationError(f"{path}: not a calibration file of `conditionnet calibrate` ({exc})") from None
+    entry = alphas.get(f"{alpha:g}")
+    if entry is None:
+        raise CalibrationError(
+            f"{path}: no windows for alpha {alpha:g} (it has {', '.join(alphas)}); pass one of those"
+        )
+    windows = {a: windows_for(entry, a) for a in actions}
+    data = calibration.get("calibration_data") or {}
+    return windows, {"path": str(path), "alpha": alpha, "min_confidence": data.get("min_confidence")}
 
 
 def _rate(units: list[UnitPrediction], windows_of) -> dict:

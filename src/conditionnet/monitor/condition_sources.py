@@ -4,7 +4,8 @@ A source answers, for one camera frame, the probabilities (precondition, effect,
 task action at once: an array of shape (A, 3) in the task's action order.
 
 - `OracleSource`: labels measured from the world state at capture time (`MonitorWorld.measure`), as
-  one-hot probabilities; tests the tree and the decisions without a model.
+  one-hot probabilities; tests the tree and the decisions without a model. `exact`: the monitor never
+  calls its answers uncertain (`MonitorConfig.min_confidence` applies to the other sources).
 - `ScriptedSource`: a function (frame index, action, oracle label) -> label or probabilities; used by
   tests for synthetic prediction streams (flicker, late anomalies).
 - `ModelSource`: a trained ConditionNET run through the Predictor (backbone + State Transformer once
@@ -58,6 +59,7 @@ class OracleSource:
     name = "oracle"
     needs_image = False
     needs_oracle = True
+    exact = True  # measured labels: never `uncertain`, whatever `confidence` spreads over the classes
 
     def __init__(self, actions: Sequence[str], confidence: float = 1.0):
         self.actions = tuple(actions)

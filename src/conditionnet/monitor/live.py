@@ -28,6 +28,14 @@ failed effect; the next attempt of that action is a retry (its `pre` frames mism
 effect, as in the sim monitor). `FrameEvent.feasible` lists the actions that could run next, in priority
 (task) order: not done, not blocked, not running, precondition predicted.
 
+An answer whose most probable class is below `min_confidence` (`DEFAULT_MIN_CONFIDENCE`, 0.5) is `uncertain`
+(`FrameEvent.predicted` says so). The rule treats such a frame as unobserved, as `conditionnet evaluate` treats
+a frame missing from a segment: it neither extends nor breaks a streak and is never a match, so it satisfies no
+precondition (`feasible`) and confirms no effect. It still belongs to its phase: a phase shorter than the
+window fires only when every one of its frames is a confident mismatch. A checked phase that ends without an
+anomaly and without one confident frame showing what it expects is *unverified* (`Unverified`, in
+`FrameEvent.unverified` and `LiveMonitor.unverified`): nothing confirmed it, nothing contradicted it.
+
 The class holds no simulator and imports neither torch nor pybullet; the Predictor it is given does the
 inference. It is not thread-safe: call it from one thread (the service runs it on its one inference worker).
 """
@@ -46,6 +54,14 @@ from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PHASES, PREC
 #: What an anomaly in each phase means for the action.
 ANOMALY_KINDS = {"pre": "precondition violated", "post": "effect failed"}
 
+#: Below this probability of its most probable class an answer is `uncertain`. The probabilities are a
+#: softmax over the 3 classes, so the top one is at least 1/3; under 0.5 the model gives more weight to
+#: "not this class" than to the class it names. 0 turns the rule off (every answer is a class).
+DEFAULT_MIN_CONFIDENCE = 0.5
+UNCERTAIN = "uncertain"
+#: The answer code of an uncertain frame: past the class indices, so it can never be read as a class.
+UNCERTAIN_CLASS = len(CONDITION_CLASSES)
+
 
 @dataclass(frozen=True)
 class Anomaly:
@@ -63,6 +79,19 @@ class Anomaly:
 
 
 @dataclass(frozen=True)
+class Unverified:
+    """A checked phase of `action` ended without an anomaly and without one confident frame showing what it
+    expects (its frames were uncertain, or too few confident mismatches to fire)."""
+
+    action: str
+    phase: str
+    attempt: int
+    frame: int  # the phase's last judged frame
+    frames: int  # the phase's frames the model answered
+    uncertain: int  # of those, uncertain ones
+
+
+@dataclass(frozen=True)
 class FrameEvent:
     """What one frame told the monitor."""
 
@@ -71,12 +100,13 @@ class FrameEvent:
     phase: str | None
     attempt: int | None
     probs: dict[str, tuple[float, float, float]]  # every task action: (precondition, effect, unsatisfied)
-    predicted: dict[str, str]  # every task action: its most probable class
+    predicted: dict[str, str]  # every task action: its most probable class, or `uncertain`
     expected: str | None  # what the running action's phase expects (None in core / when idle)
     mismatches: int  # the running action's open mismatch streak
     anomalies: tuple[Anomaly, ...]  # raised on this frame, or by a callback since the previous one (short phase)
     feasible: tuple[str, ...]  # actions that could run next, by priority
     latency_ms: float | None = None  # inference time of this frame (None: probabilities were given)
+    unverified: tuple[Unverified, ...] = ()  # phases that ended unverified since the previous frame
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -88,7 +118,10 @@ class _Attempt:
     action: str
     repeat: bool
     phase: str | None = None
-    judged: dict[str, int] = field(default_factory=dict)  # phase -> frames judged
+    judged: dict[str, int] = field(default_factory=dict)  # phase -> confident frames judged
+    matched: dict[str, int] = field(default_factory=dict)  # phase -> confident frames showing what it expects
+    uncertain: dict[str, int] = field(default_factory=dict)  # phase -> uncertain frames
+    lengths: dict[str, int] = field(default_factory=dict)  # phase -> its length in frames, when known
     anomaly_phases: set[str] = field(default_factory=set)
     filter: ConsecutiveMismatchFilter | None = None
     streak_probs: list[float] = field(default_factory=list)
@@ -140,6 +173,7 @@ class LiveMonitor:
         windows: Mapping[str, Mapping[str, int]] | None = None,
         predecessors: Mapping[str, Sequence[str]] | None = None,
         on_event: Callable[[FrameEvent], None] | None = None,
+        min_confidence: float = DEFAULT_MIN_CONFIDENCE,
     ):
         self.actions = tuple(" ".join(str(a).split()) for a in actions)
         if not self.actions or any(not a for a in self.actions):
@@ -154,6 +188,7 @@ class LiveMonitor:
         bad = [(a, ph, k) for a, w in self.windows.items() for ph, k in w.items() if k < 1]
         if bad:
             raise ValueError(f"windows: expected >= 1 consecutive frames, got {bad[0]}")
+        self.min_confidence = check_min_confidence(min_confidence)
         self._predict = _as_predict(model)
         self.index = {a: i for i, a in enumerate(self.actions)}
         self.predecessors = self._check_predecessors(predecessors)
@@ -164,10 +199,13 @@ class LiveMonitor:
         self.blocked: set[str] = set()
         self.effect_failed: set[str] = set()  # an attempt's effect check failed: its next attempt is a retry
         self.anomalies: list[Anomaly] = []
+        self.unverified: list[Unverified] = []
         self.attempts: dict[int, _Attempt] = {}
         self.current: _Attempt | None = None
         self.frames = 0
+        self.frames_uncertain = 0  # frames of a checked phase whose answer for the running action was uncertain
         self._reported = 0  # anomalies already in a FrameEvent
+        self._reported_unverified = 0
 
     def window_for(self, action: str, phase: str | None) -> int:
         """Consecutive mismatching frames that make an anomaly in this action's phase."""
@@ -220,6 +258,10 @@ class LiveMonitor:
         return ended
 
     # -- frames ---------------------------------------------------------------------------------------
+    def answer(self, row) -> int:
+        """One action's answer from its (3,) probabilities: the class index, or UNCERTAIN_CLASS."""
+        return answer(row, self.min_confidence)
+
     def infer(self, images: Sequence[np.ndarray]) -> np.ndarray:
         """(N, A, 3) probabilities of the task actions for frames (any size; see the module docstring)."""
         if self._predict is None:
@@ -255,11 +297,12 @@ class LiveMonitor:
         self._set_latest(probs)
         att, mismatches = self.current, 0
         if att is not None and att.phase is not None:
-            mismatches = self._judge_frame(att, probs, frame, phase_length)
+            mismatches = self._judge_frame(att, att.phase, probs, frame, phase_length)
         # also what the callbacks raised since the last frame (a phase that ended short), so a loop that
         # reads only the events sees every anomaly once
         event = self._event(frame, att, probs, tuple(self.anomalies[self._reported :]), mismatches, latency_ms)
         self._reported = len(self.anomalies)
+        self._reported_unverified = len(self.unverified)
         if self.on_event is not None:
             self.on_event(event)
         return event
@@ -281,7 +324,8 @@ class LiveMonitor:
         return att
 
     def judge(self, attempt: int, phase: str, predicted: int, p_mismatch: float, frame: int) -> bool:
-        """Feed one frame of `attempt` to its filter; True when the rule fires on this frame (first time in this phase)."""
+        """Feed one frame of `attempt` to its filter (`predicted`: a class or UNCERTAIN_CLASS, which the filter
+        never sees); True when the rule fires on this frame (first time in this phase)."""
         att = self.attempts[attempt]
         att.phase = phase
         return self._update(att, phase, predicted, p_mismatch, frame, None) is not None
@@ -292,9 +336,19 @@ class LiveMonitor:
         return filt.count if (filt is not None and filt.phase == phase) else 0
 
     def judged(self, attempt: int, phase: str) -> int:
-        """Frames of `attempt` judged in `phase` so far."""
+        """Confident frames of `attempt` judged in `phase` so far (uncertain ones are not judged)."""
         att = self.attempts.get(attempt)
         return 0 if att is None else att.judged.get(phase, 0)
+
+    def matched(self, attempt: int, phase: str) -> int:
+        """Confident frames of `attempt` in `phase` that showed what the phase expects."""
+        att = self.attempts.get(attempt)
+        return 0 if att is None else att.matched.get(phase, 0)
+
+    def uncertain(self, attempt: int, phase: str) -> int:
+        """Frames of `attempt` in `phase` whose answer was uncertain."""
+        att = self.attempts.get(attempt)
+        return 0 if att is None else att.uncertain.get(phase, 0)
 
     def expectation(self, attempt: int, phase: str | None) -> str | None:
         att = self.attempts.get(attempt)
@@ -328,14 +382,23 @@ class LiveMonitor:
 
     def _set_latest(self, probs: np.ndarray) -> None:
         self.latest_probs = probs
-        self.latest = {a: int(np.argmax(probs[i])) for i, a in enumerate(self.actions)}
+        self.latest = {a: self.answer(probs[i]) for i, a in enumerate(self.actions)}
 
-    def _judge_frame(self, att: _Attempt, probs: np.ndarray, frame: int, phase_length: int | None) -> int:
+    def _judge_frame(self, att: _Attempt, phase: str, probs: np.ndarray, frame: int, phase_length: int | None) -> int:
         row = probs[self.index[att.action]]
-        self._update(att, att.phase, int(np.argmax(row)), _p_mismatch(row, att.phase, att.repeat), frame, phase_length)
-        return self.streak(att.id, att.phase)
+        if phase_length is not None:
+            att.lengths[phase] = int(phase_length)
+        pred = self.latest[att.action]
+        self._update(att, phase, pred, _p_mismatch(row, phase, att.repeat), frame, phase_length)
+        return self.streak(att.id, phase)
 
     def _update(self, att: _Attempt, phase, pred: int, p_mismatch: float, frame: int, phase_length) -> Anomaly | None:
+        if pred == UNCERTAIN_CLASS and expected_class(phase) is not None:
+            # unobserved for the rule: the streak neither grows nor breaks, nothing is judged
+            att.uncertain[phase] = att.uncertain.get(phase, 0) + 1
+            att.last_frame = frame
+            self.frames_uncertain += 1
+            return None
         filt = att.filter
         if filt is None:
             filt = att.filter = ConsecutiveMismatchFilter(self.window, repeat=att.repeat)
@@ -347,6 +410,8 @@ class LiveMonitor:
         if expected_class(phase) is None:
             return None
         att.judged[phase] = att.judged.get(phase, 0) + 1
+        if filt.count == 0:  # a confident frame that does not mismatch shows what the phase expects
+            att.matched[phase] = att.matched.get(phase, 0) + 1
         att.last_frame = frame
         att.streak_probs = att.streak_probs + [p_mismatch] if filt.count else []
         if not fired or before:
@@ -355,15 +420,26 @@ class LiveMonitor:
         return self._raise(att, phase, frame, "short-phase" if short else "consecutive", filt.count)
 
     def _end_phase(self, att: _Attempt) -> Anomaly | None:
-        """The dataset rule for a phase shorter than the window: anomalous iff every judged frame mismatched."""
+        """The dataset rule for a phase shorter than the window: anomalous iff every one of its frames is a
+        confident mismatch. Its length is the one given with its frames (a recording; the streak rule then
+        already applied it, frame by frame), else the frames the model answered in it, uncertain ones included.
+        A phase that ends without an anomaly and without a confident match is recorded as unverified."""
         phase, filt = att.phase, att.filter
-        n = att.judged.get(phase, 0) if phase is not None else 0
+        if phase is None or expected_class(phase) is None or phase in att.anomaly_phases:
+            return None
+        seen = att.judged.get(phase, 0) + att.uncertain.get(phase, 0)
+        if seen == 0:
+            return None
+        length = att.lengths.get(phase, seen)
         window = self.window_for(att.action, phase)
-        if filt is None or filt.phase != phase or phase in att.anomaly_phases or n == 0 or n >= window:
-            return None
-        if filt.count != n:
-            return None
-        return self._raise(att, phase, att.last_frame, "short-phase", n)
+        streak = filt.count if (filt is not None and filt.phase == phase) else 0
+        if length < window and streak >= length:
+            return self._raise(att, phase, att.last_frame, "short-phase", streak)
+        if att.matched.get(phase, 0) == 0:
+            self.unverified.append(
+                Unverified(att.action, phase, att.id, att.last_frame, seen, att.uncertain.get(phase, 0))
+            )
+        return None
 
     def _raise(self, att: _Attempt, phase: str, frame: int, rule: str, streak: int) -> Anomaly:
         att.anomaly_phases.add(phase)
@@ -391,13 +467,34 @@ class LiveMonitor:
             phase=phase,
             attempt=att.id if att is not None else None,
             probs={a: tuple(round(float(p), 4) for p in probs[i]) for i, a in enumerate(self.actions)},
-            predicted={a: CONDITION_CLASSES[c] for a, c in self.latest.items()},
+            predicted={a: answer_name(c) for a, c in self.latest.items()},
             expected=expectation(phase, att.repeat) if att is not None else None,
             mismatches=mismatches,
             anomalies=anomalies,
             feasible=self.feasible(),
             latency_ms=None if latency_ms is None else round(float(latency_ms), 3),
+            unverified=tuple(self.unverified[self._reported_unverified :]),
         )
+
+
+def check_min_confidence(value: float) -> float:
+    value = float(value)
+    if not 0.0 <= value <= 1.0:
+        raise ValueError(f"min_confidence: expected a probability in [0, 1] (0: never uncertain), got {value}")
+    return value
+
+
+def answer(row, min_confidence: float = DEFAULT_MIN_CONFIDENCE) -> int:
+    """The class index of the most probable class of a (3,) probability row, or UNCERTAIN_CLASS when its
+    probability is below `min_confidence`."""
+    row = np.asarray(row, dtype=np.float32)
+    best = int(np.argmax(row))
+    return best if float(row[best]) >= min_confidence else UNCERTAIN_CLASS
+
+
+def answer_name(code: int) -> str:
+    """`precondition`, `effect`, `unsatisfied` or `uncertain`."""
+    return UNCERTAIN if code == UNCERTAIN_CLASS else CONDITION_CLASSES[code]
 
 
 def check_phase(phase: str) -> str:
@@ -423,11 +520,18 @@ def mismatch_probability(row, phase: str | None, repeat: bool = False) -> float:
 
 __all__ = [
     "ANOMALY_KINDS",
+    "DEFAULT_MIN_CONFIDENCE",
     "PHASES",
+    "UNCERTAIN",
+    "UNCERTAIN_CLASS",
     "Anomaly",
     "FrameEvent",
     "LiveMonitor",
+    "Unverified",
+    "answer",
+    "answer_name",
     "check_frame",
     "check_phase",
+    "check_min_confidence",
     "mismatch_probability",
 ]

@@ -21,6 +21,12 @@ Each control tick (1/fps s of world time):
    The evaluator is then free for the next checked frame: with a slow model the effect phase starts
    with an evaluation instead of waiting for the last core frame's.
 
+An answer below `MonitorConfig.min_confidence` is `uncertain` (`conditionnet.monitor.live`): the rule skips
+it, no `Check precondition` takes it for the precondition, and the effect check does not count it among the
+frames it waits for. An effect check that ends without one confident effect frame accepts the effect, as one
+with no evaluated frame does, and says so (an `unverified` tree event, counted in the summary). The oracle's
+measured labels are never uncertain.
+
 Two evaluators implement step 5:
 - `VirtualLatencyEvaluator` (default): runs the source synchronously but releases its result on the
   *world* clock, `latency_s` after the capture (a fixed value, e.g. a fake latency in tests, or the
@@ -37,7 +43,7 @@ import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -46,7 +52,15 @@ from conditionnet.datasets.format import CONDITION_CLASSES, PRECONDITION, UNSATI
 
 from .bt import Attempt, ExecutionState, Recovery, TreeContext, build_tree, default_recoveries
 from .condition_sources import ConditionSource, Observation
-from .live import LiveMonitor, mismatch_probability
+from .live import (
+    DEFAULT_MIN_CONFIDENCE,
+    UNCERTAIN_CLASS,
+    LiveMonitor,
+    answer,
+    answer_name,
+    check_min_confidence,
+    mismatch_probability,
+)
 from .world import MonitorWorld, Perturbation
 
 log = logging.getLogger(__name__)
@@ -71,10 +85,13 @@ class MonitorConfig:
     # evaluate only frames some node reads (see the module docstring); False evaluates every frame, for
     # comparison: the decisions are the same up to which frames a slow evaluator drops
     skip_unread: bool = True
+    # an answer whose most probable class is less likely than this is `uncertain` (0: never; the oracle never is)
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE
 
     def __post_init__(self) -> None:
         if self.window < 1:
             raise ValueError(f"MonitorConfig.window must be >= 1, got {self.window}")
+        check_min_confidence(self.min_confidence)
 
 
 @dataclass
@@ -231,6 +248,10 @@ class MonitorRun:
     results: list[dict]  # per evaluated frame: frame, tick_arrived, probs, predicted, expected
     tree_log: list[dict]
     latency_ms: list[float]
+    # evaluated frames of a checked phase whose answer for the running action was uncertain
+    frames_uncertain: int = 0
+    # effect checks that accepted the effect without one confident effect frame (tree events `unverified`)
+    unverified: list[dict] = field(default_factory=list)
 
     def summary(self) -> dict:
         return {
@@ -245,6 +266,8 @@ class MonitorRun:
             "frames_evaluated": self.frames_evaluated,
             "frames_dropped": self.frames_dropped,
             "frames_skipped": self.frames_skipped,
+            "frames_uncertain": self.frames_uncertain,
+            "unverified": self.unverified,
         }
 
 
@@ -288,9 +311,15 @@ class Monitor:
         self.state = ExecutionState(self.actions)
         self.ctx = TreeContext(world, self.state, self._predicted, self._effect_verdict, self._pre_verdict)
         self.tree = build_tree(self.ctx, self.recoveries)
+        # measured labels are exact: only a model's answer can be uncertain
+        self.min_confidence = 0.0 if getattr(source, "exact", False) else config.min_confidence
         # the anomaly rule per attempt, shared with robots and recordings (the tree keeps the decisions)
-        self.live = LiveMonitor(self.actions, window=config.window, windows=config.windows)
-        self.latest: dict[str, int] = {}
+        self.live = LiveMonitor(
+            self.actions, window=config.window, windows=config.windows, min_confidence=self.min_confidence
+        )
+        self.latest: dict[str, int] = {}  # per action: the latest answer (a class or UNCERTAIN_CLASS)
+        self.latest_confident: dict[str, int] = {}  # per action: the latest confident class
+        self.unverified: list[dict] = []
         self.latest_probs: np.ndarray | None = None
         self.anomalies: list[AnomalyEvent] = []
         self.halted: list[str] = []
@@ -332,24 +361,34 @@ class Monitor:
             return False  # the last approach frame is still being evaluated: its answer may open a streak
         if self._open_streak(att, "pre") == 0:
             return True
-        return self.latest.get(att.action) != UNSATISFIED
+        # the streak's kind is its last confident frame's: an uncertain frame since then settles nothing
+        return self.latest_confident.get(att.action) != UNSATISFIED
 
     def _effect_verdict(self, att: Attempt) -> bool | None:
         if att.effect_failed:
             return False
         if self._evaluating(att):
             return None  # a frame of this effect phase is still being evaluated
-        n = self.live.judged(att.id, "post")
+        n = self.live.judged(att.id, "post")  # confident frames only: an uncertain one confirms nothing
+        uncertain = self.live.uncertain(att.id, "post")
         streak = self._open_streak(att, "post")
         if n >= self.live.window_for(att.action, "post") and streak == 0:
             return True
         if att.post_ticks_after_skill < self.config.effect_wait_ticks:
             return None
-        # Waited long enough: fewer evaluated frames than the window (or a streak still open). The
-        # dataset rule for a phase shorter than the window: anomalous iff every one of its frames mismatched.
-        if n > 0 and streak == n:
+        # Waited long enough: fewer confident frames than the window (or a streak still open). The
+        # dataset rule for a phase shorter than the window: anomalous iff every one of its evaluated frames
+        # is a confident mismatch (an uncertain frame is not a mismatch).
+        if n > 0 and streak == n + uncertain:
             self._pending_decisions.append((att, "post", "short-phase"))
             return False
+        if self.live.matched(att.id, "post") == 0:
+            # accepted as when no frame could be evaluated, but not silently: nothing confirmed the effect
+            entry = {"event": "unverified", "action": att.action, "tick": self.ctx.tick, "attempt": att.id}
+            entry.update({"phase": "post", "frames": n + uncertain, "uncertain": uncertain})
+            self.state.log.append(entry)
+            self.unverified.append(entry)
+            log.info("effect of %s accepted unverified (%d evaluated frames, %d uncertain)", att.action, n, uncertain)
         return True
 
     # -- helpers --
@@ -417,7 +456,8 @@ class Monitor:
     def _on_result(self, res: Result, tick: int) -> dict:
         obs = res.obs
         self.latest_probs = res.probs
-        self.latest = {a: int(np.argmax(res.probs[i])) for i, a in enumerate(self.actions)}
+        self.latest = {a: answer(res.probs[i], self.min_confidence) for i, a in enumerate(self.actions)}
+        self.latest_confident.update({a: c for a, c in self.latest.items() if c != UNCERTAIN_CLASS})
         ctx = obs.context
         rec = {
             "frame": obs.frame,
@@ -431,6 +471,7 @@ class Monitor:
             "expected": None,
             "mismatches": 0,
             "anomaly": None,
+            "uncertain": [a for a in self.actions if self.latest[a] == UNCERTAIN_CLASS],
         }
         rec.update(self._measured(obs))
         att_id = ctx.get("attempt")
@@ -438,7 +479,7 @@ class Monitor:
             att = self.state.attempts[att_id]
             phase = ctx["phase"]
             pred = self.latest[att.action]
-            rec["predicted"] = CONDITION_CLASSES[pred]
+            rec["predicted"] = answer_name(pred)
             if att_id not in self.live.attempts:
                 self.live.new_attempt(att.action, att.repeat, attempt=att_id)
             rec["expected"] = self.live.expectation(att_id, phase)
@@ -617,6 +658,8 @@ class Monitor:
             results=self.results,
             tree_log=list(st.log),
             latency_ms=[r["latency_ms"] for r in self.results],
+            frames_uncertain=self.live.frames_uncertain,
+            unverified=list(self.unverified),
         )
 
     def _decide_short(self, att: Attempt, phase: str, tick: int, rule: str) -> AnomalyEvent:

@@ -11,6 +11,7 @@ from typing import TYPE_CHECKING
 from conditionnet.anomaly import is_mismatch
 from conditionnet.datasets.format import CONDITION_CLASSES
 
+from .live import UNCERTAIN
 from .monitor import MonitorRun
 
 if TYPE_CHECKING:
@@ -47,6 +48,9 @@ class ScenarioResult:
     truth_agreement: float | None = None
     false_alarms_real: int = 0  # false alarms at whose frame the sim also measured a mismatch
     expects_anomaly: bool = False  # the scenario's expectation lists an anomaly to detect
+    frames_checked: int = 0  # evaluated frames of a checked phase (pre/post of the running action)
+    frames_uncertain: int = 0  # of those, frames whose answer was uncertain (the rule skipped them)
+    unverified: int = 0  # effect checks that accepted the effect without one confident effect frame
     files: dict[str, str] = field(default_factory=dict)
 
     def row(self) -> dict:
@@ -69,6 +73,9 @@ class ScenarioResult:
             "frames",
             "frames_dropped",
             "frames_skipped",
+            "frames_checked",
+            "frames_uncertain",
+            "unverified",
             "latency_ms_median",
         )
         return {k: getattr(self, k) for k in keys}
@@ -130,8 +137,8 @@ def truth_check(results: Sequence[dict]) -> tuple[float | None, dict[tuple[int, 
     """Model against sim on a run's evaluated frames.
 
     Returns the agreement over checked frames (the running action's predicted class equals the sim's
-    measured one; None without measurements), and per (frame, attempt) of every checked frame the sim's
-    label and whether the sim, too, calls it a mismatch.
+    measured one, which an `uncertain` answer never does; None without measurements), and per (frame,
+    attempt) of every checked frame the sim's label and whether the sim, too, calls it a mismatch.
     """
     agree = total = 0
     per_frame: dict[tuple[int, int], dict] = {}
@@ -164,6 +171,7 @@ def score_run(
     first = next((a for a in run.anomalies if (a.action, a.phase) in wanted), None)
     lat = [x for x in run.latency_ms if x is not None]
     agreement, truth = truth_check(run.results)
+    checked = [r for r in run.results if r.get("expected") is not None]
     real = sum(1 for f in false_alarms if (truth.get((f["frame"], f["attempt"])) or {}).get("sim_mismatch"))
     return ScenarioResult(
         scenario=spec.name,
@@ -192,6 +200,9 @@ def score_run(
         wall_s=round(wall_s, 2),
         truth_agreement=agreement,
         false_alarms_real=real,
+        frames_checked=len(checked),
+        frames_uncertain=sum(r.get("predicted") == UNCERTAIN for r in checked),
+        unverified=len(run.unverified),
     )
 
 

@@ -17,6 +17,7 @@ on `time` (seconds, frame / fps) when the fps is known. Entity paths:
     events/perturbation         text log (WARN, monitor): a scenario perturbation applied
     events/tree                 text log (monitor): the tree's commits, successes, recoveries and failures
     events/segment              text log (review): each segment's verdict and label, at its last frame
+    events/uncertain            text log: a judged frame whose answer was uncertain; (WARN) a phase left unverified
     tree/node                   text document (monitor): the tree's running node, logged when it changes
 
 The file is written through a file sink only (`RecordingStream.save`): no viewer is spawned and no port is
@@ -34,6 +35,8 @@ from typing import Any
 import numpy as np
 
 from conditionnet.datasets.format import CONDITION_CLASSES
+
+from .live import UNCERTAIN
 
 INSTALL_HINT = "pip install 'conditionnet[rerun]'"
 APPLICATION_ID = "conditionnet"
@@ -150,6 +153,10 @@ class RerunRecording:
             for p, value in zip(self._probs[action], row):
                 self.rec.log(p, self._rr.Scalars(float(value)))
 
+    def uncertain(self, frame: int, action: str) -> None:
+        """The running action's answer at `frame` was no class with enough probability: the rule skipped it."""
+        self.text(frame, "events/uncertain", f"uncertain: {action} (neither a match nor a mismatch)")
+
     def mismatches(self, frame: int, streak: int) -> None:
         self._at(frame)
         self.rec.log("mismatches", self._rr.Scalars(float(streak)))
@@ -197,6 +204,8 @@ class RerunRecording:
                 self.probabilities(int(result["frame"]), result["probs"])
                 if result.get("attempt") is not None and result.get("expected") is not None:
                     self.mismatches(int(result["frame"]), int(result.get("mismatches") or 0))
+                    if result.get("predicted") == UNCERTAIN:
+                        self.uncertain(int(result["frame"]), result["action"])
             anomaly = result.get("anomaly")
             if anomaly:
                 self.text(int(anomaly["frame"]), "events/anomaly", monitor_anomaly_text(anomaly), "WARN")
@@ -207,6 +216,15 @@ class RerunRecording:
         self.probabilities(event.frame, event.probs)
         if event.action is not None and event.expected is not None:
             self.mismatches(event.frame, event.mismatches)
+            if event.predicted.get(event.action) == UNCERTAIN:
+                self.uncertain(event.frame, event.action)
+        for u in event.unverified:
+            self.text(
+                u.frame,
+                "events/uncertain",
+                f"{u.phase} of {u.action} unverified: {u.uncertain} of {u.frames} frames uncertain",
+                "WARN",
+            )
         for a in event.anomalies if anomalies else ():
             self.text(a.frame, "events/anomaly", live_anomaly_text(a), "WARN")
 

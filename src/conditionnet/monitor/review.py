@@ -6,7 +6,13 @@ attempt (pre, core, post) through the live monitor's rule with the phase lengths
 segment's verdict is the one the robot's monitor would have reached, and the one `conditionnet evaluate`
 scores: `precondition violated` (the rule fired in `pre`), `effect failed` (in `post`) or `nominal`. The
 retry rule applies as on the robot: after a failed effect, the next segment of the same action counts its
-`pre` frames as mismatching only when they show the effect.
+`pre` frames as mismatching only when they show the effect. `windows` (calibrated alarms, action -> phase ->
+window) replace the uniform `window` where they name the action and phase.
+
+A frame whose answer for the segment's action is `uncertain` (its top class below `min_confidence`) is
+neither a match nor a mismatch (`conditionnet.monitor.live`); a segment without an alarm where a checked
+phase had no confident frame showing what it expects gets the verdict `uncertain`, not `nominal`, and is left
+out of the verdict agreement (counted beside it).
 
 With labels, each verdict is compared with the segment's own (`precondition_met` false: precondition
 violated; `success` false: effect failed) and the agreement is scored with the evaluation's metrics, which
@@ -21,7 +27,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -30,10 +36,11 @@ import numpy as np
 from conditionnet.datasets.format import CONDITION_CLASSES, PHASES
 from conditionnet.fileio import write_text_atomic
 
-from .live import LiveMonitor
+from .live import DEFAULT_MIN_CONFIDENCE, UNCERTAIN, UNCERTAIN_CLASS, LiveMonitor
 
 NOMINAL, PRE_VIOLATED, EFFECT_FAILED = "nominal", "precondition violated", "effect failed"
-VERDICTS = (NOMINAL, PRE_VIOLATED, EFFECT_FAILED)
+VERDICTS = (NOMINAL, PRE_VIOLATED, EFFECT_FAILED)  # what a label can say
+ALARMS = (PRE_VIOLATED, EFFECT_FAILED)
 ANOMALY_CLASSES = ("normal", "anomalous")  # the evaluation's names for the binary verdict
 Score = Callable[[Sequence[int], Sequence[int], Sequence[str]], dict]
 
@@ -51,12 +58,16 @@ class SegmentReview:
     alarm_rule: str | None = None
     confidence: float | None = None  # mean P(not what the phase expects) over the firing streak
     label: str | None = None  # the verdict the dataset's labels give (None: not used)
-    agrees: bool | None = None
-    predicted: dict[int, int] = field(default_factory=dict, repr=False)  # frame -> class of this action
+    agrees: bool | None = None  # None: no labels, or an uncertain verdict
+    predicted: dict[int, int] = field(default_factory=dict, repr=False)  # frame -> confident class of this action
+    uncertain: list[int] = field(default_factory=list, repr=False)  # checked frames whose answer was uncertain
+    unverified: tuple[str, ...] = ()  # checked phases no confident frame confirmed, without an alarm
 
     def row(self) -> dict:
         out = asdict(self)
         out.pop("predicted")
+        out["uncertain"] = len(self.uncertain)
+        out["unverified"] = list(self.unverified)
         return out
 
 
@@ -79,6 +90,9 @@ class Review:
     labels: bool
     episodes: list[EpisodeReview]
     agreement: dict | None = None
+    windows: dict[str, dict[str, int]] | None = None  # calibrated alarms: action -> phase -> window
+    alarm: str | None = None  # where `windows` came from (None: `window` everywhere)
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE
 
     @property
     def segments(self) -> list[SegmentReview]:
@@ -86,7 +100,11 @@ class Review:
 
     def flagged(self) -> list[SegmentReview]:
         """Segments with an alarm, most confident first."""
-        return sorted((s for s in self.segments if s.verdict != NOMINAL), key=lambda s: -(s.confidence or 0.0))
+        return sorted((s for s in self.segments if s.verdict in ALARMS), key=lambda s: -(s.confidence or 0.0))
+
+    def uncertain(self) -> list[SegmentReview]:
+        """Segments without an alarm that the model could not confirm (verdict `uncertain`)."""
+        return [s for s in self.segments if s.verdict == UNCERTAIN]
 
 
 def label_verdict(segment) -> str:
@@ -133,8 +151,7 @@ def infer_episode(live: LiveMonitor, frames: Iterator[np.ndarray], wanted: Seque
 def replay_segment(live: LiveMonitor, episode: str, index: int, seg, probs: dict, labels: bool) -> SegmentReview:
     """One segment as one skill attempt: its pre, core and post frames through the live rule."""
     attempt = live.skill_started(seg.action)
-    first, predicted = None, {}
-    action_index = live.index[seg.action]
+    first, predicted, uncertain = None, {}, []
     for phase in PHASES:
         start, end = getattr(seg, phase)
         if end <= start:
@@ -144,17 +161,27 @@ def replay_segment(live: LiveMonitor, episode: str, index: int, seg, probs: dict
             if phase == "core" or f not in probs:  # core is not checked; a frame past the video end is unseen
                 continue
             ev = live.observe(probs[f], frame=f, phase_length=end - start)
-            predicted[f] = int(np.argmax(probs[f][action_index]))
+            code = live.latest[seg.action]
+            if code == UNCERTAIN_CLASS:
+                uncertain.append(f)
+            else:
+                predicted[f] = code
             # an event also carries what the previous segment's end raised: keep this attempt's own
             first = first or next((a for a in ev.anomalies if a.attempt == attempt), None)
-    first = first or live.skill_finished()
-    review = SegmentReview(episode, index, seg.action, seg.pre, seg.core, seg.post, NOMINAL, predicted=predicted)
+    ended = live.skill_finished()
+    first = first or ended
+    unverified = tuple(u.phase for u in live.unverified if u.attempt == attempt)
+    review = SegmentReview(
+        episode, index, seg.action, seg.pre, seg.core, seg.post, NOMINAL, predicted=predicted, uncertain=uncertain
+    )
     if first is not None:
         review.verdict, review.alarm_frame = first.kind, first.frame
         review.alarm_rule, review.confidence = first.rule, first.confidence
+    elif unverified:
+        review.verdict, review.unverified = UNCERTAIN, unverified
     if labels:
         review.label = label_verdict(seg)
-        review.agrees = review.label == review.verdict
+        review.agrees = None if review.verdict == UNCERTAIN else review.label == review.verdict
     return review
 
 
@@ -172,6 +199,9 @@ def review_dataset(
     *,
     camera: str | None = None,
     window: int = 8,
+    windows: Mapping[str, Mapping[str, int]] | None = None,
+    alarm: str | None = None,
+    min_confidence: float = DEFAULT_MIN_CONFIDENCE,
     labels: bool = True,
     batch: int = 16,
     run_name: str = "",
@@ -180,6 +210,8 @@ def review_dataset(
 ) -> Review:
     """Replay `episodes` (default all) of a `conditionnet.datasets.Dataset` through a LiveMonitor on `model`.
 
+    `windows`: calibrated alarms (action -> phase -> window, `conditionnet calibrate`), `alarm` says where they
+    came from; `min_confidence`: below it an answer is uncertain (0: never).
     `rerun`: write each episode's replay as a rerun recording: to that file for one episode, else to
     <stem>-<episode>.rrd beside it (`recording.recording_path`; needs rerun-sdk)."""
     episodes = list(ds.episode_ids if episodes is None else episodes)
@@ -196,7 +228,14 @@ def review_dataset(
     with tqdm(total=total, desc="review", unit="frame", disable=not progress) as bar:
         for e in episodes:
             events: list = []  # the replay's FrameEvents, kept only for a recording
-            live = LiveMonitor(actions, model, window=window, on_event=events.append if rerun is not None else None)
+            live = LiveMonitor(
+                actions,
+                model,
+                window=window,
+                windows=windows,
+                min_confidence=min_confidence,
+                on_event=events.append if rerun is not None else None,
+            )
             out.append(review_episode(live, ds, e, camera, labels, batch, bar))  # one robot run per episode
             if rerun is not None:
                 from .recording import recording_path, write_review_recording
@@ -205,13 +244,17 @@ def review_dataset(
                 frames = ds.iter_frames(e, camera)  # every frame, also those no segment checks
                 write_review_recording(path, actions, out[-1], events, frames, fps=ds.meta(e).fps)
                 out[-1].recording = str(path)
-    return Review(str(ds.root), run_name, camera, window, actions, labels, out)
+    calibrated = None if windows is None else {a: dict(w) for a, w in windows.items()}
+    return Review(str(ds.root), run_name, camera, window, actions, labels, out, None, calibrated, alarm, min_confidence)
 
 
 def score_review(review: Review, score: Score) -> dict:
-    """The evaluation's metrics over the labelled segments: anomaly (binary), verdict (3 classes), condition (frames)."""
-    segs = review.segments
-    frames = [(lab, s.predicted[f]) for s in segs for f, lab in _frame_labels(s).items() if f in s.predicted]
+    """The evaluation's metrics over the labelled segments: anomaly (binary), verdict (3 classes), condition (frames).
+
+    Segments with the verdict `uncertain` and frames whose answer was uncertain are left out of the scores (they
+    claim no verdict or class to compare) and counted beside them."""
+    segs = [s for s in review.segments if s.verdict != UNCERTAIN]
+    frames = [(lab, s.predicted[f]) for s in review.segments for f, lab in _frame_labels(s).items() if f in s.predicted]
     return {
         "anomaly": score(
             [int(s.label != NOMINAL) for s in segs], [int(s.verdict != NOMINAL) for s in segs], ANOMALY_CLASSES
@@ -220,6 +263,8 @@ def score_review(review: Review, score: Score) -> dict:
         "condition": score([t for t, _ in frames], [p for _, p in frames], CONDITION_CLASSES),
         "segments": len(segs),
         "agreeing": sum(bool(s.agrees) for s in segs),
+        "uncertain_segments": len(review.segments) - len(segs),
+        "uncertain_frames": sum(len(s.uncertain) for s in review.segments),
     }
 
 
@@ -256,11 +301,15 @@ def review_json(review: Review) -> dict:
         "run": review.run,
         "camera": review.camera,
         "window": review.window,
+        "alarm": review.alarm or "window",
+        "windows": review.windows,
+        "min_confidence": review.min_confidence,
         "actions": list(review.actions),
         "labels": review.labels,
         "counts": _counts(review),
         "agreement": review.agreement,
         "flagged": [s.row() for s in review.flagged()],
+        "uncertain": [s.row() for s in review.uncertain()],
         "episodes": [
             {
                 "episode": e.episode,
@@ -276,8 +325,15 @@ def review_json(review: Review) -> dict:
 
 def _counts(review: Review) -> dict:
     segs = review.segments
-    counts = {v: sum(s.verdict == v for s in segs) for v in VERDICTS}
-    return {"episodes": len(review.episodes), "segments": len(segs), **counts}
+    counts = {v: sum(s.verdict == v for s in segs) for v in (*VERDICTS, UNCERTAIN)}
+    checked = sum(len(s.predicted) + len(s.uncertain) for s in segs)
+    uncertain = sum(len(s.uncertain) for s in segs)
+    frames = {
+        "frames_checked": checked,
+        "frames_uncertain": uncertain,
+        "uncertain_share": round(uncertain / checked, 4) if checked else None,
+    }
+    return {"episodes": len(review.episodes), "segments": len(segs), **counts, **frames}
 
 
 def _fmt(x) -> str:
@@ -288,23 +344,36 @@ def _fmt(x) -> str:
 
 def review_markdown(review: Review) -> str:
     c = _counts(review)
+    rule = f"window {review.window}" if review.windows is None else f"calibrated windows ({review.alarm})"
+    share = "" if c["uncertain_share"] is None else f" ({100 * c['uncertain_share']:.1f} %)"
     lines = [
         "# Review",
         "",
-        f"Run `{review.run}` on `{review.dataset}`, camera `{review.camera}`, window {review.window}: "
+        f"Run `{review.run}` on `{review.dataset}`, camera `{review.camera}`, {rule}: "
         f"{c['episodes']} episode(s), {c['segments']} segment(s); {c[PRE_VIOLATED]} precondition violated, "
-        f"{c[EFFECT_FAILED]} effect failed, {c[NOMINAL]} nominal.",
+        f"{c[EFFECT_FAILED]} effect failed, {c[NOMINAL]} nominal, {c[UNCERTAIN]} uncertain.",
+        "",
+        f"Uncertain answers (top class below {review.min_confidence:g}): {c['frames_uncertain']} of "
+        f"{c['frames_checked']} checked frames{share}; they are neither matches nor mismatches. A segment is "
+        "`uncertain` when no alarm fired and a checked phase had no confident frame showing what it expects.",
         "",
     ]
-    lines += _agreement_md(review.agreement) + _flagged_md(review) + _episodes_md(review)
+    if review.windows is not None:
+        lines += ["| action | pre window | post window |", "|---|---:|---:|"]
+        lines += [f"| {a} | {w.get('pre', '-')} | {w.get('post', '-')} |" for a, w in review.windows.items()]
+        lines.append("")
+    lines += _agreement_md(review.agreement) + _flagged_md(review) + _uncertain_md(review) + _episodes_md(review)
     return "\n".join(lines) + "\n"
 
 
 def _agreement_md(agreement: dict | None) -> list[str]:
     if not agreement:
         return ["Labels not used: no agreement scored.", ""]
+    unscored = agreement.get("uncertain_segments", 0)
     lines = [
-        f"## Agreement with the labels ({agreement['agreeing']} of {agreement['segments']} segment verdicts agree)",
+        f"## Agreement with the labels ({agreement['agreeing']} of {agreement['segments']} segment verdicts agree"
+        + (f"; {unscored} uncertain segment(s) not scored" if unscored else "")
+        + ")",
         "",
         "| level | accuracy | precision | recall | F1 | support |",
         "|---|---:|---:|---:|---:|---:|",
@@ -315,9 +384,26 @@ def _agreement_md(agreement: dict | None) -> list[str]:
         lines.append(f"| {name} | {row} |")
     return lines + [
         "",
-        "anomaly: normal / anomalous per segment; verdict: the 3 verdicts; condition: pre/post frames.",
+        "anomaly: normal / anomalous per segment; verdict: the 3 verdicts; condition: pre/post frames "
+        "(uncertain answers are not scored).",
         "",
     ]
+
+
+def _uncertain_md(review: Review) -> list[str]:
+    segs = review.uncertain()
+    if not segs:
+        return []
+    lines = [f"## Uncertain segments ({len(segs)})", ""]
+    lines += [
+        "| episode | segment | action | unconfirmed phases | uncertain frames | label |",
+        "|---|---:|---|---|---:|---|",
+    ]
+    for s in segs:
+        lines.append(
+            f"| {s.episode} | {s.index} | {s.action} | {', '.join(s.unverified)} | {len(s.uncertain)} | {s.label or '-'} |"
+        )
+    return lines + [""]
 
 
 def _flagged_md(review: Review) -> list[str]:

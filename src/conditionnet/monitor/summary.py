@@ -16,8 +16,16 @@ _TRUTH_NOTE = (
 _FRAMES_NOTE = (
     "*skipped*: frames no node of the tree reads (core motion; idle with no precondition to check), "
     "never evaluated, out of all frames; *dropped*: frames the tree needed that came while the "
-    "evaluator was still busy, out of the frames not skipped.\n"
+    "evaluator was still busy, out of the frames not skipped; *uncertain*: evaluated pre/post frames "
+    "whose answer for the running action was no class with enough probability (neither a match nor a "
+    "mismatch), out of the evaluated pre/post frames, and effect checks accepted without one confident "
+    "effect frame (*unverified*).\n"
 )
+
+
+def _uncertain(r: ScenarioResult) -> str:
+    cell = f"{r.frames_uncertain}/{r.frames_checked}"
+    return cell + (f" ({r.unverified} unverified)" if r.unverified else "")
 
 
 def _share(x: float | None) -> str:
@@ -33,7 +41,7 @@ def _false_alarms(r: ScenarioResult) -> str:
 def summary_markdown(results: Sequence[ScenarioResult]) -> str:
     head = (
         "| scenario | source | anomaly (frame) | perturbed at | delay | decision | next | task result | "
-        "expected | false alarms | model = sim | skipped | dropped | pass |"
+        "expected | false alarms | model = sim | skipped | dropped | uncertain | pass |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in results:
@@ -43,7 +51,7 @@ def summary_markdown(results: Sequence[ScenarioResult]) -> str:
             f"{r.detection_delay_frames if r.detection_delay_frames is not None else '-'} | {r.decision or '-'} | "
             f"{r.next_action or '-'} | {r.task_result} | {r.expected_task_result} | {_false_alarms(r)} | "
             f"{_share(r.truth_agreement)} | {r.frames_skipped}/{r.frames} | "
-            f"{r.frames_dropped}/{r.frames - r.frames_skipped} | {'yes' if r.passed else 'NO'} |"
+            f"{r.frames_dropped}/{r.frames - r.frames_skipped} | {_uncertain(r)} | {'yes' if r.passed else 'NO'} |"
         )
     return "\n".join(lines) + "\n" + _TRUTH_NOTE + "\n" + _FRAMES_NOTE
 
@@ -62,7 +70,7 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
     """One line per scenario over every seed run: how often it reached its expected outcome, and why not."""
     head = (
         "| scenario | seeds | passed | failed seeds | expected anomaly detected | median delay | false alarms "
-        "| model = sim |"
+        "| model = sim | uncertain |"
     )
     lines = [head, "|" + "---|" * (head.count("|") - 1)]
     by_name: dict[str, list[ScenarioResult]] = {}
@@ -72,7 +80,10 @@ def pass_rate_markdown(results: Sequence[ScenarioResult]) -> str:
         lines.append(_pass_rate_line(name, rs))
     total = sum(r.passed for r in results)
     return (
-        "\n".join(lines) + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n" + _TRUTH_NOTE
+        "\n".join(lines)
+        + f"\n\n{total}/{len(results)} scenario runs reached their expected outcome.\n"
+        + _TRUTH_NOTE
+        + "*uncertain*: share of the evaluated pre/post frames whose answer for the running action was uncertain.\n"
     )
 
 
@@ -82,8 +93,12 @@ def _pass_rate_line(name: str, rs: Sequence[ScenarioResult]) -> str:
     delays = sorted(r.detection_delay_frames for r in rs if r.detection_delay_frames is not None)
     delay = f"{delays[len(delays) // 2]}" if delays else "-"
     failed = ", ".join(str(r.seed) for r in rs if not r.passed) or "-"
+    checked = sum(r.frames_checked for r in rs)
+    uncertain = _share(sum(r.frames_uncertain for r in rs) / checked if checked else None)
+    unverified = sum(r.unverified for r in rs)
     return (
         f"| {name} | {len(rs)} | {sum(r.passed for r in rs)}/{len(rs)} | {failed} | "
         f"{f'{len(detected)}/{len(rs)}' if expects else '-'} | {delay} | {_false_alarms_sum(rs)} | "
-        f"{_share(_mean([r.truth_agreement for r in rs]))} |"
+        f"{_share(_mean([r.truth_agreement for r in rs]))} | "
+        f"{uncertain}{f' ({unverified} unverified)' if unverified else ''} |"
     )

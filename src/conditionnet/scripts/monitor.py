@@ -40,22 +40,7 @@ def register(subparsers) -> None:
         default="0",
         help="scene seed, or several: 0,3,7 or 0-4 (then OUT/seed-N/ per seed and OUT/pass_rate.md)",
     )
-    p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
-    p.add_argument(
-        "--alarm",
-        choices=("window", "calibrated"),
-        default="window",
-        help="window: --window frames everywhere (the paper's rule); calibrated: the per-action, per-phase windows "
-        "of `conditionnet calibrate` for a nominal false-alarm rate <= --alpha",
-    )
-    p.add_argument(
-        "--alpha", type=float, default=0.01, help="with --alarm calibrated: the false-alarm bound (default 0.01)"
-    )
-    p.add_argument(
-        "--calibration",
-        default=None,
-        help="with --alarm calibrated: the calibration file (default RUN/calibration.json)",
-    )
+    add_alarm_arguments(p, oracle_note=True)
     p.add_argument(
         "--latency-ms",
         type=float,
@@ -104,26 +89,85 @@ def register(subparsers) -> None:
     p.set_defaults(func=_monitor)
 
 
-def _calibrated_windows(args) -> dict:
-    """action -> phase -> window for --alpha from the calibration file (pooled windows for unseen actions)."""
-    from conditionnet.cli import CLIError
-    from conditionnet.evaluation.calibration import windows_for
-    from conditionnet.monitor.runner import task_actions
+def add_alarm_arguments(p, oracle_note: bool = False) -> None:
+    """The anomaly rule's options, the same for `monitor` and `review`: --window, --alarm, --alpha,
+    --calibration, --min-confidence."""
+    p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
+    p.add_argument(
+        "--alarm",
+        choices=("window", "calibrated"),
+        default="window",
+        help="window: --window frames everywhere (the paper's rule); calibrated: the per-action, per-phase windows "
+        "of `conditionnet calibrate` for a nominal false-alarm rate <= --alpha",
+    )
+    p.add_argument(
+        "--alpha", type=float, default=0.01, help="with --alarm calibrated: the false-alarm bound (default 0.01)"
+    )
+    p.add_argument(
+        "--calibration",
+        default=None,
+        help="with --alarm calibrated: the calibration file (default RUN/calibration.json)",
+    )
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=None,  # conditionnet.monitor.live.DEFAULT_MIN_CONFIDENCE, imported when the command runs
+        metavar="P",
+        help="an answer whose most probable class is below P is `uncertain`: logged and counted, neither a match "
+        "nor a mismatch (default 0.5; 0: never)" + ("; the oracle is never uncertain" if oracle_note else ""),
+    )
 
-    if args.oracle:
-        raise CLIError("--alarm calibrated needs a model (--run); the oracle's labels need no calibration")
+
+def check_alarm_arguments(args) -> None:
+    """Refuse bad values; fills in the default --min-confidence."""
+    from conditionnet.cli import CLIError
+    from conditionnet.monitor.live import DEFAULT_MIN_CONFIDENCE
+
+    if args.min_confidence is None:
+        args.min_confidence = DEFAULT_MIN_CONFIDENCE
+    if args.window < 1:
+        raise CLIError(f"--window must be >= 1, got {args.window}")
+    if not 0.0 <= args.min_confidence <= 1.0:
+        raise CLIError(
+            f"--min-confidence must be a probability in [0, 1] (0: never uncertain), got {args.min_confidence}"
+        )
+
+
+def calibrated_windows(args, actions) -> tuple[dict[str, dict[str, int]], str]:
+    """action -> phase -> window for --alpha from --calibration (default RUN/calibration.json; pooled windows
+    for an action it did not see), and where they came from, for `--alarm calibrated`."""
+    from conditionnet.cli import CLIError
+    from conditionnet.evaluation.alarms import calibrated_windows as load_windows
+    from conditionnet.evaluation.calibration import CalibrationError
+
     path = Path(args.calibration) if args.calibration else Path(args.run) / "calibration.json"
     if not path.exists():
         raise CLIError(
             f"{path}: no calibration; make one with `conditionnet calibrate --run {args.run}` or pass --calibration"
         )
-    alphas = json.loads(path.read_text(encoding="utf-8"))["alphas"]
-    entry = alphas.get(f"{args.alpha:g}")
-    if entry is None:
-        raise CLIError(f"{path}: no windows for alpha {args.alpha:g} (it has {', '.join(alphas)}); pass one of those")
-    windows = {a: windows_for(entry, a) for a in task_actions(_suite(args))}
+    try:
+        windows, info = load_windows(path, args.alpha, actions)
+    except CalibrationError as exc:
+        raise CLIError(str(exc)) from None
+    used = info["min_confidence"] or 0.0
+    if abs(used - args.min_confidence) > 1e-9:
+        print(
+            f"warning: {path} was calibrated with min confidence {used:g} (uncertain answers left out below it), "
+            f"this run uses {args.min_confidence:g}: the alpha bound assumes the same rule; recalibrate, or pass "
+            f"--min-confidence {used:g}",
+            file=sys.stderr,
+        )
     print(f"calibrated alarms (alpha {args.alpha:g}, {path}): {windows}")
-    return windows
+    return windows, f"alpha {args.alpha:g}, {path}"
+
+
+def _calibrated_windows(args) -> dict:
+    from conditionnet.cli import CLIError
+    from conditionnet.monitor.runner import task_actions
+
+    if args.oracle:
+        raise CLIError("--alarm calibrated needs a model (--run); the oracle's labels need no calibration")
+    return calibrated_windows(args, task_actions(_suite(args)))[0]
 
 
 def _worded_source(args):
@@ -230,8 +274,7 @@ def _monitor(args: argparse.Namespace) -> int:
         stale = simulator_mismatch(args.run, SIMULATOR_VERSION)
         if stale:
             print(f"warning: {stale}", file=sys.stderr)
-    if args.window < 1:
-        raise CLIError(f"--window must be >= 1, got {args.window}")
+    check_alarm_arguments(args)
     if suite.simulator != "bartending":
         raise CLIError(
             f"--suite {args.suite}: {suite.name!r} has no simulator to run scenarios on; --tree and --list work "
@@ -254,6 +297,7 @@ def _monitor(args: argparse.Namespace) -> int:
         threaded=args.realtime,
         pace=args.realtime,
         skip_unread=not args.evaluate_all,
+        min_confidence=args.min_confidence,
     )
     kwargs = dict(
         config=cfg,

@@ -4,17 +4,20 @@ went as planned.
 
     conditionnet review --run runs/full --data data/so100 --out out/review_so100
     conditionnet review --run pretrained:bartending --data data/mine --episodes run_001,run_003 --out out/r
+    conditionnet review --run runs/full --data data/so100 --alarm calibrated --alpha 0.01 --out out/r
 
 Writes review.md (agreement with the labels, the flagged segments sorted by confidence, every segment),
 review.json and timelines/<episode>.png. Works on any dataset in the conditionnet format (`conditionnet data
 import` writes one from LeRobot, folders of frames, FINO-Net's FAILURE data, ...); `--no-labels` for
 recordings whose success flags were not annotated. `--rerun FILE.rrd` also records the replay for the rerun
-viewer (one episode: FILE; several: FILE-<episode>.rrd).
+viewer (one episode: FILE; several: FILE-<episode>.rrd). The anomaly rule's options are `monitor`'s:
+`--window`, `--alarm calibrated --alpha A [--calibration FILE]`, `--min-confidence P`.
 """
 
 from __future__ import annotations
 
 from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts.monitor import add_alarm_arguments, calibrated_windows, check_alarm_arguments
 
 
 def register(subparsers) -> None:
@@ -31,7 +34,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", required=True, help="output directory for review.md, review.json and timelines/")
     p.add_argument("--camera", help="camera to review (default: the dataset's first)")
-    p.add_argument("--window", type=int, default=8, help="consecutive mismatching frames for an anomaly (default 8)")
+    add_alarm_arguments(p)
     p.add_argument("--no-labels", action="store_true", help="ignore the segments' success flags (not annotated)")
     p.add_argument("--no-timelines", action="store_true", help="skip the per-episode timeline PNGs")
     p.add_argument("--batch-size", type=int, default=16, help="frames per model call (default 16)")
@@ -72,12 +75,13 @@ def run(args) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.datasets import Dataset, DatasetFormatError
     from conditionnet.evaluation.metrics import classification_metrics
-    from conditionnet.monitor.review import review_dataset, write_review
+    from conditionnet.monitor.review import review_dataset, task_actions, write_review
     from conditionnet.prediction import Predictor
     from conditionnet.runs import RunError
 
-    if args.window < 1 or args.batch_size < 1:
-        raise CLIError(f"--window and --batch-size must be >= 1, got {args.window} and {args.batch_size}")
+    check_alarm_arguments(args)
+    if args.batch_size < 1:
+        raise CLIError(f"--batch-size must be >= 1, got {args.batch_size}")
     try:
         ds = Dataset(args.data)
     except DatasetFormatError as exc:
@@ -85,6 +89,9 @@ def run(args) -> int:
     episodes = select_episodes(ds, args.episodes)
     if not episodes:
         raise CLIError(f"{ds.root}: no episodes to review (--episodes {args.episodes!r})")
+    windows, alarm = None, None
+    if args.alarm == "calibrated":
+        windows, alarm = calibrated_windows(args, task_actions(ds, episodes))
     if args.rerun:
         from conditionnet.scripts.monitor import check_rerun
 
@@ -101,6 +108,9 @@ def run(args) -> int:
             episodes,
             camera=args.camera,
             window=args.window,
+            windows=windows,
+            alarm=alarm,
+            min_confidence=args.min_confidence,
             labels=not args.no_labels,
             batch=args.batch_size,
             run_name=str(args.run),
@@ -114,8 +124,13 @@ def run(args) -> int:
 
 
 def _print_summary(review, files: dict) -> None:
-    flagged = review.flagged()
-    print(f"reviewed {len(review.episodes)} episode(s), {len(review.segments)} segment(s): {len(flagged)} flagged")
+    flagged, uncertain = review.flagged(), review.uncertain()
+    checked = sum(len(s.predicted) + len(s.uncertain) for s in review.segments)
+    print(
+        f"reviewed {len(review.episodes)} episode(s), {len(review.segments)} segment(s): {len(flagged)} flagged, "
+        f"{len(uncertain)} uncertain; {sum(len(s.uncertain) for s in review.segments)} of {checked} checked frames "
+        f"uncertain (top class below {review.min_confidence:g})"
+    )
     for s in flagged[:10]:
         print(
             f"  {s.episode} #{s.index} {s.action}: {s.verdict} at frame {s.alarm_frame} (confidence {s.confidence:.2f})"

@@ -65,6 +65,13 @@ class StreamRequest(BaseModel):
     predecessors: dict[str, list[str]] | None = Field(
         None, description="action -> the actions whose effect is its precondition (default: the previous one)"
     )
+    min_confidence: float | None = Field(
+        None,
+        ge=0,
+        le=1,
+        description="an answer whose most probable class is below this is `uncertain`, neither a match nor a "
+        "mismatch (default 0.5; 0: never)",
+    )
 
 
 class FrameRequest(BaseModel):
@@ -197,7 +204,7 @@ def create_app(model, limits: ServeLimits | None = None, name: str = "model") ->
 
     @app.post("/v1/streams", status_code=201, summary="open a monitoring stream for a task")
     async def open_stream(req: StreamRequest) -> dict:
-        return registry.create(req.actions, req.window, req.predecessors).state()
+        return registry.create(req.actions, req.window, req.predecessors, req.min_confidence).state()
 
     @app.get("/v1/streams/{stream_id}", summary="a stream's state")
     async def stream_state(stream_id: str) -> dict:

@@ -8,7 +8,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict
 
-from conditionnet.monitor.live import LiveMonitor
+from conditionnet.monitor.live import DEFAULT_MIN_CONFIDENCE, LiveMonitor
 
 from .errors import RequestError
 from .limits import ServeLimits
@@ -94,13 +94,16 @@ class Stream:
             "stream": self.id,
             "actions": list(m.actions),
             "window": m.window,
+            "min_confidence": m.min_confidence,
             "frames_judged": self.judged + 1 if self.judged >= 0 else 0,
+            "frames_uncertain": m.frames_uncertain,
             "newest_frame": self.newest,
             "dropped": self.dropped,
             "running": None if m.current is None else {"action": m.current.action, "phase": m.current.phase},
             "done": [a for a in m.actions if a in m.done],
             "blocked": [a for a in m.actions if a in m.blocked],
             "anomalies": [asdict(a) for a in m.anomalies],
+            "unverified": [asdict(u) for u in m.unverified],
             "feasible": list(m.feasible()),
         }
 
@@ -110,11 +113,24 @@ class StreamRegistry:
         self.model, self.limits, self.clock = model, limits, clock
         self.streams: dict[str, Stream] = {}
 
-    def create(self, actions: Sequence[str], window: int | None, predecessors: Mapping[str, Sequence[str]] | None):
+    def create(
+        self,
+        actions: Sequence[str],
+        window: int | None,
+        predecessors: Mapping[str, Sequence[str]] | None,
+        min_confidence: float | None = None,
+    ):
         actions = clean_actions(actions, self.limits)
         self._make_room()
+        confidence = DEFAULT_MIN_CONFIDENCE if min_confidence is None else min_confidence
         try:
-            monitor = LiveMonitor(actions, self.model, window=window or self.limits.window, predecessors=predecessors)
+            monitor = LiveMonitor(
+                actions,
+                self.model,
+                window=window or self.limits.window,
+                predecessors=predecessors,
+                min_confidence=confidence,
+            )
         except ValueError as exc:
             raise RequestError(str(exc)) from None
         stream = Stream(secrets.token_hex(8), monitor, self.clock)
