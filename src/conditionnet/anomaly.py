@@ -18,6 +18,12 @@ from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PRECONDITION
 
 DEFAULT_WINDOW = 8
 
+#: Below this probability of its most probable class an answer is `uncertain` (the monitor, review and
+#: calibration leave it out of the rule). The probabilities are a softmax over the 3 classes, so the top one
+#: is at least 1/3; under 0.5 the model gives more weight to "not this class" than to the class it names.
+#: 0 turns the rule off (every answer is a class).
+DEFAULT_MIN_CONFIDENCE = 0.5
+
 #: The state each phase expects; `core` (and anything else) expects nothing.
 EXPECTED_BY_PHASE: dict[str, int] = {"pre": PRECONDITION, "post": EFFECT}
 

@@ -24,15 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from conditionnet.anomaly import segment_anomaly
+from conditionnet.anomaly import DEFAULT_MIN_CONFIDENCE, segment_anomaly
 
 from .calibration import PHASES, CalibrationError, calibrate_windows, phase_scores, windows_for
 
 log = logging.getLogger(__name__)
 UNIFORM_WINDOWS = (1, 2, 3, 4, 6, 8, 10, 12, 16)
-# the monitor's default (`conditionnet.monitor.live.DEFAULT_MIN_CONFIDENCE`, which this layer cannot import;
-# tests/test_uncertain.py checks they agree)
-DEFAULT_MIN_CONFIDENCE = 0.5
 
 
 @dataclass

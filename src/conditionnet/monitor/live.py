@@ -48,16 +48,18 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from conditionnet.anomaly import DEFAULT_WINDOW, ConsecutiveMismatchFilter, expectation, expected_class
+from conditionnet.anomaly import (
+    DEFAULT_MIN_CONFIDENCE,
+    DEFAULT_WINDOW,
+    ConsecutiveMismatchFilter,
+    expectation,
+    expected_class,
+)
 from conditionnet.datasets.format import CONDITION_CLASSES, EFFECT, PHASES, PRECONDITION
 
 #: What an anomaly in each phase means for the action.
 ANOMALY_KINDS = {"pre": "precondition violated", "post": "effect failed"}
 
-#: Below this probability of its most probable class an answer is `uncertain`. The probabilities are a
-#: softmax over the 3 classes, so the top one is at least 1/3; under 0.5 the model gives more weight to
-#: "not this class" than to the class it names. 0 turns the rule off (every answer is a class).
-DEFAULT_MIN_CONFIDENCE = 0.5
 UNCERTAIN = "uncertain"
 #: The answer code of an uncertain frame: past the class indices, so it can never be read as a class.
 UNCERTAIN_CLASS = len(CONDITION_CLASSES)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from conditionnet.anomaly import DEFAULT_MIN_CONFIDENCE
 from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
 
 
@@ -24,6 +25,14 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", default=None, help="calibration file (default RUN/calibration.json)")
     p.add_argument("--heldout", default=None, help="dataset to measure false alarms and delay on (not --data)")
+    p.add_argument(
+        "--min-confidence",
+        type=float,
+        default=DEFAULT_MIN_CONFIDENCE,
+        metavar="P",
+        help="leave out frames whose most probable class is below P, as the monitor does with its uncertain "
+        f"answers; give the monitor's --min-confidence (default {DEFAULT_MIN_CONFIDENCE:g}; 0: keep every frame)",
+    )
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -56,13 +65,15 @@ def run(args) -> int:
 
     apply_threads(args)
     alphas = _alphas(args.alpha)
+    if not 0.0 <= args.min_confidence <= 1.0:
+        raise CLIError(f"--min-confidence must be a probability in [0, 1], got {args.min_confidence}")
     data = args.data or _training_data(args.run)
     if args.out is None and shipped_name(args.run):
         raise CLIError("--out: give a file for a shipped model's calibration (its folder is part of the package)")
     out = Path(args.out) if args.out else Path(args.run) / "calibration.json"
     if args.heldout and Path(args.heldout).resolve() == Path(data).resolve():
         raise CLIError("--heldout must be another dataset than the calibration data, or the measurement is biased")
-    units, scored = unit_predictions(args.run, data, precision=args.precision)
+    units, scored = unit_predictions(args.run, data, precision=args.precision, min_confidence=args.min_confidence)
     try:
         calibration = calibrate_units(units, alphas) | {"calibration_data": scored}
     except CalibrationError as exc:
@@ -72,7 +83,9 @@ def run(args) -> int:
         print(f"alpha {key}: windows pooled over actions {entry['pooled']}; per action " + json.dumps(entry["windows"]))
     print(f"calibration: {out}")
     if args.heldout:
-        held, held_scored = unit_predictions(args.run, args.heldout, precision=args.precision)
+        held, held_scored = unit_predictions(
+            args.run, args.heldout, precision=args.precision, min_confidence=args.min_confidence
+        )
         rows = alarm_tradeoff(held, calibration)
         stem = out.with_suffix("")
         write_json_atomic(stem.with_name(stem.name + "_heldout.json"), {"heldout": held_scored, "rows": rows})
