@@ -118,8 +118,17 @@ def fill_bands(fill: float) -> int:
     return int(math.ceil(max(0.0, min(1.0, fill)) * BOTTLE_BANDS - 0.25)) if fill > 0 else 0
 
 
-def make_cup(p, client: int, rgba, pos, quat) -> int:
-    g = CUP
+def make_cup(p, client: int, rgba, pos, quat, g: CupGeometry = CUP, contents=(), com: float | None = None) -> int:
+    """A cup of geometry `g`: a ring of wall boxes on a base plate, so particles can land inside.
+
+    `com`: the height of its centre of mass above the base (default: the base plate's top, a cup that
+    does not tip over); `pos` is where the centre of mass goes.
+
+    `contents`: (rgba, height) of visual-only discs stacked on the base inside the ring, bottom first, that
+    show what the cup holds (their colours change with the fill, `changeVisualShape(shapeIndex=...)`;
+    their indices follow the walls and the base: `g.segments + 1 + k`).
+    """
+    com = g.base if com is None else com
     shapes, half_extents, frames, orns = [], [], [], []
     ring = g.inner_radius + g.wall / 2
     seg_len = 2 * math.pi * ring / g.segments * 1.15  # overlap so no particle slips between walls
@@ -127,12 +136,12 @@ def make_cup(p, client: int, rgba, pos, quat) -> int:
         a = 2 * math.pi * k / g.segments
         shapes.append(p.GEOM_BOX)
         half_extents.append([g.wall / 2, seg_len / 2, g.height / 2])
-        frames.append([ring * math.cos(a), ring * math.sin(a), g.height / 2 - COM_OFFSET["cup"][2]])
+        frames.append([ring * math.cos(a), ring * math.sin(a), g.height / 2 - com])
         orns.append(p.getQuaternionFromEuler([0, 0, a]))
     # base plate
     shapes.append(p.GEOM_BOX)
     half_extents.append([g.inner_radius + g.wall, g.inner_radius + g.wall, g.base / 2])
-    frames.append([0, 0, g.base / 2 - COM_OFFSET["cup"][2]])
+    frames.append([0, 0, g.base / 2 - com])
     orns.append([0, 0, 0, 1])
     col = p.createCollisionShapeArray(
         shapeTypes=shapes,
@@ -143,14 +152,28 @@ def make_cup(p, client: int, rgba, pos, quat) -> int:
     )
     vis_shapes = shapes[:-1] + [p.GEOM_CYLINDER]
     vis_half = half_extents[:-1] + [[0, 0, 0]]
+    radii = [0.0] * g.segments + [g.inner_radius + g.wall]
+    lengths = [0.0] * g.segments + [g.base]
+    colours = [list(rgba)] * (g.segments + 1)
+    vis_frames, vis_orns = list(frames), list(orns)
+    z = g.base - com  # top of the contents so far: the base plate's top, from the centre of mass
+    for band_rgba, height in contents:
+        vis_shapes.append(p.GEOM_CYLINDER)
+        vis_half.append([0, 0, 0])
+        radii.append(g.inner_radius - 0.002)
+        lengths.append(height)
+        vis_frames.append([0, 0, z + height / 2])
+        vis_orns.append([0, 0, 0, 1])
+        colours.append(list(band_rgba))
+        z += height
     vis = p.createVisualShapeArray(
         shapeTypes=vis_shapes,
         halfExtents=vis_half,
-        radii=[0.0] * g.segments + [g.inner_radius + g.wall],
-        lengths=[0.0] * g.segments + [g.base],
-        visualFramePositions=frames,
-        visualFrameOrientations=orns,
-        rgbaColors=[list(rgba)] * (g.segments + 1),
+        radii=radii,
+        lengths=lengths,
+        visualFramePositions=vis_frames,
+        visualFrameOrientations=vis_orns,
+        rgbaColors=colours,
         physicsClientId=client,
     )
     return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=0.9)

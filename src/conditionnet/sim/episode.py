@@ -14,10 +14,10 @@ from typing import Any
 import numpy as np
 
 from . import failures, measure
-from .config import Scenario, SceneConfig
+from .config import SceneConfig
 from .failures import FailurePlan
 from .scene import BartendingScene
-from .skills import SkillLibrary, SkillParams
+from .skills import SkillLibrary
 
 TASK: tuple[str, ...] = SkillLibrary.ACTIONS
 # The task is two chains of three actions (bottle, then cloth), each holding one object from pick-up to
@@ -109,49 +109,53 @@ def run_episode(
     on_frame: Callable[[dict[str, np.ndarray]], None] | None = None,
     scene: BartendingScene | None = None,
     render: bool = True,
+    simulator: str | None = None,
 ) -> EpisodeResult:
-    """Execute `spec` in `scene` (a new one if None), calling `on_frame` with every rendered frame."""
+    """Execute `spec` in `scene` (a new one if None), calling `on_frame` with every rendered frame.
+
+    `simulator`: whose task `spec` belongs to (`sim.simulators`); None: the scene's, else bartending.
+    """
+    from .simulators import get_simulator
+
+    sim = get_simulator(simulator or getattr(scene, "SIMULATOR", "bartending"))
     own = scene is None
     config = config or SceneConfig()
-    plan = spec.plan
-    scenario = Scenario(
-        stage=spec.stage,
-        present=tuple(o for o in ("bottle", "cup", "cloth") if o not in plan.missing),
-    )
+    scenario = sim.start_scenario(spec.actions, spec.plan.missing)
     if own:
-        scene = BartendingScene(config, seed=spec.seed, scenario=scenario)
+        scene = sim.scene_class(config, seed=spec.seed, scenario=scenario)
     else:
         scene.reset(spec.seed, scenario)
     try:
-        return _execute(scene, spec, on_frame if render else None)
+        return _execute(scene, spec, on_frame if render else None, sim)
     finally:
         if own:
             scene.close()
 
 
-def _execute(scene: BartendingScene, spec: EpisodeSpec, on_frame) -> EpisodeResult:
-    run = _EpisodeRun(scene, spec, on_frame)
+def _execute(scene, spec: EpisodeSpec, on_frame, sim) -> EpisodeResult:
+    run = _EpisodeRun(scene, spec, on_frame, sim)
     segments: list[SegmentRecord] = []
     pre_start = 0
     for k in range(len(spec.actions)):
         segments.append(run.action(k, pre_start))
         pre_start = segments[-1].post[0]  # the next action's pre segment starts with this effect
     return EpisodeResult(
-        spec, run.frame, segments, run.phases, list(scene.state.events), _episode_info(scene), run.conditions
+        spec, run.frame, segments, run.phases, list(scene.state.events), sim.episode_info(scene), run.conditions
     )
 
 
 class _EpisodeRun:
     """One execution of a spec, frame by frame: phase labels, measured conditions, preconditions."""
 
-    def __init__(self, scene: BartendingScene, spec: EpisodeSpec, on_frame):
+    def __init__(self, scene, spec: EpisodeSpec, on_frame, sim):
         self.scene, self.spec, self.on_frame = scene, spec, on_frame
-        self.lib = SkillLibrary()
+        self.sim, self.measure = sim, sim.measure
+        self.lib = sim.library()
         self.frame = 0
         self.phases: list[str] = []
         # precondition of each action, AND-ed over every frame of its pre segment
         self.pre_ok = [True] * len(spec.actions)
-        self.conditions: dict[str, list[str]] = {a: [] for a in TASK}
+        self.conditions: dict[str, list[str]] = {a: [] for a in sim.task}
 
     def action(self, k: int, pre_start: int) -> SegmentRecord:
         """Run action `k` through its phases and label the segment from what was measured."""
@@ -159,7 +163,7 @@ class _EpisodeRun:
         action = spec.actions[k]
         is_failing = spec.failure_index == k
         plan = spec.plan if is_failing else failures.NOMINAL
-        skill = self.lib.create(action, scene, SkillParams(**{**spec.params, **plan.params}))
+        skill = self.lib.create(action, scene, self.sim.params(**{**spec.params, **plan.params}))
         scheduled = {(s.phase, s.tick): s.perturbation for s in plan.perturbations}
         start_tick = scene.state.tick
         ranges: dict[str, tuple[int, int]] = {}
@@ -170,8 +174,8 @@ class _EpisodeRun:
             self._phase(skill, phase, scheduled, f"{action}:{phase}", check)
             ranges[phase] = (begin, self.frame)
         met = bool(self.pre_ok[k])
-        success = met and measure.effect(scene, action)
-        failure = "none" if success else measure.diagnose(scene, action, met, since_tick=start_tick)
+        success = met and self.measure.effect(scene, action)
+        failure = "none" if success else self.measure.diagnose(scene, action, met, since_tick=start_tick)
         return SegmentRecord(
             action=action,
             pre=(pre_start, ranges["pre"][1]),
@@ -201,14 +205,15 @@ class _EpisodeRun:
         if self.on_frame is not None:
             self.on_frame(self.scene.render())
         self.phases.append(label)
-        for a in TASK:
-            self.conditions[a].append(measure.condition(self.scene, a))
+        for a in self.sim.task:
+            self.conditions[a].append(self.measure.condition(self.scene, a))
         for j in check:
-            self.pre_ok[j] = self.pre_ok[j] and measure.precondition(self.scene, self.spec.actions[j])
+            self.pre_ok[j] = self.pre_ok[j] and self.measure.precondition(self.scene, self.spec.actions[j])
         self.frame += 1
 
 
-def _episode_info(scene: BartendingScene) -> dict[str, Any]:
+def bartending_info(scene: BartendingScene) -> dict[str, Any]:
+    """What a bartending episode's `extra` records of its final world."""
     js = measure.juice_stats(scene)
     return {
         "juice": asdict(js),

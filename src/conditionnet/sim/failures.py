@@ -52,16 +52,19 @@ CATALOGUE: dict[str, tuple[tuple[str, float], ...]] = {
 FAILURE_SHARE: dict[str, float] = {"pour juice into cup": 2.0}
 
 
-def failure_rate(action: str, overall: float, actions: tuple[str, ...] = tuple(CATALOGUE)) -> float:
+def failure_rate(
+    action: str, overall: float, actions: tuple[str, ...] = tuple(CATALOGUE), shares: dict[str, float] | None = None
+) -> float:
     """The chance that a single-action demonstration of `action` is planned to fail.
 
     `overall` is the failure rate over `actions`, each drawn equally often. Rates are proportional to
-    `FAILURE_SHARE` and average to `overall`; an action whose rate would pass 1 fails always and the rest
-    of the failures go to the others in proportion.
+    `shares` (default `FAILURE_SHARE`) and average to `overall`; an action whose rate would pass 1 fails
+    always and the rest of the failures go to the others in proportion.
     """
     if action not in actions:
         raise ValueError(f"unknown action {action!r}; use one of {actions}")
-    share = {a: FAILURE_SHARE.get(a, 1.0) for a in actions}
+    shares = FAILURE_SHARE if shares is None else shares
+    share = {a: shares.get(a, 1.0) for a in actions}
     saturated: set[str] = set()
     while True:
         free = [a for a in actions if a not in saturated]
@@ -135,8 +138,9 @@ def kinds_for(action: str) -> tuple[str, ...]:
 TASK_FAILURES: tuple[tuple[str, str], ...] = tuple((a, k) for a, kinds in CATALOGUE.items() for k, _ in kinds)
 
 
-def draw_kind(action: str, rng: np.random.Generator) -> str:
-    kinds, weights = zip(*CATALOGUE[action])
+def draw_kind(action: str, rng: np.random.Generator, catalogue=None) -> str:
+    """A failure kind of `action` drawn by its weight in `catalogue` (default `CATALOGUE`)."""
+    kinds, weights = zip(*(CATALOGUE if catalogue is None else catalogue)[action])
     w = np.asarray(weights, dtype=float)
     return str(rng.choice(kinds, p=w / w.sum()))
 

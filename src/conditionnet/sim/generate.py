@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from . import failures
 from .config import SIMULATOR_VERSION, SceneConfig
-from .episode import TASK, TASK_ORDERS, EpisodeSpec
+from .episode import EpisodeSpec
+from .simulators import SIMULATOR_NAMES, get_simulator
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,13 @@ PRESETS: dict[str, dict[str, Any]] = {
     "quick": {"episodes": 36},  # 6 per action; minutes on a laptop, for the demo
 }
 
+#: Each simulated suite's presets. The tabletop suite's paper preset has the bartending one's size; its quick
+#: preset shows each of its 8 actions 5 times.
+SUITE_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "bartending": PRESETS,
+    "tabletop": {"paper": {"episodes": 544, "task_episodes": 60}, "quick": {"episodes": 40}},
+}
+
 
 @dataclass(frozen=True)
 class GenerateConfig:
@@ -52,7 +59,7 @@ class GenerateConfig:
     seed: int = 0
     workers: int = 2
     suite: str = "bartending"
-    task_episodes: int = 0  # whole-task episodes (all 6 actions in a row), written after the single-action ones
+    task_episodes: int = 0  # whole-task episodes (all the task's actions in a row), after the single-action ones
     success_rate: float = PAPER_SUCCESS_RATE
     scene: SceneConfig = field(default_factory=lambda: SceneConfig(renderer="tiny"))
     train_ratio: float = 0.7
@@ -75,13 +82,15 @@ class GenerateConfig:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
         if not 0.0 <= self.success_rate <= 1.0:
             raise ValueError(f"success_rate must be in [0, 1], got {self.success_rate}")
-        if self.suite != "bartending":
-            raise ValueError(f"suite {self.suite!r} has no simulator; the built-in suite is 'bartending'")
+        if self.suite not in SIMULATOR_NAMES:
+            raise ValueError(
+                f"suite {self.suite!r} has no simulator; the simulated suites are {', '.join(SIMULATOR_NAMES)}"
+            )
 
 
 def episode_id(cfg: GenerateConfig, index: int, whole_task: bool = False) -> str:
     kind = "task" if whole_task else "act"
-    return f"bartending-{kind}-s{cfg.seed}-{index:05d}"
+    return f"{cfg.suite}-{kind}-s{cfg.seed}-{index:05d}"
 
 
 def episode_keys(cfg: GenerateConfig) -> list[tuple[int, bool]]:
@@ -90,7 +99,9 @@ def episode_keys(cfg: GenerateConfig) -> list[tuple[int, bool]]:
 
 
 def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> EpisodeSpec:
-    """The spec of episode `index`; a pure function of (seed, index, whole_task, success_rate)."""
+    """The spec of episode `index`; a pure function of (suite, seed, index, whole_task, success_rate)."""
+    sim = get_simulator(cfg.suite)
+    failures, task, task_orders = sim.failures, sim.task, sim.task_orders
     rng = np.random.default_rng([int(cfg.seed), int(index), 1 if whole_task else 0])
     scene_seed = int(rng.integers(0, 2**31 - 1))
     # demonstrations differ in pace: approach 1.0-1.5 s, effect shown 0.9-1.3 s (>= 8 frames each)
@@ -98,7 +109,7 @@ def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> E
     eid = episode_id(cfg, index, whole_task)
     if whole_task:
         # the chain order has its own stream (a failing episode's is set below)
-        order = TASK_ORDERS[int(np.random.default_rng([int(cfg.seed), int(index), 2]).integers(0, len(TASK_ORDERS)))]
+        order = task_orders[int(np.random.default_rng([int(cfg.seed), int(index), 2]).integers(0, len(task_orders)))]
         # One injected failure per failing episode; later actions then run on whatever world is left.
         # Failing episodes are spread evenly over the indices at `fail_p` and take the catalogue's
         # (action, kind) pairs in turn, the second round in the other chain order, so each failure's
@@ -108,14 +119,14 @@ def plan_episode(cfg: GenerateConfig, index: int, whole_task: bool = False) -> E
         if math.floor((index + 1) * fail_p) > j:
             pairs = failures.TASK_FAILURES
             action, kind = pairs[j % len(pairs)]
-            order = TASK_ORDERS[(j + j // len(pairs)) % len(TASK_ORDERS)]
+            order = task_orders[(j + j // len(pairs)) % len(task_orders)]
             return EpisodeSpec(
                 eid, scene_seed, order, order.index(action), failures.plan(action, kind, rng), params=timing
             )
         return EpisodeSpec(eid, scene_seed, order, params=timing)
-    action = TASK[index % len(TASK)]
+    action = task[index % len(task)]
     # fail on the top end of the draw, so a larger share for one action adds failures and keeps the rest
-    if rng.random() >= 1.0 - failures.failure_rate(action, 1.0 - cfg.success_rate, TASK):
+    if rng.random() >= 1.0 - failures.failure_rate(action, 1.0 - cfg.success_rate, task):
         kind = failures.draw_kind(action, rng)
         return EpisodeSpec(eid, scene_seed, (action,), 0, failures.plan(action, kind, rng), params=timing)
     return EpisodeSpec(eid, scene_seed, (action,), params=timing)
@@ -155,7 +166,7 @@ def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
     from .episode import run_episode
 
     with writer.episode(spec.episode_id) as ep:
-        result = run_episode(spec, scene=scene, on_frame=ep.add_frame)
+        result = run_episode(spec, scene=scene, on_frame=ep.add_frame)  # the scene's simulator
         for seg in result.segments:
             ep.add_segment(seg.to_segment())
         ep.conditions = {a: [CONDITION_CLASSES.index(c) for c in v] for a, v in result.conditions.items()}
@@ -195,15 +206,13 @@ class EpisodeWorker:
     """
 
     def __init__(self, cfg: GenerateConfig, on_ray: bool = False):
-        from .scene import BartendingScene
-
         if on_ray:
             from ..datasets.executors import check_visible
 
             check_visible(cfg.out / "dataset.json", "the dataset being generated")
         self.cfg = cfg
         self.writer = _writer(cfg)
-        self.scene = BartendingScene(cfg.scene)
+        self.scene = get_simulator(cfg.suite).scene_class(cfg.scene)
 
     def run(self, index: int, whole_task: bool) -> tuple[str, str | None, Any]:
         spec = plan_episode(self.cfg, index, whole_task)
@@ -375,13 +384,15 @@ def _run_ray(cfg: GenerateConfig, indices, workers: int, report: GenerateReport,
 def config_from_preset(preset: str | None, **overrides) -> GenerateConfig:
     """A GenerateConfig from a preset plus explicit values (None = not given).
 
-    An explicit `episodes` or `task_episodes` replaces the preset's value (0 turns that kind off).
+    An explicit `episodes` or `task_episodes` replaces the preset's value (0 turns that kind off). The
+    presets are those of the `suite` override (`SUITE_PRESETS`; default bartending).
     """
     values: dict[str, Any] = {}
     if preset is not None:
-        if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(PRESETS)}")
-        values.update(PRESETS[preset])
+        presets = SUITE_PRESETS.get(overrides.get("suite") or "bartending", PRESETS)
+        if preset not in presets:
+            raise ValueError(f"unknown preset {preset!r}; use one of {', '.join(presets)}")
+        values.update(presets[preset])
     values.update({k: v for k, v in overrides.items() if v is not None})
     return GenerateConfig(**values)
 
@@ -391,6 +402,7 @@ __all__ = [
     "GenerateConfig",
     "GenerateReport",
     "PRESETS",
+    "SUITE_PRESETS",
     "config_from_preset",
     "generate",
     "plan_episode",

@@ -7,6 +7,8 @@ releasing it hands it back to the physics with the hand's velocity.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -15,11 +17,26 @@ from .assets import BOTTLE, CLOTH
 from .geometry import compose, relative, rotate
 
 
-class Grasp:
-    """The grasp constraint of one scene (the held object itself is in `scene.state`)."""
+@dataclass(frozen=True)
+class Graspable:
+    """How an object is grasped: `between(local, quat, finger_axis)` says whether the grasp point (`local`,
+    in the object's base frame) holds it, the fingers along `finger_axis`; `finger` is the per-finger
+    opening the fingers close to on it."""
 
-    def __init__(self, scene):
+    between: Callable[[np.ndarray, np.ndarray, np.ndarray], bool]
+    finger: float
+
+
+class Grasp:
+    """The grasp constraint of one scene (the held object itself is in `scene.state`).
+
+    `graspables` maps each object that can be grasped to the test that it lies between the fingers and the
+    finger opening it is held at; they are tried in their order.
+    """
+
+    def __init__(self, scene, graspables: dict[str, Graspable] | None = None):
         self.scene = scene
+        self.graspables = BARTENDING_GRASPABLES if graspables is None else graspables
 
     def attach(self, name: str, finger: float) -> None:
         """Hold `name` where it is now, the fingers closed to `finger`."""
@@ -38,13 +55,12 @@ class Grasp:
         s = self.scene
         ee_pos, ee_quat = s.arm.ee_pose()
         finger_axis = rotate(ee_quat, [0, 1, 0])
-        for name in ("bottle", "cloth"):
+        for name, graspable in self.graspables.items():
             if name not in s.bodies or s.state.held == name:
                 continue
             pos, quat = s.pose(name)
             local, _ = relative(pos, quat, ee_pos, [0, 0, 0, 1])
-            between = _bottle_between if name == "bottle" else _cloth_between
-            if between(local, quat, finger_axis):
+            if graspable.between(local, quat, finger_axis):
                 return name
         return None
 
@@ -54,7 +70,7 @@ class Grasp:
         if name is None:
             self.scene.arm.set_gripper(0.0)
             return None
-        self.attach(name, BOTTLE.radius if name == "bottle" else CLOTH.width / 2)
+        self.attach(name, self.graspables[name].finger)
         self.scene.state.events.append((self.scene.state.tick, f"grasp {name}"))
         return name
 
@@ -97,3 +113,9 @@ def _cloth_between(local: np.ndarray, quat, finger_axis: np.ndarray) -> bool:
         and -0.005 < local[2] < CLOTH.thickness + 0.02
         and aligned > 0.85
     )
+
+
+BARTENDING_GRASPABLES: dict[str, Graspable] = {
+    "bottle": Graspable(_bottle_between, BOTTLE.radius),
+    "cloth": Graspable(_cloth_between, CLOTH.width / 2),
+}

@@ -76,20 +76,30 @@ def draw_episode(
     return draw
 
 
-def _apply_looks(draw: EpisodeDraw, looks: Looks, rng, scenario: Scenario) -> None:
-    """Change what `looks` asks for, drawing from its own stream (the episode's other draws stay as they were)."""
+def _apply_looks(
+    draw,
+    looks: Looks,
+    rng,
+    scenario,
+    palette: dict[str, tuple[float, float, float]] = PALETTE,
+    recolour: tuple[str, ...] = ("bottle", "cup", "cloth", "table"),
+    spots: tuple[tuple[float, float], ...] = DISTRACTOR_SPOTS,
+) -> None:
+    """Change what `looks` asks for, drawing from its own stream (the episode's other draws stay as they were).
+
+    `recolour`: the names a novel palette changes (not those whose colour carries a label), `spots`: the
+    free table spots for distractors; a task's own layout passes its own."""
     if looks.camera_offset:
         for pose in draw.cameras.values():
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction) + 1e-12
             pose.eye = tuple(np.array(pose.eye) + looks.camera_offset * direction)
     if looks.palette == "novel":
-        for name in ("bottle", "cup", "cloth", "table"):
+        for name in recolour:
             if name not in scenario.colours:  # a scenario's explicit colour wins, as for the training palette
-                draw.colours[name] = _novel_colour(PALETTE[name], rng)
-    spots = rng.permutation(len(DISTRACTOR_SPOTS))[: looks.distractors]
-    for k in spots:
-        x, y = DISTRACTOR_SPOTS[k]
+                draw.colours[name] = _novel_colour(palette[name], rng)
+    for k in rng.permutation(len(spots))[: looks.distractors]:
+        x, y = spots[k]
         draw.distractors.append(
             Distractor(
                 shape=str(rng.choice(["box", "cylinder", "sphere"])),
@@ -125,10 +135,13 @@ def _draw_layout(r: Randomization, rng) -> dict[str, tuple[float, float, float]]
     }
 
 
-def _draw_colours(r: Randomization, rng, scenario: Scenario) -> dict[str, tuple[float, float, float]]:
+def _draw_colours(
+    r: Randomization, rng, scenario, palette: dict = PALETTE, steady: tuple[str, ...] = ("juice", "dirt")
+) -> dict[str, tuple[float, float, float]]:
+    """Each palette colour jittered; the `steady` ones (those that carry a label) vary less."""
     colours = {}
-    for name, rgb in PALETTE.items():
-        j = r.colour if name not in ("juice", "dirt") else r.colour * 0.4  # juice and dirt stay recognisable
+    for name, rgb in palette.items():
+        j = r.colour if name not in steady else r.colour * 0.4  # juice and dirt stay recognisable
         colours[name] = tuple(float(np.clip(v + rng.uniform(-j, j), 0, 1)) for v in rgb)
     colours.update({k: tuple(v) for k, v in scenario.colours.items()})
     return colours
@@ -144,12 +157,14 @@ def _draw_light(r: Randomization, rng) -> np.ndarray:
     return rotate(quat_from_axis_angle(axis, rng.uniform(0, cone)), base)
 
 
-def _draw_cameras(r: Randomization, rng, names) -> dict[str, CameraPose]:
+def _draw_cameras(
+    r: Randomization, rng, names, defaults: dict[str, CameraPose] = DEFAULT_CAMERAS
+) -> dict[str, CameraPose]:
     cameras = {}
     for name in names:
-        if name not in DEFAULT_CAMERAS:
-            raise ValueError(f"unknown camera {name!r}; available: {', '.join(DEFAULT_CAMERAS)}")
-        cam = DEFAULT_CAMERAS[name]
+        if name not in defaults:
+            raise ValueError(f"unknown camera {name!r}; available: {', '.join(defaults)}")
+        cam = defaults[name]
         eye = np.array(cam.eye) + rng.uniform(-r.camera_eye, r.camera_eye, 3)
         tgt = np.array(cam.target) + rng.uniform(-r.camera_target, r.camera_target, 3)
         cameras[name] = CameraPose(tuple(eye), tuple(tgt))

@@ -17,7 +17,14 @@ from .geometry import rotate
 
 
 class Juice:
-    """The juice of one scene episode (counts and particle ids are in `scene.state`)."""
+    """The juice of one scene episode (counts and particle ids are in `scene.state`).
+
+    A subclass pours something else out of another container: `CONTAINER` names the body that holds the
+    count, `COLOUR` the colour key of its particles, and it overrides `mouth` and `show_fill`.
+    """
+
+    CONTAINER = "bottle"
+    COLOUR = "juice"
 
     def __init__(self, scene):
         """Create the particle shapes; call after the episode's colours are drawn."""
@@ -26,7 +33,7 @@ class Juice:
         r = scene.config.particle_radius
         self._col = p.createCollisionShape(p.GEOM_SPHERE, radius=r, physicsClientId=c)
         self._vis = p.createVisualShape(
-            p.GEOM_SPHERE, radius=r, rgbaColor=list(scene.colours["juice"]) + [1], physicsClientId=c
+            p.GEOM_SPHERE, radius=r, rgbaColor=list(scene.colours[self.COLOUR]) + [1], physicsClientId=c
         )
         self._bands_shown = -1
 
@@ -39,6 +46,10 @@ class Juice:
         pos, quat = self.scene.pose("bottle")
         up = rotate(quat, [0, 0, 1])
         return pos + up * BOTTLE.mouth_height, up
+
+    def mouth(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where particles leave the container, and the container's up axis."""
+        return self.bottle_mouth()
 
     def spawn(self, pos, vel) -> int:
         s = self.scene
@@ -66,9 +77,9 @@ class Juice:
     def emit(self, dt: float) -> None:
         """Let juice flow out of a tilted bottle for `dt` seconds (at up to 40 particles/s)."""
         s, st = self.scene, self.scene.state
-        if st.juice_left <= 0 or "bottle" not in s.bodies:
+        if st.juice_left <= 0 or self.CONTAINER not in s.bodies:
             return
-        mouth, up = self.bottle_mouth()
+        mouth, up = self.mouth()
         tilt = math.degrees(math.acos(max(-1.0, min(1.0, float(up[2])))))
         fill = st.juice_left / max(s.config.num_particles, 1)
         threshold = 55.0 + 45.0 * (1.0 - fill)  # a fuller bottle pours at a smaller tilt

@@ -81,7 +81,7 @@ class ScenePerturbations:
         if s.state.held == name:
             s.grasp.release(open_gripper=True)
         s.p.removeBody(s.bodies.pop(name), physicsClientId=s.client)
-        if name == "bottle":
+        if name == s.juice.CONTAINER:  # what it held goes with it
             s.state.juice_left = 0
         self._event(f"removed {name}")
         return True

@@ -1,6 +1,7 @@
 """The bartending world: a Franka Panda on a table with a bottle of juice, a cup, a cloth and dirt.
 
-One `BartendingScene` owns one PyBullet `DIRECT` client (headless; several scenes may coexist in one
+`TableScene` is what every task's world shares (the Panda, the table, the parts below); `BartendingScene`
+adds the bartending objects. One scene owns one PyBullet `DIRECT` client (headless; several scenes may coexist in one
 process). Time advances in control ticks of 1/fps seconds; each tick runs `substeps` physics steps.
 The scene is what skills, measurements, the generator and the monitor talk to; it owns one of each
 of its parts, and its methods hand over to them:
@@ -26,8 +27,8 @@ from .assets import COM_OFFSET, TABLE_TOP_Z
 from .camera import DEFAULT_CAMERAS, CameraPose, Renderer
 from .config import Randomization, Scenario, SceneConfig
 from .geometry import rotate
-from .grasp import Grasp
-from .layout import WIPE_HALF, EpisodeDraw, draw_episode
+from .grasp import BARTENDING_GRASPABLES, Grasp
+from .layout import WIPE_HALF, draw_episode
 from .liquid import Juice
 from .perturbations import PUSH_STIFFNESS, ScenePerturbations
 from .pybullet_output import suppress_c_output, suppress_c_stdout
@@ -48,17 +49,25 @@ __all__ = [
     "BartendingScene",
     "CameraPose",
     "SceneState",
+    "TableScene",
 ]
 
 
-class BartendingScene:
-    """A headless PyBullet bartending world. Use as a context manager or call `close()`."""
+class TableScene:
+    """A Panda on a table in a headless PyBullet client, with the parts every task's scene shares: the arm,
+    the grasp, poured particles, the cameras and the perturbations. A task's scene (`BartendingScene`, the
+    tabletop suite's `sim.tabletop.TabletopScene`) sets up its objects in `_set_up` and names what it grasps
+    (`GRASPABLES`) and where each object's centre of mass lies (`COM_OFFSET`). Use as a context manager or
+    call `close()`."""
+
+    GRASPABLES: dict = {}
+    COM_OFFSET: dict[str, tuple[float, float, float]] = {}
 
     def __init__(
         self,
         config: SceneConfig | None = None,
         seed: int = 0,
-        scenario: Scenario | None = None,
+        scenario=None,
         randomization: Randomization | None = None,
     ):
         with suppress_c_output(stderr=True):  # pybullet prints its build time on import
@@ -73,8 +82,8 @@ class BartendingScene:
         with suppress_c_stdout():
             self.client = p.connect(p.DIRECT)
         self.renderer = Renderer(p, self.client, self.config)
-        self.grasp = Grasp(self)
-        self.wiping = Wiping(self)
+        self.grasp = Grasp(self, self.GRASPABLES)
+        self.wiping = None  # a scene with stains to wipe sets its `wiping.Wiping`
         self.perturbations = ScenePerturbations(self)
         self.bodies: dict[str, int] = {}
         self.state = SceneState()
@@ -90,7 +99,7 @@ class BartendingScene:
             self.client = None
         self._urdf.cleanup()
 
-    def __enter__(self) -> BartendingScene:
+    def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
@@ -102,23 +111,22 @@ class BartendingScene:
         except Exception:
             pass
 
-    def reset(self, seed: int = 0, scenario: Scenario | None = None) -> None:
+    def reset(self, seed: int = 0, scenario=None) -> None:
         """Rebuild the world for a new episode: randomised from `seed`, starting in `scenario`."""
         self.seed = int(seed)
-        self.scenario = scenario or Scenario()
+        self.scenario = scenario or self._default_scenario()
         self.rng = np.random.default_rng(self.seed)
         self.state = SceneState()
         self.bodies = {}
         self._load_table_and_robot()
-        self._use_draw(draw_episode(self.config, self.randomization, self.scenario, self.rng))
-        self.p.changeVisualShape(
-            self.table, -1, rgbaColor=list(self.colours["table"]) + [1], physicsClientId=self.client
-        )
-        self.arm.motors_off()
-        self.juice = Juice(self)
-        build_stage(self, self.scenario)
-        for d in self.distractors:
-            assets.make_distractor(self.p, self.client, d)
+        self._set_up()
+
+    def _default_scenario(self):
+        raise NotImplementedError
+
+    def _set_up(self) -> None:
+        """Draw the episode from `self.rng` and build the world of `self.scenario` (table and robot loaded)."""
+        raise NotImplementedError
 
     def _load_table_and_robot(self) -> None:
         p, c = self.p, self.client
@@ -138,14 +146,17 @@ class BartendingScene:
             self.robot = p.loadURDF(self._urdf.path(), [0, 0, TABLE_TOP_Z], useFixedBase=True, physicsClientId=c)
         self.arm = PandaArm(p, c, self.robot, recolour=self.config.robot_visual == "collision")
 
-    def _use_draw(self, draw: EpisodeDraw) -> None:
+    def _use_draw(self, draw) -> None:
+        """Keep an episode's draws (`layout.EpisodeDraw` or a task's own with the same fields)."""
         self.layout = draw.layout  # spot name -> (x, y, yaw)
         self.colours = draw.colours
         self.light_direction = draw.light_direction
         self.cameras = draw.cameras
-        self.dirt_spots = draw.dirt_spots
         self.distractors = draw.distractors
         self.noise_rng = np.random.default_rng(draw.noise_seed)
+        self.p.changeVisualShape(
+            self.table, -1, rgbaColor=list(self.colours["table"]) + [1], physicsClientId=self.client
+        )
 
     # ------------------------------------------------------------------ time
     def tick(self) -> None:
@@ -163,7 +174,7 @@ class BartendingScene:
             if i % 3 == 0:
                 self.juice.emit(3 * self.dt)
             self.p.stepSimulation(physicsClientId=self.client)
-            if i % 4 == 3:
+            if self.wiping is not None and i % 4 == 3:
                 self.wiping.wipe()
         self.arm.arrive()
         self.perturbations.age_pushes()
@@ -180,11 +191,11 @@ class BartendingScene:
             return np.array([*assets.TABLE_POS[:2], TABLE_TOP_Z]), np.array([0, 0, 0, 1.0])
         pos, quat = self.p.getBasePositionAndOrientation(self.bodies[name], physicsClientId=self.client)
         quat = np.array(quat)
-        return np.array(pos) - rotate(quat, COM_OFFSET[name]), quat
+        return np.array(pos) - rotate(quat, self.COM_OFFSET[name]), quat
 
     def place(self, name: str, pos, quat) -> None:
         """Place an object by its base frame (PyBullet itself positions bodies by their centre of mass)."""
-        com_pos = np.asarray(pos, float) + rotate(quat, COM_OFFSET[name])
+        com_pos = np.asarray(pos, float) + rotate(quat, self.COM_OFFSET[name])
         self.p.resetBasePositionAndOrientation(
             self.bodies[name], list(com_pos), list(quat), physicsClientId=self.client
         )
@@ -216,14 +227,8 @@ class BartendingScene:
         """One RGB frame (H x W x 3 uint8) per camera."""
         return self.renderer.render(self.cameras, self.light_direction)
 
-    def bottle_mouth(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.juice.bottle_mouth()
-
     def particle_positions(self) -> np.ndarray:
         return self.juice.positions()
-
-    def cloth_on_table(self) -> bool:
-        return self.wiping.cloth_on_table()
 
     # ------------------------------------------------------------------ arm and grasp
     def arm_joints(self) -> np.ndarray:
@@ -261,9 +266,6 @@ class BartendingScene:
     def remove_object(self, name: str) -> bool:
         return self.perturbations.remove_object(name)
 
-    def remove_cup(self) -> bool:
-        return self.perturbations.remove_object("cup")
-
     def push_arm(self, force, ticks: int) -> None:
         self.perturbations.push_arm(force, ticks)
 
@@ -281,3 +283,33 @@ class BartendingScene:
 
     def knock_over(self, name: str = "bottle", direction=None) -> bool:
         return self.perturbations.knock_over(name, direction)
+
+
+class BartendingScene(TableScene):
+    """The bartending world: a bottle of juice, a cup, a cloth and stains (docs/simulation.md)."""
+
+    GRASPABLES = BARTENDING_GRASPABLES
+    COM_OFFSET = COM_OFFSET
+
+    def _default_scenario(self) -> Scenario:
+        return Scenario()
+
+    def _set_up(self) -> None:
+        self.wiping = Wiping(self)
+        draw = draw_episode(self.config, self.randomization, self.scenario, self.rng)
+        self._use_draw(draw)
+        self.dirt_spots = draw.dirt_spots
+        self.arm.motors_off()
+        self.juice = Juice(self)
+        build_stage(self, self.scenario)
+        for d in self.distractors:
+            assets.make_distractor(self.p, self.client, d)
+
+    def bottle_mouth(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.juice.bottle_mouth()
+
+    def cloth_on_table(self) -> bool:
+        return self.wiping.cloth_on_table()
+
+    def remove_cup(self) -> bool:
+        return self.perturbations.remove_object("cup")
