@@ -1,9 +1,10 @@
-"""`MonitorWorld` over the PyBullet bartending simulator (`conditionnet.sim`); imports pybullet lazily.
+"""`MonitorWorld` over a PyBullet simulator (`conditionnet.sim`); imports pybullet lazily.
 
-Skills come from the simulator's `SkillLibrary` and are stepped one control tick per call; their
-targets are planned from the scene's current state when a motion starts, so a skill created again
-after a failure re-plans against the world as it is (re-grasp after a miss or a drop). The oracle is
-`conditionnet.sim.measure.condition`, computed from the sim state, never from the script's intent.
+The suite's `simulator` key picks the simulator (`conditionnet.sim.simulators`: bartending, tabletop).
+Skills come from its skill library and are stepped one control tick per call; their targets are planned
+from the scene's current state when a motion starts, so a skill created again after a failure re-plans
+against the world as it is (re-grasp after a miss or a drop). The oracle is the simulator's
+`measure.condition`, computed from the sim state, never from the script's intent.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from conditionnet.datasets.format import CONDITION_CLASSES
+from conditionnet.suites import Suite, load_suite
 
 from .world import BARTENDING, DONE, Perturbation
 
@@ -60,7 +62,11 @@ class SimWorldConfig:
 
 
 class SimWorld:
-    """The bartending scene, its skill library and its oracle behind the monitor's world protocol."""
+    """A suite's simulated scene, its skill library and its oracle behind the monitor's world protocol.
+
+    `suite`: a Suite, a packaged suite's name or a suite file whose `simulator` key names one of
+    `conditionnet.sim.simulators.SIMULATOR_NAMES`; None: bartending.
+    """
 
     def __init__(
         self,
@@ -68,12 +74,14 @@ class SimWorld:
         config: SimWorldConfig | None = None,
         actions: Sequence[str] | None = None,
         present: Sequence[str] | None = None,
+        suite: Suite | str | None = None,
     ):
         config = config if config is not None else SimWorldConfig()
-        from conditionnet.sim.config import SCENE_OBJECTS, Scenario, SceneConfig
-        from conditionnet.sim.scene import BartendingScene
-        from conditionnet.sim.skills import SkillLibrary
+        from conditionnet.sim.config import SceneConfig
+        from conditionnet.sim.simulators import get_simulator
 
+        suite = BARTENDING if suite is None else suite if isinstance(suite, Suite) else load_suite(suite)
+        sim = get_simulator(suite.simulator)
         scene_cfg = SceneConfig(
             image_size=tuple(config.image_size),
             cameras=(config.camera,),
@@ -81,13 +89,14 @@ class SimWorld:
             renderer=config.renderer,
             **config.scene_overrides,
         )
-        scenario = Scenario(stage=0, present=tuple(present) if present is not None else SCENE_OBJECTS)
+        scenario = sim.scenario(stage=0, present=tuple(present) if present is not None else sim.objects)
         from conditionnet.sim.pybullet_output import suppress_c_stdout
 
         with suppress_c_stdout():  # the EGL plugin prints its device choice with printf
-            self.scene = BartendingScene(scene_cfg, seed=seed, scenario=scenario)
-        self.library = SkillLibrary()
-        self.suite = BARTENDING
+            self.scene = sim.scene_class(scene_cfg, seed=seed, scenario=scenario)
+        self.library = sim.library()
+        self._measure = sim.measure
+        self.suite = suite
         self.actions = tuple(actions) if actions is not None else tuple(self.library.actions())
         self.camera = config.camera
         self.fps = float(self.scene.fps)
@@ -114,9 +123,7 @@ class SimWorld:
         return self.scene.render()[self.camera]
 
     def measure(self, actions: Sequence[str]) -> dict[str, int]:
-        from conditionnet.sim import measure
-
-        return {a: CONDITION_CLASSES.index(measure.condition(self.scene, a)) for a in actions}
+        return {a: CONDITION_CLASSES.index(self._measure.condition(self.scene, a)) for a in actions}
 
     def apply(self, perturbation: Perturbation) -> None:
         perturbation.apply(self.scene)
@@ -129,3 +136,16 @@ class SimWorld:
 
         with suppress_c_stdout():
             self.scene.close()
+
+
+def sim_world(suite: Suite, seed: int = 0, config: SimWorldConfig | None = None, actions=None) -> SimWorld:
+    """The simulated world of `suite` (ValueError naming the suite when its `simulator` key names none)."""
+    from conditionnet.sim.simulators import SIMULATOR_NAMES
+
+    if suite.simulator not in SIMULATOR_NAMES:
+        raise ValueError(
+            f"suite {suite.name!r} ({suite.source}) has no simulator (its 'simulator' key is "
+            f"{suite.simulator or 'absent'}; simulated: {', '.join(SIMULATOR_NAMES)}); run its scenarios on "
+            "your robot's MonitorWorld: run_scenario(world=...)"
+        )
+    return SimWorld(seed=seed, config=config, actions=actions, suite=suite)

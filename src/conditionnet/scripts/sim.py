@@ -1,4 +1,5 @@
-"""`conditionnet sim {generate,preview}`: simulated bartending demonstrations (PyBullet, headless)."""
+"""`conditionnet sim {generate,preview}`: simulated demonstrations of the bartending or tabletop suite (PyBullet,
+headless)."""
 
 from __future__ import annotations
 
@@ -15,17 +16,21 @@ def register(subparsers) -> None:
         help="write single-action and whole-task episodes with successes and failures",
         description="Deterministic for a seed and resumable: re-running skips finished episodes.",
     )
-    p.add_argument("--suite", default="bartending", help="task suite (built-in simulator: bartending)")
+    p.add_argument(
+        "--suite",
+        default="bartending",
+        help="the simulated task suite: bartending (default) or tabletop (docs/simulation.md)",
+    )
     p.add_argument(
         "--preset",
         choices=("paper", "quick"),
-        help="paper: 544 single-action demonstrations + 30 whole-task episodes; quick: 36 single-action",
+        help="paper: 544 single-action demonstrations + 60 whole-task episodes; quick: 36 single-action (tabletop: 40)",
     )
     p.add_argument("--episodes", type=int, help="single-action episodes (overrides the preset; 0: none)")
     p.add_argument(
         "--task-episodes",
         type=int,
-        help="whole 6-action task episodes, one failure injected in about half (overrides the preset)",
+        help="whole-task episodes (all the suite's actions), one failure injected in about half (overrides the preset)",
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=2, help="processes, or Ray actors with --executor ray (default 2)")

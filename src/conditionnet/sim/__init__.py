@@ -1,4 +1,7 @@
-"""Simulated bartending robot (PyBullet, headless): scene, skills, failures, measured labels, generator.
+"""Simulated robot tasks (PyBullet, headless): scene, skills, failures, measured labels, generator.
+
+The bartending task is this package's own modules; the tabletop suite's is `conditionnet.sim.tabletop`, and
+`conditionnet.sim.simulators.get_simulator(name)` gives either by the name a suite's `simulator` key holds.
 
 Importing this package needs neither torch nor pybullet; pybullet is imported when a scene is created.
 
@@ -20,12 +23,14 @@ from .config import NUM_STAGES, SCENE_OBJECTS, SIMULATOR_VERSION, Randomization,
 from .episode import TASK, EpisodeResult, EpisodeSpec, SegmentRecord, run_episode
 from .failures import FailurePlan, ScheduledPerturbation
 from .perturbations import PERTURBATIONS, Perturbation
-from .scene import BartendingScene
+from .scene import BartendingScene, TableScene
+from .simulators import SIMULATOR_NAMES, Simulator, get_simulator
 from .skills import Motion, Skill, SkillLibrary, SkillParams, parse_action
 
 __all__ = [
     "NUM_STAGES",
     "PERTURBATIONS",
+    "SIMULATOR_NAMES",
     "SCENE_OBJECTS",
     "SIMULATOR_VERSION",
     "TASK",
@@ -40,10 +45,13 @@ __all__ = [
     "SceneConfig",
     "ScheduledPerturbation",
     "SegmentRecord",
+    "Simulator",
     "Skill",
     "SkillLibrary",
     "SkillParams",
+    "TableScene",
     "failures",
+    "get_simulator",
     "measure",
     "parse_action",
     "run_episode",

@@ -4,7 +4,7 @@ The generator, the episode runner and the monitor's `SimWorld` look a simulator 
 task's simulator is one entry of `get_simulator`, and none of them names a task's actions. Importing this
 module imports no simulator (nor pybullet); `get_simulator` imports the one asked for.
 
-    sim = get_simulator("bartending")
+    sim = get_simulator("tabletop")
     with sim.scene_class(SceneConfig(), seed=0) as scene:
         skill = sim.library().create(sim.task[0], scene)
 """
@@ -17,7 +17,7 @@ from types import ModuleType
 from typing import Any
 
 #: The simulator names `get_simulator` knows (and packaged suites of the same names run on).
-SIMULATOR_NAMES: tuple[str, ...] = ("bartending",)
+SIMULATOR_NAMES: tuple[str, ...] = ("bartending", "tabletop")
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,13 @@ def _bartending() -> Simulator:
     )
 
 
-_FACTORIES: dict[str, Callable[[], Simulator]] = {"bartending": _bartending}
+def _tabletop() -> Simulator:
+    from .tabletop import simulator
+
+    return simulator()
+
+
+_FACTORIES: dict[str, Callable[[], Simulator]] = {"bartending": _bartending, "tabletop": _tabletop}
 _LOADED: dict[str, Simulator] = {}
 
 
