@@ -113,11 +113,13 @@ def run_episode(
 ) -> EpisodeResult:
     """Execute `spec` in `scene` (a new one if None), calling `on_frame` with every rendered frame.
 
-    `simulator`: whose task `spec` belongs to (`sim.simulators`); None: the scene's, else bartending.
+    `simulator`: whose task `spec` belongs to (`sim.simulators`); None: the scene's, else the one whose
+    task has the spec's actions.
     """
-    from .simulators import get_simulator
+    from .simulators import get_simulator, simulator_for
 
-    sim = get_simulator(simulator or getattr(scene, "SIMULATOR", "bartending"))
+    name = simulator or getattr(scene, "SIMULATOR", None)
+    sim = get_simulator(name) if name else simulator_for(spec.actions)
     own = scene is None
     config = config or SceneConfig()
     scenario = sim.start_scenario(spec.actions, spec.plan.missing)

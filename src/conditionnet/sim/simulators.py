@@ -94,4 +94,13 @@ def get_simulator(name: str) -> Simulator:
     return _LOADED[name]
 
 
-__all__ = ["SIMULATOR_NAMES", "Simulator", "get_simulator"]
+def simulator_for(actions: Sequence[str]) -> Simulator:
+    """The simulator whose task has every one of `actions` (ValueError when none has)."""
+    for name in SIMULATOR_NAMES:
+        sim = get_simulator(name)
+        if set(actions) <= set(sim.task):
+            return sim
+    raise ValueError(f"no simulator runs all of {list(actions)}; the simulators are {', '.join(SIMULATOR_NAMES)}")
+
+
+__all__ = ["SIMULATOR_NAMES", "Simulator", "get_simulator", "simulator_for"]

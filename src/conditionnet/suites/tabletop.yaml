@@ -103,7 +103,7 @@ scenarios:
   - name: stack_topples
     description: "a person pushes the arm as it sets the brick down: the brick falls off the block, stack it again"
     triggers:
-      - {perturbation: push_arm, params: {force: [0.0, 30.0, 0.0], ticks: 10}, action: put brick on block, phase: core, tick: 0}
+      - {perturbation: push_arm, params: {force: [30.0, 0.0, 0.0], ticks: 10}, action: put brick on block, phase: core, tick: 0}
     expected:
       anomalies: [[put brick on block, post]]
       decision: stack brick again

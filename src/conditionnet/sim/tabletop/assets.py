@@ -21,6 +21,7 @@ from ..grasp import Graspable
 class BoxGeometry:
     half: tuple[float, float, float]  # half extents along the object's x, y, z
     mass: float
+    friction: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -39,7 +40,9 @@ CUP = CupGeometry(inner_radius=0.027, wall=0.005, height=0.08, base=0.008, segme
 # PyBullet crashes on shape arrays of much more than 16 shapes: 14 walls and a base for the wide bowl too
 BOWL = CupGeometry(inner_radius=0.07, wall=0.006, height=0.045, base=0.006, segments=14, mass=0.6)
 BOX = CrateGeometry()
-BLOCK = BoxGeometry((0.03, 0.03, 0.0225), 0.2)  # pushed to the mark, then the brick's base
+# pushed to the mark, then the brick's base. Slippery: at the cube's friction the finger contacts drag it up
+# to 8 mm off the push line, at 0.35 up to 3 mm (seeds 0-9)
+BLOCK = BoxGeometry((0.03, 0.03, 0.0225), 0.2, friction=0.35)
 CUBE = BoxGeometry((0.02, 0.02, 0.02), 0.05)
 BRICK = BoxGeometry((0.035, 0.0175, 0.015), 0.06)  # 7 cm long: it overhangs the 6 cm block a little
 MARK_HALF = 0.036  # the mark: a square a little larger than the block
@@ -90,7 +93,7 @@ def make_crate(p, client: int, rgba, pos, quat, g: CrateGeometry = BOX) -> int:
 def make_block(p, client: int, rgba, pos, quat, g: BoxGeometry) -> int:
     col = p.createCollisionShape(p.GEOM_BOX, halfExtents=list(g.half), physicsClientId=client)
     vis = p.createVisualShape(p.GEOM_BOX, halfExtents=list(g.half), rgbaColor=list(rgba), physicsClientId=client)
-    return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=0.6, rollingFriction=0.001)
+    return _rigid_body(p, client, g.mass, col, vis, pos, quat, lateralFriction=g.friction, rollingFriction=0.001)
 
 
 def make_ball_cup(p, client: int, rgba, pos, quat, empty_rgba) -> int:

@@ -18,13 +18,15 @@ from ..layout import _LOOKS_STREAM, Distractor, _apply_looks, _draw_cameras, _dr
 # bowl's -y side, so it pours towards +y; the block is pushed along +x, away from the robot, onto the mark.
 HOMES = {
     "cup": (0.42, -0.20),
-    "bowl": (0.50, 0.03),
-    "block": (0.38, 0.17),
-    "mark": (0.54, 0.17),
-    "cube": (0.31, 0.31),
-    "box": (0.60, 0.33),
+    "bowl": (0.50, 0.0),
+    "block": (0.38, 0.19),
+    "mark": (0.54, 0.19),
+    "cube": (0.31, 0.33),
+    "box": (0.60, 0.37),
     "brick": (0.64, -0.19),
 }
+# The push line keeps >= 4 cm from the bowl and the box whatever the jitter: a block that grazes the
+# bowl's wall on its way is deflected off the line.
 PUSH_AXIS = np.array([1.0, 0.0, 0.0])  # the direction the block is pushed in
 
 PALETTE = {

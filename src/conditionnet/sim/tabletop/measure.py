@@ -13,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import relative
+from ..assets import TABLE_TOP_Z
+from ..geometry import relative, rotate
 from ..measure import DEFAULT, Thresholds, held, lifted, present, resting, toppled, upright
-from .assets import BLOCK, BOWL, BOX
+from .assets import BLOCK, BOWL, BOX, BOXES
 from .layout import PUSH_AXIS
 from .skills import parse_action
 
@@ -47,6 +48,16 @@ def mark_offset(scene) -> tuple[float, float]:
     d = scene.pose("block")[0] - scene.mark()
     across = np.cross([0.0, 0.0, 1.0], PUSH_AXIS)
     return float(np.dot(d, PUSH_AXIS)), float(np.dot(d, across))
+
+
+def lying(scene, name: str) -> bool:
+    """Cube or brick resting on the table on any of its faces (it may land on a side after a fall), not held."""
+    if not present(scene, name) or scene.held == name or not scene.contact(name, "table"):
+        return False
+    pos, quat = scene.pose(name)
+    centre = pos + rotate(quat, [0.0, 0.0, BOXES[name].half[2]])
+    height = centre[2] - TABLE_TOP_Z
+    return any(abs(height - h) < 0.006 for h in BOXES[name].half)
 
 
 def _free(scene, name: str, t: Thresholds) -> bool:
@@ -108,9 +119,9 @@ PRECONDITIONS = {
     ),
     "place cup on table": lambda s, t: held(s, "cup"),
     "push block to mark": _pushable,
-    "pick up cube": lambda s, t: resting(s, "cube", t) and s.held is None,
+    "pick up cube": lambda s, t: lying(s, "cube") and s.held is None,
     "put cube in box": lambda s, t: held(s, "cube") and _free(s, "box", t),
-    "pick up brick": lambda s, t: resting(s, "brick", t) and s.held is None,
+    "pick up brick": lambda s, t: lying(s, "brick") and s.held is None,
     "put brick on block": lambda s, t: held(s, "brick") and _free(s, "block", t),
 }
 
@@ -164,7 +175,7 @@ def diagnose(scene, action: str, precondition_met: bool, since_tick: int = 0, t:
     if not present(scene, obj):
         return "missing_object"
     if verb == "pick up":
-        if toppled(scene, obj, t):
+        if obj == "cup" and toppled(scene, obj, t):  # a cube or brick on another face is still graspable
             return "knocked_over"
         if dropped or (f"grasp {obj}" in events and not held(scene, obj)):
             return "drop"

@@ -21,7 +21,7 @@ from .layout import PUSH_AXIS
 Pose = tuple[np.ndarray, np.ndarray]
 LIFT_HEIGHT = 0.15
 POUR_TILT = math.radians(115)
-PUSH_HEIGHT = 0.018  # fingertips this far above the table push the block low, so it slides and does not tip
+PUSH_HEIGHT = 0.022  # fingertips this far above the table push the block at about its centre of mass
 FINGER_REACH = 0.009  # the block ends this far ahead of the grasp target, its slide included (measured)
 PUSH_CLEARANCE = 0.012  # the fingers come down this far behind the block
 
@@ -39,18 +39,22 @@ def cup_side_grasp(scene) -> Pose:
     return pos + rotate(quat, [0, 0, 1]) * CUP_GRASP_HEIGHT, SIDE_QUAT.copy()
 
 
-def _finger_yaw(quat) -> float:
-    """The hand yaw whose fingers close along the object's local y (its narrow side) seen from above."""
-    axis = rotate(quat, [0, 1, 0])
+def _finger_yaw(name: str, quat) -> float:
+    """The hand yaw whose fingers close across the object's narrowest horizontal side, seen from above (a
+    cube or brick may lie on any face after a fall)."""
+    half = BOXES[name].half
+    axes = [rotate(quat, np.eye(3)[k]) for k in range(3)]
+    flat = [k for k in range(3) if abs(axes[k][2]) < 0.5] or [1]
+    axis = axes[min(flat, key=lambda k: half[k])]
     # fingers of a down-pointing hand at yaw psi lie along (sin psi, -cos psi): solve for psi
     return _wrap_half_turn(math.atan2(axis[1], axis[0]) + math.pi / 2)
 
 
 def box_top_grasp(scene, name: str) -> Pose:
-    """Top grasp of cube or brick at half its height, the fingers across its local y."""
+    """Top grasp of cube or brick at its centre, the fingers across its narrowest horizontal side."""
     pos, quat = object_pose(scene, name)
     centre = pos + rotate(quat, [0, 0, BOXES[name].half[2]])
-    return top_pose(centre, _finger_yaw(quat))
+    return top_pose(centre, _finger_yaw(name, quat))
 
 
 def lifted(pose: Pose, height: float) -> Pose:
@@ -111,16 +115,22 @@ def pour_pose(scene, fraction: float, offset=(0.0, 0.0), bowl=None) -> Pose:
 
 # ---------------------------------------------------------------- push
 def push_line(scene) -> tuple[np.ndarray, np.ndarray]:
-    """Where the closed fingers start (touching the block's back face) and end (the block on the mark)."""
+    """Where the fingers start (behind the block) and end (the block on the mark), on the line from the
+    block to the mark: along the push axis for a block where it was laid out, and back towards the mark
+    for one a push left beside it."""
     block, _ = object_pose(scene, "block")
+    mark = scene.mark()
+    to_mark = (mark - block) * np.array([1.0, 1.0, 0.0])
+    along = to_mark / np.linalg.norm(to_mark) if np.linalg.norm(to_mark) > 0.02 else PUSH_AXIS
     back = BLOCK.half[0] + FINGER_REACH
-    start = block - PUSH_AXIS * (back + PUSH_CLEARANCE)
-    end = scene.mark() - PUSH_AXIS * back
+    start = block - along * (back + PUSH_CLEARANCE)
+    end = mark - along * back
     start[2] = end[2] = TABLE_TOP_Z + PUSH_HEIGHT
-    end[1] = start[1]  # along the push axis from where the block is
     return start, end
 
 
-def push_quat() -> np.ndarray:
-    """The hand pointing down, its fingers side by side across the push direction."""
-    return top_pose([0, 0, 0], 0.0)[1]
+def push_quat(start, end) -> np.ndarray:
+    """The hand pointing down, its fingers side by side across the stroke from `start` to `end`."""
+    d = np.asarray(end, float) - np.asarray(start, float)
+    # a down-pointing hand at yaw psi has its fingers along (sin psi, -cos psi), across (cos psi, sin psi)
+    return top_pose([0, 0, 0], math.atan2(d[1], d[0]))[1]

@@ -102,10 +102,27 @@ def _aimed(scene, pose, prm: TabletopParams):
     return pose[0] + off, pose[1]
 
 
+CLEAR_HEIGHT = 0.22  # a hand below this (over the table top) rises to it before an approach
+
+
+def _rise(scene) -> list[Leg]:
+    """Straight up to CLEAR_HEIGHT first if the hand is low: a joint-space approach from a low hand (after a
+    put, a push, a place) sweeps the wrist through whatever stands between (the bowl, the cup)."""
+    pos, quat = scene.arm.commanded_pose()
+    if pos[2] >= TABLE_TOP_Z + CLEAR_HEIGHT - 0.04:
+        return []
+    side = abs(float(rotate(quat, [0, 0, 1])[2])) < 0.5  # the hand points sideways, not down
+    return [Leg(3, (np.array([pos[0], pos[1], TABLE_TOP_Z + CLEAR_HEIGHT]), quat), rest=SIDE_Q if side else HOME_Q)]
+
+
 def _pick_cup(prm: TabletopParams):
     def pre(scene):
-        grasp = poses.cup_side_grasp(scene)
-        return [Leg(prm.approach_ticks, backed_off(grasp), rest=SIDE_Q, finger=FINGER_OPEN, joint_space=True)]
+        start = backed_off(poses.cup_side_grasp(scene))
+        # joint-space to above the pre-grasp pose, then down to it: the wrist never passes low over the table
+        return _rise(scene) + [
+            Leg(prm.approach_ticks - 4, poses.lifted(start, 0.12), rest=SIDE_Q, finger=FINGER_OPEN, joint_space=True),
+            Leg(4, start, rest=SIDE_Q),
+        ]
 
     def core(scene):
         grasp = _aimed(scene, poses.cup_side_grasp(scene), prm)
@@ -122,7 +139,7 @@ def _pick_box(name: str):
     def build(prm: TabletopParams):
         def pre(scene):
             above = poses.lifted(poses.box_top_grasp(scene, name), 0.12)
-            return [Leg(prm.approach_ticks, above, rest=HOME_Q, finger=FINGER_OPEN, joint_space=True)]
+            return _rise(scene) + [Leg(prm.approach_ticks, above, rest=HOME_Q, finger=FINGER_OPEN, joint_space=True)]
 
         def core(scene):
             grasp = _aimed(scene, poses.box_top_grasp(scene, name), prm)
@@ -196,17 +213,17 @@ PUSH_FINGER = 0.022
 
 
 def _push(prm: TabletopParams):
-    quat = poses.push_quat()
-
     def pre(scene):
-        start, _ = poses.push_line(scene)
-        return [
+        start, end = poses.push_line(scene)
+        quat = poses.push_quat(start, end)
+        return _rise(scene) + [
             Leg(prm.approach_ticks - 4, (start + np.array([0, 0, 0.08]), quat), rest=HOME_Q, joint_space=True),
             Leg(4, (start, quat), rest=HOME_Q, finger=PUSH_FINGER),
         ]
 
     def core(scene):
         start, end = poses.push_line(scene)
+        quat = poses.push_quat(start, end)
         stop = start + prm.push_fraction * (end - start)
         return [
             Leg(16, (stop, quat), rest=HOME_Q),
