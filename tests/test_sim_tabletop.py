@@ -164,3 +164,16 @@ def test_the_suite_names_a_scenario_for_every_skill_family():
     assert set(FAMILIES) | {"nominal"} == set(scenarios)
     for name in FAMILIES:
         assert scenarios[name].expected.anomalies, name
+
+
+def test_monitor_cli_runs_a_tabletop_scenario_with_the_oracle(tmp_path):
+    import json
+
+    from conditionnet.cli import main
+
+    out = tmp_path / "mon"
+    args = ["monitor", "--oracle", "--suite", "tabletop", "--scenario", "block_removed", "--seed", "0"]
+    assert main([*args, "--no-video", "--out", str(out)]) == 0
+    summary = json.loads(next(out.rglob("summary.json")).read_text())
+    runs = summary if isinstance(summary, list) else summary.get("runs", [summary])
+    assert [r["passed"] for r in runs] == [True]

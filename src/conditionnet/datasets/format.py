@@ -38,6 +38,10 @@ FAILURE_KINDS: tuple[str, ...] = (
     "dirt_left",
     "topple",
     "pushed",
+    "stopped_short",  # a push that ended before its mark (tabletop)
+    "overshoot",  # a push that ran past its mark
+    "off_line",  # a push that left its line
+    "outside_box",  # an object put beside a box rather than in it
     "failure",  # unspecified failure (e.g. imported data that only says success/failure)
 )
 

@@ -165,18 +165,11 @@ def _sim_world(
     renderer: str | None,
 ):
     """A fresh SimWorld; `renderer` None draws like the training data of the run `trained_on`."""
-    if suite.simulator != "bartending":
-        raise ValueError(
-            f"suite {suite.name!r} ({suite.source}) has no simulator (its 'simulator' key is "
-            f"{suite.simulator or 'absent'}); run its scenarios on your robot's MonitorWorld: run_scenario(world=...)"
-        )
-    from .simworld import SimWorld, SimWorldConfig
+    from .simworld import SimWorldConfig, sim_world  # ValueError for a suite without a simulator
 
     if renderer is None:
         renderer = training_renderer(trained_on)
-    return SimWorld(
-        seed=seed, actions=actions, config=SimWorldConfig(image_size=image_size, camera=camera, renderer=renderer)
-    )
+    return sim_world(suite, seed, SimWorldConfig(image_size=image_size, camera=camera, renderer=renderer), actions)
 
 
 def _run_config(config: MonitorConfig | None, source_name: str, render: bool) -> MonitorConfig:

@@ -275,7 +275,9 @@ def _monitor(args: argparse.Namespace) -> int:
         if stale:
             print(f"warning: {stale}", file=sys.stderr)
     check_alarm_arguments(args)
-    if suite.simulator != "bartending":
+    from conditionnet.sim.simulators import SIMULATOR_NAMES
+
+    if suite.simulator not in SIMULATOR_NAMES:
         raise CLIError(
             f"--suite {args.suite}: {suite.name!r} has no simulator to run scenarios on; --tree and --list work "
             "on it, and a robot runs it through conditionnet.monitor.LiveMonitor (docs/suites.md)"
