@@ -136,3 +136,29 @@ def test_cli_caches_views_of_the_train_split(tmp_path, monkeypatch, capsys):
         assert {eid for eid, _, _ in cache.keys()} == train
     assert main([*args, "--augment-views", "1", "--augment-fraction", "0"]) == 2
     assert "--augment-fraction" in capsys.readouterr().err
+
+
+def test_training_reads_the_views_it_is_given_and_refuses_views_it_cannot_have(tmp_path):
+    from conditionnet.runs.config import load_config
+    from conditionnet.testing import TINY_MODEL, PatchColorEncoder, write_toy_dataset
+    from conditionnet.training.loop import TrainingError, train
+
+    toy = write_toy_dataset(tmp_path / "toy", episodes=6)
+    enc = PatchColorEncoder(32, grid=4)
+    clean = FeatureCache.build(toy, enc, progress=False)
+    view = FeatureCache.build(toy, AugmentedEncoder(enc, 1), progress=False)
+    base = [*TINY_MODEL, "features.source=cache", f"data.relations={toy / 'toy_suite.yaml'}", "progress=false"]
+    cfg = load_config(None, [*base, "optim.epochs=2", "features.augment_views=1", "features.augment_prob=0.5"])
+
+    class Counting(ViewedTokens):
+        calls = 0
+
+        def view_tokens(self, v, eid, cam, frame):
+            Counting.calls += 1
+            return super().view_tokens(v, eid, cam, frame)
+
+    result = train(cfg, toy, tmp_path / "run", token_source=Counting(clean, [view]))
+    assert result.finished and Counting.calls > 0
+    synthetic = load_config(None, [*TINY_MODEL, "optim.epochs=1", "features.augment_views=1", "progress=false"])
+    with pytest.raises(TrainingError, match="augment_views"):
+        train(synthetic, toy, tmp_path / "run2")

@@ -60,6 +60,7 @@ class ViewedTokens:
 
     def __init__(self, clean, views: list):
         self.clean, self.views = clean, views
+        self.encoder_info = getattr(clean, "encoder_info", {})
 
     def tokens(self, episode_id: str, camera: str, frame: int):
         return self.clean.tokens(episode_id, camera, frame)

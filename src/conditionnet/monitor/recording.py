@@ -251,7 +251,9 @@ class RerunRecording:
             last = max(end for _, end in (s.pre, s.core, s.post)) - 1
             text = f"segment {s.index} {s.action}: {s.verdict}"
             if s.label is not None:
-                text += f"; label {s.label}" + ("" if s.agrees else " (disagrees)")
+                text += (
+                    f"; label {s.label}" + {True: "", False: " (disagrees)", None: " (not scored: uncertain)"}[s.agrees]
+                )
             level = "INFO" if s.verdict == "nominal" and s.agrees is not False else "WARN"
             self.text(max(last, 0), "events/segment", text, level)
 

@@ -3,8 +3,8 @@
 For each episode the model runs once per frame that some segment checks (its `pre` and `post` frames; `core`
 is not checked) for all task actions, in batches; then every segment is replayed in order as one skill
 attempt (pre, core, post) through the live monitor's rule with the phase lengths the dataset gives, so a
-segment's verdict is the one the robot's monitor would have reached, and the one `conditionnet evaluate`
-scores: `precondition violated` (the rule fired in `pre`), `effect failed` (in `post`) or `nominal`. The
+segment's verdict is the one the robot's monitor would have reached, and (with `min_confidence` 0, where no
+frame is uncertain) the one `conditionnet evaluate` scores: `precondition violated` (the rule fired in `pre`), `effect failed` (in `post`) or `nominal`. The
 retry rule applies as on the robot: after a failed effect, the next segment of the same action counts its
 `pre` frames as mismatching only when they show the effect. `windows` (calibrated alarms, action -> phase ->
 window) replace the uniform `window` where they name the action and phase.

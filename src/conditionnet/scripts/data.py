@@ -284,7 +284,7 @@ def _holdout_phrasings(args: argparse.Namespace) -> int:
     except (SuiteError, FileNotFoundError) as exc:
         raise CLIError(f"--suite: {exc}") from None
     try:
-        bank = load_paraphrase_bank(args.bank or suite.name)
+        bank = load_paraphrase_bank(args.bank or args.suite)
     except (OSError, ValueError) as exc:
         raise CLIError(f"--bank: {exc}") from None
     if bank is None:

@@ -48,7 +48,8 @@ def register(subparsers) -> None:
         "--split",
         choices=("train", "val"),
         default=None,
-        help="only the episodes of this part of DIR/split.json (e.g. train: views are read only in training)",
+        help="only the episodes of this part of DIR/split.json, clean tokens and views alike (e.g. train with "
+        "--augment-views: views are read only in training; evaluation then needs `features DIR` for the rest)",
     )
     p.add_argument(
         "--augment-views",
@@ -109,6 +110,8 @@ def _features(args: argparse.Namespace) -> int:
         raise CLIError(f"--augment-views must be >= 0, got {args.augment_views}")
     if not 0.0 < args.augment_fraction <= 1.0:
         raise CLIError(f"--augment-fraction must be in (0, 1], got {args.augment_fraction}")
+    if args.augment_fraction != 1.0 and not args.augment_views:
+        raise CLIError("--augment-fraction needs --augment-views K")
     if args.split and args.episodes:
         raise CLIError("give --split or --episodes, not both")
 

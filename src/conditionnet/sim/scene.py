@@ -288,6 +288,7 @@ class TableScene:
 class BartendingScene(TableScene):
     """The bartending world: a bottle of juice, a cup, a cloth and stains (docs/simulation.md)."""
 
+    SIMULATOR = "bartending"  # its entry in `sim.simulators`
     GRASPABLES = BARTENDING_GRASPABLES
     COM_OFFSET = COM_OFFSET
 

@@ -207,6 +207,7 @@ def train(
     _set_compute(run)
     ds = _load_units(run)
     run.source = token_source if token_source is not None else open_token_source(run.cfg, run.data_dir, ds, views=True)
+    run.source = _with_views(run, run.source)
     _build_text(run, ds, text_encoder)  # after the source: the sampler draws views only if it has them
     _build_model(run)
     _open_run_dir(run)
@@ -218,6 +219,18 @@ def train(
     if world > 1:
         dist.barrier()
     return TrainResult(run.run_dir, global_step, run.total_steps, epoch, not interrupted, tps, wall)
+
+
+def _with_views(run: _Session, source):
+    """``source`` with the dataset's augmented views when the config asks for them and it has none yet
+    (a cache handed in by the experiments runner); a source without views on disk cannot honour them."""
+    if run.cfg.features.augment_views <= 0 or hasattr(source, "view_tokens"):
+        return source
+    if run.cfg.features.source == "synthetic":
+        raise TrainingError("features.augment_views needs cached features (features.source=cache), not synthetic ones")
+    from conditionnet.features.loading import open_views
+
+    return open_views(run.cfg, run.data_dir, source)
 
 
 def _reconcile_config(run: _Session) -> None:
@@ -299,7 +312,7 @@ def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
         run.rank,
         run.world,
         cfg.data.other_action_prob,
-        cfg.features.augment_views if hasattr(run.source, "view_tokens") else 0,
+        cfg.features.augment_views,
         cfg.features.augment_prob,
     )
     run.val_specs = run.sampler.fixed_triplets(run.val_units, cfg.data.val_triplets, cfg.seed)
