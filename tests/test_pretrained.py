@@ -101,7 +101,7 @@ def test_info_prints_the_card_and_warns_when_the_simulator_changed(shipped_tiny,
     assert "A model card." in out.out and "warning" not in out.err
     assert simulator_mismatch("pretrained:tiny", sim.SIMULATOR_VERSION) is None
 
-    monkeypatch.setattr(sim, "SIMULATOR_VERSION", "999")
+    monkeypatch.setattr(sim.config, "SIMULATOR_VERSION", "999")
     assert main(["info", "pretrained:tiny"]) == 0
     assert "installed simulator is version 999" in capsys.readouterr().err
     # the monitor warns before it starts (here it then stops on a bad option, so nothing runs)

@@ -274,17 +274,33 @@ def test_bad_perturbation_parameters_name_the_scenario(kitchen_file):
         suite_scenarios(load_suite(kitchen_file))
 
 
-def test_no_file_outside_suites_sim_and_pretrained_names_a_bartending_action():
-    """Only the suite, the simulator's skills and the shipped models name the bartending actions; the rest
-    (test doubles and toy data included) reads the suite, so another task needs no code change."""
+def _action_strings_outside(suite: str, allowed) -> list[str]:
     src = Path(__file__).resolve().parents[1] / "src" / "conditionnet"
-    actions = load_suite("bartending").task
-    allowed = {"suites", "sim", "pretrained"}
+    actions = load_suite(suite).task
     found = []
     for path in sorted(p for p in src.rglob("*") if p.is_file()):
         rel = path.relative_to(src)
-        if rel.parts[0] in allowed or "__pycache__" in rel.parts:
+        if "__pycache__" in rel.parts or allowed(rel.parts):
             continue
         lines = path.read_bytes().decode("utf-8", errors="replace").splitlines()
         found += [f"{rel}:{n}: {a!r}" for n, line in enumerate(lines, 1) for a in actions if a in line]
-    assert not found, "bartending action strings outside suites/, sim/, pretrained/:\n" + "\n".join(found)
+    return found
+
+
+def test_only_a_suite_and_its_own_simulator_name_its_actions():
+    """The bartending actions appear only in suites/, the bartending simulator (sim/ less sim/tabletop/) and
+    the shipped bartending model's card; the tabletop ones only in suites/ and sim/tabletop/. The rest
+    (test doubles and toy data included) reads the suite, so another task needs no code change."""
+    bartending = _action_strings_outside(
+        "bartending",
+        lambda parts: (
+            parts[0] == "suites"
+            or (parts[0] == "sim" and parts[1:2] != ("tabletop",))
+            or parts[:2] == ("pretrained", "bartending")
+        ),
+    )
+    assert not bartending, "bartending action strings outside their suite and simulator:\n" + "\n".join(bartending)
+    tabletop = _action_strings_outside(
+        "tabletop", lambda parts: parts[0] == "suites" or parts[:2] == ("sim", "tabletop")
+    )
+    assert not tabletop, "tabletop action strings outside their suite and simulator:\n" + "\n".join(tabletop)

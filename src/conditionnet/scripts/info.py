@@ -80,12 +80,14 @@ def run_info(run_dir: Path) -> dict:
 def shipped_model(name: str, as_json: bool) -> int:
     """Print a shipped model's card (or, with --json, its run info and metrics), warning when it is stale."""
     from conditionnet.pretrained import CARD, pretrained_dir, read_metrics, simulator_mismatch
-    from conditionnet.sim import SIMULATOR_VERSION
+    from conditionnet.sim.simulators import SIMULATOR_NAMES, simulator_version
 
     folder = pretrained_dir(name)
-    stale = simulator_mismatch(folder, SIMULATOR_VERSION)
+    suite = read_metrics(folder).get("trained_on", {}).get("suite", "bartending")
+    installed = simulator_version(suite) if suite in SIMULATOR_NAMES else None
+    stale = simulator_mismatch(folder, installed) if installed else None
     if as_json:
-        info = run_info(folder) | {"card": read_metrics(folder), "simulator_installed": SIMULATOR_VERSION}
+        info = run_info(folder) | {"card": read_metrics(folder), "simulator_installed": installed}
         print(json.dumps(info | {"warning": stale}, indent=2))
     else:
         print((folder / CARD).read_text(encoding="utf-8").rstrip())

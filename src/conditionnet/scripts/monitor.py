@@ -216,6 +216,40 @@ def check_rerun(path: str) -> None:
         raise CLIError(f"--rerun: {exc}") from None
 
 
+def trained_suite(run_dir) -> str | None:
+    """The suite a run was trained on: a shipped model's card, else its training data's dataset.json."""
+    from conditionnet.pretrained import read_metrics, resolve_run
+
+    shipped = read_metrics(run_dir).get("trained_on", {}).get("suite")
+    if shipped:
+        return str(shipped)
+    try:
+        summary = json.loads((resolve_run(run_dir) / "train_summary.json").read_text(encoding="utf-8"))
+        header = json.loads((Path(summary["data_dir"]) / "dataset.json").read_text(encoding="utf-8"))
+        return str(header["suite"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None  # unfinished run, or its data moved: nothing to compare
+
+
+def run_warnings(run_dir, suite) -> list[str]:
+    """Why the model of `run_dir` may not hold on `suite`'s scenes: another suite, or another simulator version."""
+    from conditionnet.pretrained import simulator_mismatch
+    from conditionnet.sim.simulators import SIMULATOR_NAMES, simulator_version
+
+    warnings = []
+    trained = trained_suite(run_dir)
+    if trained is not None and trained != suite.name:
+        warnings.append(
+            f"{run_dir} was trained on suite {trained!r}, not on {suite.name!r}: its answers for this suite's "
+            f"actions and scenes are untested (train on {suite.name!r} data, or pass --suite {trained})"
+        )
+    if suite.simulator in SIMULATOR_NAMES:
+        stale = simulator_mismatch(run_dir, simulator_version(suite.simulator))
+        if stale:
+            warnings.append(stale)
+    return warnings
+
+
 def _suite(args):
     """The --suite, loaded and validated (a bad file stops with its key and the fix)."""
     from conditionnet.cli import CLIError
@@ -268,12 +302,8 @@ def _monitor(args: argparse.Namespace) -> int:
     if args.run and not Path(args.run).is_dir():
         raise CLIError(f"--run {args.run}: no such directory; train one with `conditionnet train` or use --oracle")
     if args.run and not args.oracle:
-        from conditionnet.pretrained import simulator_mismatch
-        from conditionnet.sim import SIMULATOR_VERSION
-
-        stale = simulator_mismatch(args.run, SIMULATOR_VERSION)
-        if stale:
-            print(f"warning: {stale}", file=sys.stderr)
+        for warning in run_warnings(args.run, suite):
+            print(f"warning: {warning}", file=sys.stderr)
     check_alarm_arguments(args)
     from conditionnet.sim.simulators import SIMULATOR_NAMES
 

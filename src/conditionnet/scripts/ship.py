@@ -165,9 +165,10 @@ def _measure(run_dir: Path, data_dir: Path, scenes: str, latency_ms: float) -> d
 
 
 def _provenance(cfg, summary: dict, data_dir: Path) -> dict:
-    from conditionnet.sim import SIMULATOR_VERSION
+    from conditionnet.sim.simulators import SIMULATOR_NAMES, simulator_version
 
     header = json.loads((data_dir / "dataset.json").read_text(encoding="utf-8"))
+    suite = header.get("suite")
     extra = header.get("extra", {})
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
@@ -178,10 +179,10 @@ def _provenance(cfg, summary: dict, data_dir: Path) -> dict:
 
     episodes = len(Dataset(data_dir).episode_ids)  # finished episodes only (not a crashed writer's leftovers)
     return {
-        "suite": header.get("suite"),
+        "suite": suite,
         # datasets written before the field existed come from the first simulator version
         "simulator_version": str(extra.get("simulator_version", "1")),
-        "simulator_installed_at_ship": SIMULATOR_VERSION,
+        "simulator_installed_at_ship": simulator_version(suite) if suite in SIMULATOR_NAMES else None,
         "dataset_seed": extra.get("seed"),
         "episodes": episodes,
         "renderer": extra.get("scene", {}).get("renderer", "tiny"),

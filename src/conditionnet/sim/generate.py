@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
-from .config import SIMULATOR_VERSION, SceneConfig
+from .config import SceneConfig
 from .episode import EpisodeSpec
-from .simulators import SIMULATOR_NAMES, get_simulator
+from .simulators import SIMULATOR_NAMES, get_simulator, simulator_version
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +144,7 @@ def _writer(cfg: GenerateConfig):
         image_size=sc.image_size,
         extra={
             "generator": "conditionnet.sim",
-            "simulator_version": SIMULATOR_VERSION,
+            "simulator_version": simulator_version(cfg.suite),
             "scene": _jsonable(asdict(sc)),
             "seed": cfg.seed,
             "task_episodes": cfg.task_episodes,
@@ -175,6 +175,21 @@ def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
         "frames": result.num_frames,
         "segments": [(s.action, s.success, s.precondition_met, s.failure, s.intended_failure) for s in result.segments],
     }
+
+
+def check_resumable(writer) -> None:
+    """Refuse to add episodes to a dataset another version of the simulator wrote (ValueError naming it).
+
+    A dataset header without a version was written before versions were recorded: version "1".
+    """
+    stored = str(writer.info.extra.get("simulator_version", "1"))
+    installed = simulator_version(writer.info.suite)
+    if stored != installed:
+        raise ValueError(
+            f"{writer.root / 'dataset.json'}: extra.simulator_version is {stored}, but the installed "
+            f"{writer.info.suite} simulator is version {installed}; one dataset must not mix the two. "
+            "Generate into a new --out directory."
+        )
 
 
 def stale_episode(writer, spec: EpisodeSpec) -> str | None:
@@ -275,7 +290,7 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
     from ..datasets.progress import progress
 
     t0 = time.perf_counter()
-    _writer(cfg)  # creates (or checks) dataset.json once, before workers race for it
+    check_resumable(_writer(cfg))  # creates (or checks) dataset.json once, before workers race for it
     indices = episode_keys(cfg)
     workers = max(1, min(cfg.workers, len(indices)))
     report = GenerateReport()

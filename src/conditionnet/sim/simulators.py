@@ -94,6 +94,22 @@ def get_simulator(name: str) -> Simulator:
     return _LOADED[name]
 
 
+def simulator_version(name: str) -> str:
+    """The version of the simulator called `name`, read from its config module (no pybullet imported).
+
+    Each simulator bumps its own on a deliberate change to what it renders or measures; a dataset records
+    the version that wrote it, so a resumed generation and a shipped model can tell (ValueError for an
+    unknown name).
+    """
+    if name == "bartending":
+        from . import config
+    elif name == "tabletop":
+        from .tabletop import config  # type: ignore[no-redef]
+    else:
+        raise ValueError(f"no simulator {name!r}; the simulators are {', '.join(SIMULATOR_NAMES)}")
+    return str(config.SIMULATOR_VERSION)
+
+
 def simulator_for(actions: Sequence[str]) -> Simulator:
     """The simulator whose task has every one of `actions` (ValueError when none has)."""
     for name in SIMULATOR_NAMES:
@@ -103,4 +119,4 @@ def simulator_for(actions: Sequence[str]) -> Simulator:
     raise ValueError(f"no simulator runs all of {list(actions)}; the simulators are {', '.join(SIMULATOR_NAMES)}")
 
 
-__all__ = ["SIMULATOR_NAMES", "Simulator", "get_simulator", "simulator_for"]
+__all__ = ["SIMULATOR_NAMES", "Simulator", "get_simulator", "simulator_for", "simulator_version"]

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+# What this simulator renders and measures, as a version of its own (the bartending simulator has its
+# own): bump it on any deliberate change to the scene, looks, skills, physics or labels. Recorded in every
+# generated dataset.json; resuming a dataset of another version is refused.
+SIMULATOR_VERSION = "1"
+
 #: The task in the suite's order (`suites/tabletop.yaml`): the five manipulation skills of the FAILURE
 #: dataset (place, pour, push, put in, put on) with the pick-ups that hand them their object.
 TASK: tuple[str, ...] = (
