@@ -442,6 +442,10 @@ def test_cli_lists_scenarios_prints_tree_and_rejects_bad_input(tmp_path, capsys)
     for bad in ("x", "3-", "4-2", "1,1", "-2"):
         assert main(["monitor", "--oracle", "--seed", bad]) == 2
         assert "--seed" in capsys.readouterr().err
+    # the calibrated rule's options are refused, not ignored, under the window rule
+    for extra in (["--alpha", "0.05"], ["--calibration", "c.json"]):
+        assert main(["monitor", "--oracle", "--scenario", "nominal", *extra]) == 2
+        assert f"{extra[0]} only apply with --alarm calibrated" in capsys.readouterr().err
 
 
 def test_cli_seed_spec_lists_and_ranges():

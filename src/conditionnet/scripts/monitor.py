@@ -101,7 +101,7 @@ def add_alarm_arguments(p, oracle_note: bool = False) -> None:
         "of `conditionnet calibrate` for a nominal false-alarm rate <= --alpha",
     )
     p.add_argument(
-        "--alpha", type=float, default=0.01, help="with --alarm calibrated: the false-alarm bound (default 0.01)"
+        "--alpha", type=float, default=None, help="with --alarm calibrated: the false-alarm bound (default 0.01)"
     )
     p.add_argument(
         "--calibration",
@@ -119,12 +119,19 @@ def add_alarm_arguments(p, oracle_note: bool = False) -> None:
 
 
 def check_alarm_arguments(args) -> None:
-    """Refuse bad values; fills in the default --min-confidence."""
+    """Refuse bad values and options the chosen rule would ignore; fills in the defaults of --min-confidence
+    and, for --alarm calibrated, of --alpha."""
     from conditionnet.cli import CLIError
     from conditionnet.monitor.live import DEFAULT_MIN_CONFIDENCE
 
     if args.min_confidence is None:
         args.min_confidence = DEFAULT_MIN_CONFIDENCE
+    if args.alarm != "calibrated":
+        given = [f"--{name}" for name in ("alpha", "calibration") if getattr(args, name) is not None]
+        if given:
+            raise CLIError(f"{' and '.join(given)} only apply with --alarm calibrated (add it, or drop them)")
+    elif args.alpha is None:
+        args.alpha = 0.01
     if args.window < 1:
         raise CLIError(f"--window must be >= 1, got {args.window}")
     if not 0.0 <= args.min_confidence <= 1.0:
