@@ -13,7 +13,7 @@ from conditionnet.datasets import Dataset
 from conditionnet.datasets.synthetic import make_synthetic_dataset
 from conditionnet.encoders import ImageEncoder, VisionTransformer, ViTConfig
 from conditionnet.encoders.augment import AugmentedEncoder, augment_frame, frame_selected
-from conditionnet.features import FeatureCache
+from conditionnet.features import FeatureCache, check_cache
 from conditionnet.features.loading import ViewedTokens
 
 
@@ -77,6 +77,9 @@ def test_views_are_cached_beside_the_clean_tokens(tmp_path):
     )
     with pytest.raises(ValueError, match="frame_fraction"):
         FeatureCache.build(data, AugmentedEncoder(enc, 2), progress=False, frame_fraction=0.0)
+    # the check counts the view's own share of the frames: complete at its fraction, short of all frames
+    assert check_cache(data, view.cache_key, frame_fraction=0.5).complete
+    assert not check_cache(data, view.cache_key).complete
 
 
 def test_the_sampler_draws_views_only_for_training_triplets(tmp_path):
@@ -134,6 +137,9 @@ def test_cli_caches_views_of_the_train_split(tmp_path, monkeypatch, capsys):
         key = json.loads(p.read_text())["cache_key"]
         cache = FeatureCache.open(data, key, require=None)
         assert {eid for eid, _, _ in cache.keys()} == train
+    assert main([*args, "--augment-views", "1", "--check"]) == 0  # the clean tokens and the view, both complete
+    assert "augmented view 1 of 1" in capsys.readouterr().out
+    assert main([*args, "--augment-views", "2", "--check"]) == 1  # view 2 was never cached
     assert main([*args, "--augment-views", "1", "--augment-fraction", "0"]) == 2
     assert "--augment-fraction" in capsys.readouterr().err
 

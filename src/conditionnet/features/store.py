@@ -660,13 +660,16 @@ def check_cache(
     episode_ids: Iterable[str] | None = None,
     ds=None,
     hashes: VideoHashes | None = None,
+    frame_fraction: float = 1.0,
 ) -> CacheStatus:
     """What is cached, stale or missing for each episode-camera of a dataset; encodes nothing.
 
     Reads episode metadata, stats the videos (hashing those whose size or mtime changed) and reads
-    shard headers.
+    shard headers. ``frame_fraction`` < 1 checks only that share of the frames (an augmented view's cache,
+    built with the same fraction: `conditionnet.encoders.augment.frame_selected`).
     """
     from conditionnet.datasets import Dataset
+    from conditionnet.encoders.augment import frame_selected
 
     ds = ds if ds is not None else Dataset(data_dir)
     store = CacheDir(cache_dir_for(data_dir, cache_key), cache_key)
@@ -690,8 +693,9 @@ def check_cache(
         except Exception as exc:  # noqa: BLE001 - reported per episode; the validator names the field
             es.error = str(exc)
             continue
-        needed = set(needed_frames(meta, all_frames))
+        labelled = needed_frames(meta, all_frames)
         for cam in meta.cameras:
+            needed = {f for f in labelled if frame_selected(eid, cam, f, frame_fraction)}
             cs = CameraStatus(cam, None, needed=len(needed))
             es.cameras.append(cs)
             try:

@@ -190,10 +190,21 @@ def _report(cache, dtype: str) -> None:
 
 
 def _check(args: argparse.Namespace, enc) -> int:
+    from conditionnet.encoders.augment import AugmentedEncoder
     from conditionnet.features import check_cache, format_status
 
-    status = check_cache(args.dir, enc.cache_key, all_frames=args.all_frames, episode_ids=args.episodes)
-    print(f"features: {status.root}")
-    for line in format_status(status):
-        print(line)
-    return 0 if status.complete else 1
+    complete = True
+    for view in range(args.augment_views + 1):  # the clean tokens, then each augmented view's
+        key = AugmentedEncoder(enc, view).cache_key if view else enc.cache_key
+        status = check_cache(
+            args.dir,
+            key,
+            all_frames=args.all_frames,
+            episode_ids=args.episodes,
+            frame_fraction=args.augment_fraction if view else 1.0,
+        )
+        print(f"features: {status.root}" + (f"  (augmented view {view} of {args.augment_views})" if view else ""))
+        for line in format_status(status):
+            print(line)
+        complete = complete and status.complete
+    return 0 if complete else 1
