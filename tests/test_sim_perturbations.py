@@ -33,7 +33,9 @@ def test_bad_perturbations_are_refused_when_made(kind, params, message):
 
 def test_arguments_fill_in_the_defaults():
     assert Perturbation("push_arm", {"ticks": 4}).arguments() == {"force": (0.0, 40.0, 0.0), "ticks": 4}
-    assert Perturbation("knock_over").arguments() == {"name": "bottle", "direction": None}
+    assert Perturbation("knock_over", {"name": "cup"}).arguments() == {"name": "cup", "direction": None}
+    with pytest.raises(ValueError, match="missing \\['name'\\]"):
+        Perturbation("knock_over")  # every task has other objects: the one to topple is always named
 
 
 def test_scheduled_perturbations_keep_the_stored_episode_keys():
@@ -65,7 +67,7 @@ SYMBOLIC = [
     (Perturbation("remove_object", {"name": "cloth"}), "cloth", "missing"),
     (Perturbation("push_arm"), "push_armed", True),
     (Perturbation("offset_next_grasp"), "grasp_miss_armed", True),
-    (Perturbation("knock_over"), "bottle", "fallen"),
+    (Perturbation("knock_over", {"name": "bottle"}), "bottle", "fallen"),
 ]
 
 
@@ -82,7 +84,7 @@ def test_symbolic_drop_and_knocked_over_bottle():
     world.state.bottle = "held"
     world.apply(Perturbation("drop_held"))
     assert world.state.bottle == "table"
-    world.apply(Perturbation("knock_over"))
+    world.apply(Perturbation("knock_over", {"name": "bottle"}))
     assert world.state.spill and world.state.juice == "spilled"
     assert world.measure(["pick up bottle"]) == {"pick up bottle": UNSATISFIED}
 

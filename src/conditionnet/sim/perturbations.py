@@ -25,7 +25,7 @@ SIGNATURES: dict[str, tuple[tuple[str, ...], dict[str, Any]]] = {
     "push_arm": ((), {"force": (0.0, 40.0, 0.0), "ticks": 10}),  # N (world frame) for `ticks` ticks
     "offset_next_grasp": ((), {"offset": (0.0, 0.0, 0.05)}),  # m: the next grasp reach is aimed off
     "drop_held": ((), {}),  # the held object slips out of the hand
-    "knock_over": ((), {"name": "bottle", "direction": None}),  # None: away from the robot, give or take
+    "knock_over": (("name",), {"direction": None}),  # direction None: away from the robot, give or take
 }
 
 #: Every perturbation kind.
@@ -124,7 +124,7 @@ class ScenePerturbations:
             self._event(f"dropped {name}")
         return name
 
-    def knock_over(self, name: str = "bottle", direction=None) -> bool:
+    def knock_over(self, name: str, direction=None) -> bool:
         """Topple an object (a person or the arm bumps it) with a sideways impulse at its top."""
         s = self.scene
         if name not in s.bodies:

@@ -281,7 +281,7 @@ class TableScene:
     def drop_held(self) -> str | None:
         return self.perturbations.drop_held()
 
-    def knock_over(self, name: str = "bottle", direction=None) -> bool:
+    def knock_over(self, name: str, direction=None) -> bool:
         return self.perturbations.knock_over(name, direction)
 
 
