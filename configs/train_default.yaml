@@ -25,6 +25,7 @@ data:
   batch_size: 32
   swap_prob: 0.5
   other_action_prob: 0.25
+  hard_negative_prob: 0.0
   failure_repeat: 1
   relations: ''
   paraphrase: true

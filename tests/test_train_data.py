@@ -14,6 +14,7 @@ from conditionnet.training.data import (
     SegmentUnit,
     TextTable,
     TripletSampler,
+    content_words,
     load_relations,
     repeat_failures,
 )
@@ -128,6 +129,46 @@ def test_other_action_rate_is_p_and_absent_measurements_keep_the_old_stream():
         sampler([unit(PICK)], other_action_prob=0.5).triplet(unit(PICK), np.random.default_rng(k)) for k in range(20)
     ]
     assert plain == with_option
+
+
+def test_content_words_drop_function_words():
+    assert content_words("Empty the juice into the Cup, please") == {"empty", "juice", "cup"}
+
+
+def test_hard_negatives_are_the_other_actions_sentences_that_use_a_word_of_this_one():
+    bank = load_paraphrase_bank("bartending")
+    text = TextTable([PICK, PLACE, POUR], bank, max_per_action=256, seed=0).embed(HashTextEncoder(8))
+    markers = text.marker_words(PICK, POUR)
+    assert {"lift", "grab"} <= markers and "bottle" not in markers  # both actions name the bottle
+    hard = text.hard_rows(POUR, PICK)
+    assert 0 < len(hard) < len(text.paraphrases[POUR]) / 4
+    assert all(content_words(text.strings[r]) & markers for r in hard)
+    easy = set(text.paraphrases[POUR].tolist()) - set(hard.tolist())
+    assert all(not content_words(text.strings[r]) & markers for r in easy)
+
+    def other_rows(prob):
+        s = TripletSampler(
+            [measured_unit()], text, swap_prob=0.0, paraphrase=True, other_action_prob=1.0, hard_negative_prob=prob
+        )
+        triplets = [s.triplet(measured_unit(), np.random.default_rng(k)) for k in range(600)]
+        return [t.text_row for t in triplets if t.text_row in set(text.paraphrases[POUR].tolist())]
+
+    share = len(hard) / len(text.paraphrases[POUR])
+    assert np.mean([r in set(hard.tolist()) for r in other_rows(1.0)]) == 1.0  # on the pick-up's frames
+    assert np.mean([r in set(hard.tolist()) for r in other_rows(0.0)]) < share + 0.08  # off: uniform
+
+
+def test_hard_negatives_off_keep_the_stream_and_need_paraphrases():
+    plain = sampler([measured_unit()], swap_prob=0.0, other_action_prob=0.5)
+    hard = sampler([measured_unit()], swap_prob=0.0, other_action_prob=0.5, hard_negative_prob=0.0)
+    assert [plain.triplet(measured_unit(), np.random.default_rng(k)) for k in range(30)] == [
+        hard.triplet(measured_unit(), np.random.default_rng(k)) for k in range(30)
+    ]
+    # without paraphrases (canonical texts only) the option draws nothing either
+    on = sampler([measured_unit()], swap_prob=0.0, other_action_prob=0.5, hard_negative_prob=1.0)
+    assert [plain.triplet(measured_unit(), np.random.default_rng(k)) for k in range(30)] == [
+        on.triplet(measured_unit(), np.random.default_rng(k)) for k in range(30)
+    ]
 
 
 def test_no_relations_means_no_swap():

@@ -35,6 +35,10 @@ class DataConfig:
     swap_prob: float = 0.5  # pre/post swap augmentation probability (paper: 0.5)
     # another action's measured state on the same frames (simulated data only; not in the paper)
     other_action_prob: float = 0.25
+    # of those, the share whose sentence for the other action is a hard negative: one of its paraphrases that
+    # shares a content word with the frames' own action ("empty the bottle into the cup" on a pick-up of
+    # the bottle), so a shared object name cannot stand in for the action (not in the paper; 0: off)
+    hard_negative_prob: float = 0.0
     # every unit of a failed segment this many times per epoch (1: the paper's one visit); failures are
     # a quarter of the paper-preset data and a kind such as a spilled pour only a few segments of it
     failure_repeat: int = 1
@@ -106,6 +110,7 @@ class TrainConfig:
             (0.0 <= self.features.augment_prob <= 1.0, "features.augment_prob must be in [0, 1]"),
             (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),
             (0.0 <= self.data.other_action_prob <= 1.0, "data.other_action_prob must be in [0, 1]"),
+            (0.0 <= self.data.hard_negative_prob <= 1.0, "data.hard_negative_prob must be in [0, 1]"),
             (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),
             (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
             (self.optim.lr > 0, "optim.lr must be > 0"),

@@ -34,6 +34,7 @@ the consistency loss (the frames are not a transition of B).
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -182,6 +183,17 @@ def load_relations(name_or_path: str | None) -> Relations:
 
 # ---- text table --------------------------------------------------------------------------------
 
+# Words that say nothing of which action a sentence asks for.
+_FUNCTION_WORDS = frozenset(
+    "a an the this that these those it its of on onto in into to from with at by for up down off out over "
+    "and or then please now so is be are was your my our some all".split()
+)
+
+
+def content_words(sentence: str) -> set[str]:
+    """The lower-cased words of `sentence` less function words ("lift the juice bottle" -> lift, juice, bottle)."""
+    return {w for w in re.findall(r"[a-z]+", sentence.lower()) if w not in _FUNCTION_WORDS}
+
 
 class TextTable:
     """Unique sentences -> one embedding matrix; per action its canonical row and its paraphrase rows."""
@@ -199,6 +211,7 @@ class TextTable:
             self.paraphrases[action] = np.asarray(rows, dtype=np.int64)
         self.strings = list(strings)
         self.embeddings: torch.Tensor | None = None
+        self._hard: dict[tuple[str, str], np.ndarray] = {}
 
     def embed(self, text_encoder, batch_size: int = 256) -> TextTable:
         parts = [text_encoder.encode(self.strings[i : i + batch_size]) for i in range(0, len(self.strings), batch_size)]
@@ -210,6 +223,33 @@ class TextTable:
             return self.canonical[action]
         rows = self.paraphrases[action]
         return int(rows[rng.integers(len(rows))])
+
+    def _word_shares(self, action: str) -> dict[str, float]:
+        """Content word -> the share of `action`'s sentences (canonical and paraphrases) that use it."""
+        rows = [self.canonical[action], *self.paraphrases[action].tolist()]
+        counts: dict[str, int] = {}
+        for r in rows:
+            for w in content_words(self.strings[r]):
+                counts[w] = counts.get(w, 0) + 1
+        return {w: n / len(rows) for w, n in counts.items()}
+
+    def marker_words(self, action: str, other: str) -> set[str]:
+        """Words that mark `action` against `other`: in at least 5 % of `action`'s sentences and at most a
+        quarter as often in `other`'s ("lift", "grab" for a pick-up against a pour; not "bottle", which
+        both name)."""
+        mine, theirs = self._word_shares(action), self._word_shares(other)
+        return {w for w, share in mine.items() if share >= 0.05 and theirs.get(w, 0.0) <= share / 4}
+
+    def hard_rows(self, action: str, against: str) -> np.ndarray:
+        """The sentences of `action` that use a word marking `against` (maybe none): words of two actions."""
+        key = (action, against)
+        if key not in self._hard:
+            markers = self.marker_words(against, action)
+            rows = self.paraphrases[action]
+            self._hard[key] = np.asarray(
+                [r for r in rows.tolist() if content_words(self.strings[r]) & markers], dtype=np.int64
+            )
+        return self._hard[key]
 
 
 # ---- triplets ------------------------------------------------------------------------------------
@@ -251,6 +291,7 @@ class TripletSampler:
         other_action_prob: float = 0.0,
         views: int = 0,
         view_prob: float = 0.0,
+        hard_negative_prob: float = 0.0,
     ):
         if not units:
             raise ValueError("no training units: the training split has no segment with pre and post frames")
@@ -263,6 +304,7 @@ class TripletSampler:
         self.paraphrase = paraphrase
         self.rank, self.world_size = rank, world_size
         self.other_action_prob = other_action_prob
+        self.hard_negative_prob = hard_negative_prob
         self.views, self.view_prob = views, view_prob
         known = set(text.actions)
         self._known = known
@@ -331,8 +373,15 @@ class TripletSampler:
         labels = tuple(IGNORE_INDEX if states[f] == UNKNOWN_CONDITION else states[f] for f in (f_pre, f_post))
         if labels == (IGNORE_INDEX, IGNORE_INDEX):
             return None
-        row = self.text.sample(b, rng, self.paraphrase)
-        return TripletSpec(unit, camera, f_pre, f_post, row, labels, False, "other")
+        return TripletSpec(unit, camera, f_pre, f_post, self._other_row(b, action, rng), labels, False, "other")
+
+    def _other_row(self, other: str, action: str, rng: np.random.Generator) -> int:
+        # the extra draw only when asked for, so runs without hard negatives replay as before
+        if self.paraphrase and self.hard_negative_prob > 0 and rng.random() < self.hard_negative_prob:
+            hard = self.text.hard_rows(other, action)
+            if len(hard):
+                return int(hard[rng.integers(len(hard))])
+        return self.text.sample(other, rng, self.paraphrase)
 
     def fixed_triplets(self, units: Sequence[SegmentUnit], count: int, seed: int) -> list[TripletSpec]:
         """A reproducible set of un-augmented, canonical-text triplets (validation loss)."""

@@ -314,6 +314,7 @@ def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
         cfg.data.other_action_prob,
         cfg.features.augment_views,
         cfg.features.augment_prob,
+        cfg.data.hard_negative_prob,
     )
     run.val_specs = run.sampler.fixed_triplets(run.val_units, cfg.data.val_triplets, cfg.seed)
 
