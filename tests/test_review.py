@@ -9,29 +9,14 @@ import pytest
 
 from conditionnet.cli import main
 from conditionnet.datasets import Dataset
-from conditionnet.datasets.format import EFFECT, PRECONDITION
+from conditionnet.datasets.format import EFFECT
 from conditionnet.evaluation.metrics import classification_metrics
 from conditionnet.importers import import_dataset
 from conditionnet.monitor.live import UNCERTAIN
 from conditionnet.monitor.review import VERDICTS, review_dataset, write_review
-from conditionnet.testing import write_toy_dataset
+from conditionnet.testing import TINY_MODEL, write_toy_dataset
 from fixtures_import import make_failure, make_folder, make_lerobot_v21
-
-
-class BlockModel:
-    """Reads the toy scene: the green block high up is in the gripper (lifted), low down is on the table."""
-
-    def predict(self, images, actions):
-        out = np.full((len(images), len(actions), 3), 0.05, np.float32)
-        for i, im in enumerate(images):
-            im = np.asarray(im).astype(int)
-            green = (im[..., 1] > 120) & (im[..., 0] < 80) & (im[..., 2] < 100)
-            rows = np.nonzero(green.any(axis=1))[0]
-            in_hand = rows.size > 0 and rows.mean() < im.shape[0] * 0.5
-            for j, a in enumerate(actions):
-                lifted_shows = EFFECT if a.startswith("lift") else PRECONDITION
-                out[i, j, lifted_shows if in_hand else (PRECONDITION if a.startswith("lift") else EFFECT)] = 0.9
-        return out
+from fixtures_models import BlockModel
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +34,7 @@ def tiny_run(tmp_path_factory):
     torch.set_num_threads(1)
     root = tmp_path_factory.mktemp("review_run")
     data = write_toy_dataset(root / "toy", episodes=4)
-    overrides = ["model.width=32", "model.num_heads=4", "model.token_dim=32", "model.text_dim=32"]
-    overrides += ["model.head_hidden=32", "model.num_patches=16", "data.batch_size=8", "features.text_encoder=hash"]
-    overrides += ["features.source=synthetic", "progress=false", "num_threads=1", "optim.epochs=1"]
-    train(load_config(None, overrides), data, root / "run")
+    train(load_config(None, [*TINY_MODEL, "progress=false", "num_threads=1", "optim.epochs=1"]), data, root / "run")
     return root / "run"
 
 

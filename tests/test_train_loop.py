@@ -11,20 +11,13 @@ import torch
 from safetensors.torch import load_file
 
 from conditionnet.runs.config import load_config
-from conditionnet.testing import PatchColorEncoder, write_toy_dataset
+from conditionnet.testing import TINY_MODEL, PatchColorEncoder, write_toy_dataset
 from conditionnet.training.loop import TrainingError, lr_at, train
 
 torch.set_num_threads(1)
 
-TINY = [
-    "model.width=32",
-    "model.num_heads=4",
-    "model.token_dim=32",
-    "model.text_dim=32",
-    "model.head_hidden=32",
-    "model.num_patches=16",
-    "data.batch_size=8",
-    "features.text_encoder=hash",
+# the toy model of conditionnet.testing less its synthetic-token source (most tests here read the toy cache)
+TINY = [o for o in TINY_MODEL if o != "features.source=synthetic"] + [
     "optim.lr=3e-3",
     "optim.weight_decay=0.01",
     "progress=false",

@@ -30,15 +30,9 @@ from conditionnet.monitor.scenarios import SCENARIOS
 from conditionnet.monitor.summary import summary_markdown
 from conditionnet.monitor.world import BARTENDING_ACTIONS, SkillTiming, SymbolicBartending
 from conditionnet.testing import write_toy_dataset
+from fixtures_models import BlockModel, vague
 
 TASK = ("pick up bottle", "pour juice into cup", "place bottle on table")
-
-
-def vague(label: int) -> np.ndarray:
-    """Probabilities whose most probable class is `label`, at 0.4: uncertain at the default threshold."""
-    row = np.full(3, 0.3, np.float32)
-    row[label] = 0.4
-    return row
 
 
 def probs(pick: int | np.ndarray, others: int = UNSATISFIED) -> np.ndarray:
@@ -199,32 +193,6 @@ def test_uncertain_preconditions_start_nothing_and_the_oracle_is_never_uncertain
 
 
 # -- review ------------------------------------------------------------------------------------------------
-
-
-class BlockModel:
-    """Reads the toy scene (the block high up is lifted); `vague_lifted`: unsure whenever the block is lifted."""
-
-    def __init__(self, vague_lifted: bool = False, always: int | None = None):
-        self.vague_lifted, self.always = vague_lifted, always
-
-    def predict(self, images, actions):
-        out = np.full((len(images), len(actions), 3), 0.05, np.float32)
-        for i, im in enumerate(images):
-            im = np.asarray(im).astype(int)
-            green = (im[..., 1] > 120) & (im[..., 0] < 80) & (im[..., 2] < 100)
-            rows = np.nonzero(green.any(axis=1))[0]
-            in_hand = rows.size > 0 and rows.mean() < im.shape[0] * 0.5
-            for j, a in enumerate(actions):
-                if self.always is not None:
-                    out[i, j, self.always] = 0.9
-                elif in_hand and self.vague_lifted:
-                    out[i, j] = vague(EFFECT if a.startswith("lift") else PRECONDITION)
-                else:
-                    lift = a.startswith("lift")
-                    out[i, j, (EFFECT if lift else PRECONDITION) if in_hand else (PRECONDITION if lift else EFFECT)] = (
-                        0.9
-                    )
-        return out
 
 
 @pytest.fixture(scope="module")
