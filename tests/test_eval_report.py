@@ -140,3 +140,41 @@ def test_texts_file_errors_name_the_file_and_the_key(trained, tmp_path):
     with pytest.raises(TextsFileError, match="expected a mapping"):
         evaluate_run(run, data, out_dir=tmp_path / "e", progress=False, texts_file=bad)
     assert not (tmp_path / "e" / "metrics.json").exists()
+
+
+def test_sentences_share_one_state_pass_and_match_one_call_per_sentence():
+    import torch
+
+    from conditionnet.datasets import Segment
+    from conditionnet.evaluation.report import segment_probabilities, sentence_probabilities
+
+    class Predictor:
+        states = 0
+
+        def encode_state(self, tokens):
+            self.states += 1
+            return None, tokens
+
+        def embed_actions(self, texts):
+            return torch.tensor([[float(len(t)), float(t.count("o"))] for t in texts])
+
+        def condition(self, state, emb):
+            logits = torch.stack([state[1][:, 0] * emb[:, 0, 0], state[1][:, 1] + emb[:, 0, 1], emb[:, 0, 0] * 0], 1)
+            return logits.softmax(-1).unsqueeze(1)
+
+    class Source:
+        def tokens(self, eid, cam, f):
+            return torch.tensor([f / 10.0, 1.0 - f / 20.0])
+
+    segs = [(0, Segment("a", (0, 4), (4, 8), (8, 12))), (2, Segment("a", (10, 14), (14, 16), (16, 20)))]
+    sentences = ["lift it", "raise the block up", "go"]
+    model = Predictor()
+    together = sentence_probabilities(model, Source(), "e", "front", segs, sentences, batch_size=8)
+    frames = {f for _, seg in segs for f in seg.frame_labels()}
+    assert model.states == -(-len(frames) // 8) == 2  # one pass per chunk of frames, whatever the sentences
+    for sentence, probs in zip(sentences, together):
+        texts = {("e", i, "front"): sentence for i, _ in segs}
+        alone = segment_probabilities(Predictor(), Source(), "e", "front", segs, texts, batch_size=8)
+        assert probs.keys() == alone.keys()
+        assert all(torch.allclose(probs[k], alone[k]) for k in alone)
+    assert not torch.allclose(together[0][(0, 0)], together[1][(0, 0)])  # the sentences do differ

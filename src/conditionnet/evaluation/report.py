@@ -97,10 +97,22 @@ def segment_probabilities(predictor, source, eid: str, cam: str, segs, texts: di
 
     The State Transformer runs once per frame however many segments label it; the Condition Transformer
     once per (frame, segment)."""
+    text_of = lambda i: [texts[(eid, i, cam)]]  # noqa: E731 - one text per segment
+    return _probabilities(predictor, source, eid, cam, segs, text_of, 1, batch_size)[0]
+
+
+def sentence_probabilities(predictor, source, eid: str, cam: str, segs, sentences, batch_size: int = 64) -> list:
+    """`segment_probabilities` with every segment judged by each of ``sentences`` in turn: one dict per
+    sentence. The State Transformer still runs once per frame, so K sentences cost far less than K calls."""
+    sentences = list(sentences)
+    return _probabilities(predictor, source, eid, cam, segs, lambda i: sentences, len(sentences), batch_size)
+
+
+def _probabilities(predictor, source, eid, cam, segs, text_of, k: int, batch_size: int) -> list[dict]:
     pairs = [(f, i) for i, seg in segs for f in sorted(seg.frame_labels())]
     frames = sorted({f for f, _ in pairs})
-    row_of = {f: k for k, f in enumerate(frames)}
-    probs: dict[tuple[int, int], np.ndarray] = {}
+    row_of = {f: n for n, f in enumerate(frames)}
+    probs: list[dict[tuple[int, int], np.ndarray]] = [{} for _ in range(k)]
     for start in range(0, len(frames), batch_size):
         chunk = frames[start : start + batch_size]
         if hasattr(source, "tokens_many"):
@@ -110,11 +122,12 @@ def segment_probabilities(predictor, source, eid: str, cam: str, segs, texts: di
         cls, feats = predictor.encode_state(tokens)
         chunk_pairs = [(f, i) for f, i in pairs if start <= row_of[f] < start + len(chunk)]
         idx = torch.tensor([row_of[f] - start for f, _ in chunk_pairs], dtype=torch.long)
-        emb = predictor.embed_actions([texts[(eid, i, cam)] for _, i in chunk_pairs]).unsqueeze(1)
         state = (cls[idx] if cls is not None else None, feats[idx])
-        p = predictor.condition(state, emb)[:, 0]
-        for (f, i), pr in zip(chunk_pairs, p):
-            probs[(f, i)] = pr
+        for j in range(k):
+            emb = predictor.embed_actions([text_of(i)[j] for _, i in chunk_pairs]).unsqueeze(1)
+            p = predictor.condition(state, emb)[:, 0]
+            for (f, i), pr in zip(chunk_pairs, p):
+                probs[j][(f, i)] = pr
     return probs
 
 

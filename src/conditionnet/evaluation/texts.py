@@ -66,7 +66,7 @@ def load_texts(path: str | Path, known_actions: list[str] | None = None) -> dict
 
 def score_texts(predictor, source, ds, episode_ids, cameras, phrasings: dict[str, list[str]], batch_size=64, bar=None):
     """One row per (action, sentence): the canonical text first, then each sentence, then all pooled."""
-    from .report import segment_probabilities
+    from .report import sentence_probabilities
 
     rows = []
     for action, sentences in phrasings.items():
@@ -75,19 +75,22 @@ def score_texts(predictor, source, ds, episode_ids, cameras, phrasings: dict[str
             segs = [(i, seg) for i, seg in enumerate(ds.meta(eid).segments) if seg.action == action]
             if segs:
                 units[eid] = segs
-        pooled = [[], [], [], []]
-        for sentence in [action, *sentences]:
-            scores = [[], [], [], []]  # frame truth, frame prediction, segment truth, segment prediction
-            for eid, segs in units.items():
-                for cam in cameras:
-                    texts = {(eid, i, cam): sentence for i, _ in segs}
-                    probs = segment_probabilities(predictor, source, eid, cam, segs, texts, batch_size)
-                    _collect(scores, segs, probs)
+        every = [action, *sentences]
+        # per sentence: frame truth, frame prediction, segment truth, segment prediction
+        scores: list[list[list[int]]] = [[[], [], [], []] for _ in every]
+        for eid, segs in units.items():
+            for cam in cameras:
+                for sc, probs in zip(
+                    scores, sentence_probabilities(predictor, source, eid, cam, segs, every, batch_size)
+                ):
+                    _collect(sc, segs, probs)
+        pooled: list[list[int]] = [[], [], [], []]
+        for sentence, sc in zip(every, scores):
             if bar is not None:
                 bar.update(1)
-            rows.append(_row(action, sentence, "canonical" if sentence == action else "phrasing", scores))
+            rows.append(_row(action, sentence, "canonical" if sentence == action else "phrasing", sc))
             if sentence != action:
-                pooled = [p + s for p, s in zip(pooled, scores)]
+                pooled = [p + s for p, s in zip(pooled, sc)]
         if sentences:
             rows.append(_row(action, f"(all {len(sentences)} phrasings)", "pooled", pooled))
     return rows
