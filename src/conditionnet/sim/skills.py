@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 
@@ -32,8 +33,9 @@ VERBS = ("pick up", "pour", "place", "wipe")
 
 
 @dataclass(frozen=True)
-class SkillParams:
-    """Knobs of a skill execution; the defaults are the nominal (successful) behaviour.
+class CommonParams:
+    """The knobs both simulators' skills have, read by the parts they share (`assemble`, `aimed`,
+    `pour_phases`); the defaults are the nominal (successful) behaviour.
 
     The failure injector sets some of these to make an execution go wrong in a physical way.
     """
@@ -41,11 +43,17 @@ class SkillParams:
     approach_ticks: int = 12
     effect_ticks: int = 10
     grasp_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # aim the grasp this far off (m)
-    pour_offset: tuple[float, float] = (0.0, 0.0)  # aim the pour this far off the cup (m)
+    pour_offset: tuple[float, float] = (0.0, 0.0)  # aim the pour this far off what is poured into (m)
     pour_hold_ticks: int = 10
-    release_tilt_deg: float = 0.0  # tilt of the object when it is let go (place)
-    release_height: float = 0.003  # height above the table at release (place)
-    approach_height: float = 0.12  # height above the place spot at the end of the approach (place)
+    release_tilt_deg: float = 0.0  # tilt of the held object when it is let go
+    release_height: float = 0.003  # height of its base above the surface it is set on at release
+    approach_height: float = 0.12  # height above the target at the end of a place's approach
+
+
+@dataclass(frozen=True)
+class SkillParams(CommonParams):
+    """Knobs of a bartending skill execution: the common ones and the wipe's."""
+
     wipe_offset: tuple[float, float] = (0.0, 0.0)  # shift of the wiping strokes (m)
     wipe_strokes: int = 4
     wipe_stroke_fraction: float = 1.0  # < 1: shortened strokes
@@ -165,7 +173,7 @@ class Skill:
     pre: Motion
     core: Motion
     effect_ticks: int
-    params: SkillParams = field(default_factory=SkillParams)
+    params: CommonParams = field(default_factory=SkillParams)
 
     phases = ("pre", "core", "post")
 
@@ -230,28 +238,91 @@ class SkillLibrary:
         }.get((verb, objects))
         if builder is None:
             raise ValueError(f"no skill for {action!r}; available: {', '.join(self.ACTIONS)}")
-        pre_plan, core_plan = builder(prm)
-        text = " ".join(action.lower().split())
-        return Skill(
-            action=text,
-            verb=verb,
-            objects=objects,
-            pre=Motion(scene, f"{text}/pre", pre_plan),
-            core=Motion(scene, f"{text}/core", core_plan),
-            effect_ticks=prm.effect_ticks,
-            params=prm,
-        )
+        return assemble(scene, " ".join(action.lower().split()), verb, objects, prm, builder)
 
 
-# ---------------------------------------------------------------- skill definitions
-def _grasp_end(scene: BartendingScene) -> None:
+def assemble(scene, text: str, verb: str, objects: tuple[str, ...], prm, builder) -> Skill:
+    """The skill `builder(prm)` plans (a (pre, core) pair of planners), its motions named after `text`.
+
+    Both simulators' libraries build their skills here, so a skill is stepped the same whichever task it is.
+    """
+    pre_plan, core_plan = builder(prm)
+    return Skill(
+        action=text,
+        verb=verb,
+        objects=objects,
+        pre=Motion(scene, f"{text}/pre", pre_plan),
+        core=Motion(scene, f"{text}/core", core_plan),
+        effect_ticks=prm.effect_ticks,
+        params=prm,
+    )
+
+
+# ---------------------------------------------------------------- parts shared by both simulators' skills
+def grasp_end(scene) -> None:
     scene.close_gripper_and_grasp()
 
 
-def _release_end(scene: BartendingScene) -> None:
+def release_end(scene) -> None:
     scene.release(open_gripper=True)
 
 
+def aimed(scene, pose: Pose, prm) -> Pose:
+    """`pose` shifted by the plan's grasp offset and any pending `offset_next_grasp`."""
+    off = np.asarray(prm.grasp_offset) + scene.take_grasp_offset()
+    return pose[0] + off, pose[1]
+
+
+def grasp_legs(grasp: Pose, finger: float, rest: tuple[float, ...], lift: float) -> list[Leg]:
+    """A pick-up's core: into `grasp`, close the fingers to `finger` and grasp, then `lift` straight up."""
+    return [
+        Leg(6, grasp, rest=rest),
+        Leg(3, None, rest=rest, finger=finger, on_end=grasp_end),
+        Leg(8, poses.lifted(grasp, lift), rest=rest),
+    ]
+
+
+def release_legs(down: Pose, rest: tuple[float, ...]) -> list[Leg]:
+    """Down to `down`, then open the fingers and let go of what the hand holds."""
+    return [Leg(6, down, rest=rest), Leg(2, None, rest=rest, finger=FINGER_OPEN, on_end=release_end)]
+
+
+def side_release_legs(down: Pose) -> list[Leg]:
+    """`release_legs` for an object held from the side: the open hand backs out from around it along its
+    approach, then rises, rather than lifting the fingers through it."""
+    hand_after = poses.backed_off(down, 0.10)
+    return release_legs(down, SIDE_Q) + [
+        Leg(4, hand_after, rest=SIDE_Q),
+        Leg(4, poses.lifted(hand_after, 0.12), rest=SIDE_Q),
+    ]
+
+
+def pour_phases(prm, pour_pose: Callable[..., Pose], target: Callable[[Any], np.ndarray]):
+    """A pour's (pre, core): to `pour_pose(scene, 0, offset)`, then tilt in, hold and tilt back.
+
+    `pour_pose(scene, fraction, offset, at)` tilts about `at`, the place of what is poured into: `target(scene)`
+    when the pour begins, frozen, so the hand does not chase a cup or bowl that moves.
+    """
+
+    def pre(scene):
+        return [Leg(prm.approach_ticks, pour_pose(scene, 0.0, prm.pour_offset), rest=SIDE_Q, joint_space=True)]
+
+    def core(scene):
+        at = target(scene)
+
+        def tilt(a):
+            return pour_pose(scene, a, prm.pour_offset, at)
+
+        return [
+            Leg(8, pose_fn=tilt, rest=SIDE_Q),
+            Leg(prm.pour_hold_ticks, pose_fn=lambda a: tilt(1.0), rest=SIDE_Q),
+            Leg(8, pose_fn=lambda a: tilt(1.0 - a), rest=SIDE_Q),
+        ]
+
+    return pre, core
+
+
+# ---------------------------------------------------------------- skill definitions
 def _pick_bottle(prm: SkillParams):
     def pre(scene):
         grasp = poses.bottle_side_grasp(scene)
@@ -265,36 +336,13 @@ def _pick_bottle(prm: SkillParams):
         ]
 
     def core(scene):
-        grasp = poses.bottle_side_grasp(scene)
-        off = np.asarray(prm.grasp_offset) + scene.take_grasp_offset()
-        grasp = (grasp[0] + off, grasp[1])
-        return [
-            Leg(6, grasp, rest=SIDE_Q),
-            Leg(3, None, rest=SIDE_Q, finger=BOTTLE.radius, on_end=_grasp_end),
-            Leg(8, poses.lifted(grasp, poses.LIFT_HEIGHT), rest=SIDE_Q),
-        ]
+        return grasp_legs(aimed(scene, poses.bottle_side_grasp(scene), prm), BOTTLE.radius, SIDE_Q, poses.LIFT_HEIGHT)
 
     return pre, core
 
 
 def _pour(prm: SkillParams):
-    def pre(scene):
-        return [Leg(prm.approach_ticks, poses.pour_pose(scene, 0.0, prm.pour_offset), rest=SIDE_Q, joint_space=True)]
-
-    def core(scene):
-        # the cup pose is frozen when the pour begins: the hand does not chase a cup that moves
-        cup = poses.cup_position(scene)
-
-        def tilt(a):
-            return poses.pour_pose(scene, a, prm.pour_offset, cup=cup)
-
-        return [
-            Leg(8, pose_fn=tilt, rest=SIDE_Q),
-            Leg(prm.pour_hold_ticks, pose_fn=lambda a: tilt(1.0), rest=SIDE_Q),
-            Leg(8, pose_fn=lambda a: tilt(1.0 - a), rest=SIDE_Q),
-        ]
-
-    return pre, core
+    return pour_phases(prm, poses.pour_pose, poses.cup_position)
 
 
 def _place_bottle(prm: SkillParams):
@@ -309,14 +357,9 @@ def _place_bottle(prm: SkillParams):
 
     def core(scene):
         spot, _ = poses.table_spot(scene, "bottle_place")
-        down = poses.place_pose(scene, spot + np.array([0, 0, prm.release_height]), release_quat(scene))
-        hand_after = poses.backed_off(down, 0.10)
-        return [
-            Leg(6, down, rest=SIDE_Q),
-            Leg(2, None, rest=SIDE_Q, finger=FINGER_OPEN, on_end=_release_end),
-            Leg(4, hand_after, rest=SIDE_Q),
-            Leg(4, poses.lifted(hand_after, 0.12), rest=SIDE_Q),
-        ]
+        return side_release_legs(
+            poses.place_pose(scene, spot + np.array([0, 0, prm.release_height]), release_quat(scene))
+        )
 
     return pre, core
 
@@ -327,14 +370,7 @@ def _pick_cloth(prm: SkillParams):
         return [Leg(prm.approach_ticks, poses.lifted(grasp, 0.12), rest=HOME_Q, finger=FINGER_OPEN, joint_space=True)]
 
     def core(scene):
-        grasp = poses.cloth_top_grasp(scene)
-        off = np.asarray(prm.grasp_offset) + scene.take_grasp_offset()
-        grasp = (grasp[0] + off, grasp[1])
-        return [
-            Leg(6, grasp, rest=HOME_Q),
-            Leg(3, None, rest=HOME_Q, finger=CLOTH.width / 2, on_end=_grasp_end),
-            Leg(8, poses.lifted(grasp, poses.LIFT_HEIGHT), rest=HOME_Q),
-        ]
+        return grasp_legs(aimed(scene, poses.cloth_top_grasp(scene), prm), CLOTH.width / 2, HOME_Q, poses.LIFT_HEIGHT)
 
     return pre, core
 
@@ -395,11 +431,7 @@ def _place_cloth(prm: SkillParams):
         spot, yaw = poses.table_spot(scene, "cloth_place")
         quat = poses.top_pose(spot, _cloth_hand_yaw(scene, yaw))[1]
         down = poses.place_pose(scene, spot + np.array([0, 0, prm.release_height]), quat)
-        return [
-            Leg(6, down, rest=HOME_Q),
-            Leg(2, None, rest=HOME_Q, finger=FINGER_OPEN, on_end=_release_end),
-            Leg(8, poses.lifted(down, 0.15), rest=HOME_Q),
-        ]
+        return release_legs(down, HOME_Q) + [Leg(8, poses.lifted(down, 0.15), rest=HOME_Q)]
 
     return pre, core
 

@@ -15,6 +15,7 @@ import numpy as np
 from ..assets import TABLE_TOP_Z
 from ..geometry import quat_conj, quat_from_axis_angle, quat_mul, rotate
 from ..poses import APPROACH_AXIS, DOWN_QUAT, SIDE_QUAT, _wrap_half_turn, top_pose
+from ..poses import lifted as lifted  # the tabletop skills and stages lift through this module
 from .assets import BLOCK, BOWL, BOXES, CUP, CUP_GRASP_HEIGHT
 from .layout import PUSH_AXIS
 
@@ -55,10 +56,6 @@ def box_top_grasp(scene, name: str) -> Pose:
     pos, quat = object_pose(scene, name)
     centre = pos + rotate(quat, [0, 0, BOXES[name].half[2]])
     return top_pose(centre, _finger_yaw(name, quat))
-
-
-def lifted(pose: Pose, height: float) -> Pose:
-    return pose[0] + np.array([0.0, 0.0, height]), pose[1]
 
 
 def held_offset(scene, hand_quat) -> np.ndarray:

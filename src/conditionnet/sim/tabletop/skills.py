@@ -1,8 +1,8 @@
 """The tabletop skills: pick up, pour, place, push, put in and put on, each with a pre, core and effect phase.
 
-They are built from the bartending skills' parts (`sim.skills.Leg`, `Motion`, `Skill`): straight-line legs
-planned from the world as it is when a motion starts, so a skill created again after a failure re-plans
-(re-grasp after a drop, push again from where the block stopped).
+They are built from the bartending skills' parts (`sim.skills`: `Leg`, `Skill`, the grasp, release and pour
+legs): straight-line legs planned from the world as it is when a motion starts, so a skill created again
+after a failure re-plans (re-grasp after a drop, push again from where the block stopped).
 """
 
 from __future__ import annotations
@@ -16,27 +16,16 @@ from ..arm import FINGER_OPEN, HOME_Q, SIDE_Q
 from ..assets import TABLE_TOP_Z
 from ..geometry import quat_from_axis_angle, quat_mul, rotate
 from ..poses import SIDE_QUAT, backed_off
-from ..skills import Leg, Motion, Skill
+from ..skills import CommonParams, Leg, Skill, aimed, assemble, grasp_legs, pour_phases, release_legs, side_release_legs
 from . import poses
 from .assets import BLOCK, BOX, BOXES, CUP_OUTER
 from .config import TASK
 
 
 @dataclass(frozen=True)
-class TabletopParams:
-    """Knobs of a skill execution; the defaults are the nominal (successful) behaviour.
+class TabletopParams(CommonParams):
+    """Knobs of a tabletop skill execution: the common ones (`sim.skills.CommonParams`), the push's and the put's."""
 
-    The failure injector sets some of these to make an execution go wrong in a physical way.
-    """
-
-    approach_ticks: int = 12
-    effect_ticks: int = 10
-    grasp_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)  # aim the grasp this far off (m)
-    pour_offset: tuple[float, float] = (0.0, 0.0)  # aim the pour this far off the bowl (m)
-    pour_hold_ticks: int = 10
-    release_tilt_deg: float = 0.0  # tilt of the held object when it is let go (place, put)
-    release_height: float = 0.003  # height of its base above the surface it is set on at release
-    approach_height: float = 0.12  # height above the target at the end of the approach (place, put)
     push_fraction: float = 1.0  # how much of the way to the mark the push stroke goes (< 1 short, > 1 past)
     put_offset: tuple[float, float] = (0.0, 0.0)  # aim the put this far off its target (m)
 
@@ -75,32 +64,10 @@ class TabletopSkillLibrary:
         prm = params or self.default_params
         if overrides:
             prm = replace(prm, **overrides)
-        pre_plan, core_plan = BUILDERS[text](prm)
-        return Skill(
-            action=text,
-            verb=verb,
-            objects=objects,
-            pre=Motion(scene, f"{text}/pre", pre_plan),
-            core=Motion(scene, f"{text}/core", core_plan),
-            effect_ticks=prm.effect_ticks,
-            params=prm,
-        )
+        return assemble(scene, text, verb, objects, prm, BUILDERS[text])
 
 
 # ---------------------------------------------------------------- skill definitions
-def _grasp_end(scene) -> None:
-    scene.close_gripper_and_grasp()
-
-
-def _release_end(scene) -> None:
-    scene.release(open_gripper=True)
-
-
-def _aimed(scene, pose, prm: TabletopParams):
-    """`pose` shifted by the plan's grasp offset and any pending `offset_next_grasp`."""
-    off = np.asarray(prm.grasp_offset) + scene.take_grasp_offset()
-    return pose[0] + off, pose[1]
-
 
 CLEAR_HEIGHT = 0.22  # a hand below this (over the table top) rises to it before an approach
 
@@ -125,12 +92,7 @@ def _pick_cup(prm: TabletopParams):
         ]
 
     def core(scene):
-        grasp = _aimed(scene, poses.cup_side_grasp(scene), prm)
-        return [
-            Leg(6, grasp, rest=SIDE_Q),
-            Leg(3, None, rest=SIDE_Q, finger=CUP_OUTER, on_end=_grasp_end),
-            Leg(8, poses.lifted(grasp, poses.LIFT_HEIGHT), rest=SIDE_Q),
-        ]
+        return grasp_legs(aimed(scene, poses.cup_side_grasp(scene), prm), CUP_OUTER, SIDE_Q, poses.LIFT_HEIGHT)
 
     return pre, core
 
@@ -142,12 +104,8 @@ def _pick_box(name: str):
             return _rise(scene) + [Leg(prm.approach_ticks, above, rest=HOME_Q, finger=FINGER_OPEN, joint_space=True)]
 
         def core(scene):
-            grasp = _aimed(scene, poses.box_top_grasp(scene, name), prm)
-            return [
-                Leg(6, grasp, rest=HOME_Q),
-                Leg(3, None, rest=HOME_Q, finger=BOXES[name].half[1], on_end=_grasp_end),
-                Leg(8, poses.lifted(grasp, poses.LIFT_HEIGHT), rest=HOME_Q),
-            ]
+            grasp = aimed(scene, poses.box_top_grasp(scene, name), prm)
+            return grasp_legs(grasp, BOXES[name].half[1], HOME_Q, poses.LIFT_HEIGHT)
 
         return pre, core
 
@@ -155,23 +113,7 @@ def _pick_box(name: str):
 
 
 def _pour(prm: TabletopParams):
-    def pre(scene):
-        return [Leg(prm.approach_ticks, poses.pour_pose(scene, 0.0, prm.pour_offset), rest=SIDE_Q, joint_space=True)]
-
-    def core(scene):
-        # the bowl's place is frozen when the pour begins: the hand does not chase a bowl that moves
-        bowl = poses.bowl_position(scene)
-
-        def tilt(a):
-            return poses.pour_pose(scene, a, prm.pour_offset, bowl=bowl)
-
-        return [
-            Leg(8, pose_fn=tilt, rest=SIDE_Q),
-            Leg(prm.pour_hold_ticks, pose_fn=lambda a: tilt(1.0), rest=SIDE_Q),
-            Leg(8, pose_fn=lambda a: tilt(1.0 - a), rest=SIDE_Q),
-        ]
-
-    return pre, core
+    return pour_phases(prm, poses.pour_pose, poses.bowl_position)
 
 
 def _tilted(quat, prm: TabletopParams, axis=(1.0, 0.0, 0.0)) -> np.ndarray:
@@ -190,14 +132,7 @@ def _place_cup(prm: TabletopParams):
         # tilted about the finger axis, the cup's top away from the palm: tilted towards a finger, the open
         # finger props it up again as it falls
         away = _tilted(SIDE_QUAT, replace(prm, release_tilt_deg=abs(prm.release_tilt_deg)), axis=(0.0, 1.0, 0.0))
-        down = poses.base_at(scene, spot + np.array([0, 0, prm.release_height]), away)
-        hand_after = backed_off(down, 0.10)
-        return [
-            Leg(6, down, rest=SIDE_Q),
-            Leg(2, None, rest=SIDE_Q, finger=FINGER_OPEN, on_end=_release_end),
-            Leg(4, hand_after, rest=SIDE_Q),
-            Leg(4, poses.lifted(hand_after, 0.12), rest=SIDE_Q),
-        ]
+        return side_release_legs(poses.base_at(scene, spot + np.array([0, 0, prm.release_height]), away))
 
     return pre, core
 
@@ -251,11 +186,7 @@ def _put(name: str, target: str):
         def core(scene):
             quat = _tilted(poses.held_top_quat(scene), prm)
             down = poses.base_at(scene, surface(scene) + offset + np.array([0, 0, prm.release_height]), quat)
-            return [
-                Leg(6, down, rest=HOME_Q),
-                Leg(2, None, rest=HOME_Q, finger=FINGER_OPEN, on_end=_release_end),
-                Leg(6, poses.lifted(down, 0.12), rest=HOME_Q),
-            ]
+            return release_legs(down, HOME_Q) + [Leg(6, poses.lifted(down, 0.12), rest=HOME_Q)]
 
         return pre, core
 
