@@ -9,9 +9,11 @@ These are the labels of generated data and the monitor's `--oracle`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
-from .assets import CUP, TABLE_HALF_EXTENTS, TABLE_POS, TABLE_TOP_Z
+from .assets import CUP, TABLE_HALF_EXTENTS, TABLE_POS, TABLE_TOP_Z, CupGeometry
 from .geometry import relative, tilt_angle
 
 
@@ -38,15 +40,25 @@ class JuiceStats:
 
 def juice_stats(scene) -> JuiceStats:
     pts = scene.particle_positions()
-    in_cup = 0
-    if len(pts) and scene.has("cup"):
-        cup_pos, cup_quat = scene.pose("cup")
-        for pt in pts:
-            local, _ = relative(cup_pos, cup_quat, pt, [0, 0, 0, 1])
-            if math.hypot(local[0], local[1]) < CUP.inner_radius + 0.004 and -0.005 < local[2] < CUP.height + 0.02:
-                in_cup += 1
+    in_cup = particles_in(scene, pts, "cup", CUP)
     outside = len(pts) - in_cup
     return JuiceStats(scene.state.juice_left, in_cup, outside, scene.config.num_particles)
+
+
+def particles_in(scene, pts, name: str, g: CupGeometry) -> int:
+    """How many of the particles at `pts` are inside `name`, an open cup of geometry `g`.
+
+    Inside: within its inner radius (4 mm of slack), from 5 mm below its base to 2 cm above its rim.
+    """
+    if not len(pts) or not scene.has(name):
+        return 0
+    pos, quat = scene.pose(name)
+    n = 0
+    for pt in pts:
+        local, _ = relative(pos, quat, pt, [0, 0, 0, 1])
+        if math.hypot(local[0], local[1]) < g.inner_radius + 0.004 and -0.005 < local[2] < g.height + 0.02:
+            n += 1
+    return n
 
 
 def tilt_deg(scene, name: str) -> float:
@@ -129,44 +141,63 @@ EFFECTS = {
 }
 
 
-def _key(action: str) -> str:
-    key = " ".join(action.lower().split())
-    if key not in PRECONDITIONS:
-        raise KeyError(f"no measured conditions for action {action!r}; known: {', '.join(PRECONDITIONS)}")
-    return key
+Predicate = Callable[[Any, Thresholds], bool]  # (scene, thresholds) -> does the condition hold
 
 
-def precondition(scene, action: str, t: Thresholds = DEFAULT) -> bool:
-    """Does the precondition of `action` hold in the scene right now?"""
-    return bool(PRECONDITIONS[_key(action)](scene, t))
+class Conditions:
+    """A task's measured conditions: its actions' precondition and effect predicates `(scene, t) -> bool`.
 
-
-def effect(scene, action: str, t: Thresholds = DEFAULT) -> bool:
-    """Does the effect of `action` hold in the scene right now?"""
-    return bool(EFFECTS[_key(action)](scene, t))
-
-
-def condition(scene, action: str, t: Thresholds = DEFAULT) -> str:
-    """The oracle's 3-class state for `action`: 'effect', 'precondition' or 'unsatisfied'.
-
-    Effect wins when both hold (e.g. after placing the bottle, its pick-up precondition holds too, but
-    for `place bottle on table` the state is its effect).
+    Both simulators' `precondition`, `effect` and `condition` are one of these, so the oracle's labels are
+    derived from the predicates the same way whichever the task.
     """
-    if effect(scene, action, t):
-        return "effect"
-    if precondition(scene, action, t):
-        return "precondition"
-    return "unsatisfied"
+
+    def __init__(self, preconditions: Mapping[str, Predicate], effects: Mapping[str, Predicate]):
+        self.preconditions = preconditions
+        self.effects = effects
+
+    def key(self, action: str) -> str:
+        key = " ".join(action.lower().split())
+        if key not in self.preconditions:
+            raise KeyError(f"no measured conditions for action {action!r}; known: {', '.join(self.preconditions)}")
+        return key
+
+    def precondition(self, scene, action: str, t: Thresholds = DEFAULT) -> bool:
+        """Does the precondition of `action` hold in the scene right now?"""
+        return bool(self.preconditions[self.key(action)](scene, t))
+
+    def effect(self, scene, action: str, t: Thresholds = DEFAULT) -> bool:
+        """Does the effect of `action` hold in the scene right now?"""
+        return bool(self.effects[self.key(action)](scene, t))
+
+    def condition(self, scene, action: str, t: Thresholds = DEFAULT) -> str:
+        """The oracle's 3-class state for `action`: 'effect', 'precondition' or 'unsatisfied'.
+
+        Effect wins when both hold (e.g. after placing the bottle, its pick-up precondition holds too, but
+        for `place bottle on table` the state is its effect).
+        """
+        if self.effect(scene, action, t):
+            return "effect"
+        if self.precondition(scene, action, t):
+            return "precondition"
+        return "unsatisfied"
 
 
-def _events_since(scene, tick: int) -> list[str]:
+_CONDITIONS = Conditions(PRECONDITIONS, EFFECTS)
+_key = _CONDITIONS.key
+precondition = _CONDITIONS.precondition
+effect = _CONDITIONS.effect
+condition = _CONDITIONS.condition
+
+
+def events_since(scene, tick: int) -> list[str]:
+    """The texts of the scene's events logged at `tick` or later."""
     return [text for (when, text) in scene.state.events if when >= tick]
 
 
 def diagnose(scene, action: str, precondition_met: bool, since_tick: int = 0, t: Thresholds = DEFAULT) -> str:
     """Failure kind of a failed `action` from the sim state and the events since `since_tick`."""
     key = _key(action)
-    events = _events_since(scene, since_tick)
+    events = events_since(scene, since_tick)
     pushed = any(e.startswith("push") for e in events)
     dropped = any(e.startswith("dropped") for e in events)
     if not precondition_met:

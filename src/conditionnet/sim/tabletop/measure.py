@@ -8,14 +8,25 @@ scene's (`sim.measure`). These are the labels of generated data and the monitor'
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..assets import TABLE_TOP_Z
 from ..geometry import relative, rotate
-from ..measure import DEFAULT, Thresholds, held, lifted, present, resting, toppled, upright
+from ..measure import (
+    DEFAULT,
+    Conditions,
+    Thresholds,
+    events_since,
+    held,
+    lifted,
+    particles_in,
+    present,
+    resting,
+    toppled,
+    upright,
+)
 from .assets import BLOCK, BOWL, BOX, BOXES
 from .layout import PUSH_AXIS
 from .skills import parse_action
@@ -33,13 +44,7 @@ class BallStats:
 
 def ball_stats(scene) -> BallStats:
     pts = scene.particle_positions()
-    in_bowl = 0
-    if len(pts) and scene.has("bowl"):
-        pos, quat = scene.pose("bowl")
-        for pt in pts:
-            local, _ = relative(pos, quat, pt, [0, 0, 0, 1])
-            if math.hypot(local[0], local[1]) < BOWL.inner_radius + 0.004 and -0.005 < local[2] < BOWL.height + 0.02:
-                in_bowl += 1
+    in_bowl = particles_in(scene, pts, "bowl", BOWL)
     return BallStats(scene.state.juice_left, in_bowl, len(pts) - in_bowl, scene.config.num_particles)
 
 
@@ -137,36 +142,17 @@ EFFECTS = {
 }
 
 
-def _key(action: str) -> str:
-    key = " ".join(action.lower().split())
-    if key not in PRECONDITIONS:
-        raise KeyError(f"no measured conditions for action {action!r}; known: {', '.join(PRECONDITIONS)}")
-    return key
-
-
-def precondition(scene, action: str, t: Thresholds = DEFAULT) -> bool:
-    """Does the precondition of `action` hold in the scene right now?"""
-    return bool(PRECONDITIONS[_key(action)](scene, t))
-
-
-def effect(scene, action: str, t: Thresholds = DEFAULT) -> bool:
-    """Does the effect of `action` hold in the scene right now?"""
-    return bool(EFFECTS[_key(action)](scene, t))
-
-
-def condition(scene, action: str, t: Thresholds = DEFAULT) -> str:
-    """The oracle's 3-class state for `action`: 'effect', 'precondition' or 'unsatisfied' (effect wins ties)."""
-    if effect(scene, action, t):
-        return "effect"
-    if precondition(scene, action, t):
-        return "precondition"
-    return "unsatisfied"
+_CONDITIONS = Conditions(PRECONDITIONS, EFFECTS)
+_key = _CONDITIONS.key
+precondition = _CONDITIONS.precondition
+effect = _CONDITIONS.effect
+condition = _CONDITIONS.condition
 
 
 def diagnose(scene, action: str, precondition_met: bool, since_tick: int = 0, t: Thresholds = DEFAULT) -> str:
     """Failure kind of a failed `action` from the sim state and the events since `since_tick`."""
     verb, objects = parse_action(_key(action))
-    events = [text for (when, text) in scene.state.events if when >= since_tick]
+    events = events_since(scene, since_tick)
     pushed = any(e.startswith("push") for e in events)
     dropped = any(e.startswith("dropped") for e in events)
     obj = "cup" if verb == "pour" else objects[0]  # the body the action handles (the balls are particles)
