@@ -209,13 +209,7 @@ def make_distractor(p, client: int, d) -> int:
     else:
         vis = p.createVisualShape(p.GEOM_SPHERE, radius=d.size, rgbaColor=rgba, physicsClientId=client)
         z = d.size
-    return p.createMultiBody(
-        baseMass=0,
-        baseCollisionShapeIndex=-1,
-        baseVisualShapeIndex=vis,
-        basePosition=[d.xy[0], d.xy[1], TABLE_TOP_Z + z],
-        physicsClientId=client,
-    )
+    return visual_body(p, client, vis, [d.xy[0], d.xy[1], TABLE_TOP_Z + z])
 
 
 def make_dirt(p, client: int, rgba, xy, radius: float) -> int:
@@ -223,10 +217,11 @@ def make_dirt(p, client: int, rgba, xy, radius: float) -> int:
     vis = p.createVisualShape(
         p.GEOM_CYLINDER, radius=radius, length=0.001, rgbaColor=list(rgba), physicsClientId=client
     )
+    return visual_body(p, client, vis, [xy[0], xy[1], TABLE_TOP_Z + 0.0006])
+
+
+def visual_body(p, client: int, vis: int, pos) -> int:
+    """A body that is only seen: no collision shape and no mass, so the physics never touches it."""
     return p.createMultiBody(
-        baseMass=0,
-        baseCollisionShapeIndex=-1,
-        baseVisualShapeIndex=vis,
-        basePosition=[xy[0], xy[1], TABLE_TOP_Z + 0.0006],
-        physicsClientId=client,
+        baseMass=0, baseCollisionShapeIndex=-1, baseVisualShapeIndex=vis, basePosition=pos, physicsClientId=client
     )

@@ -83,19 +83,23 @@ def _pose_arm(scene, sc: Scenario) -> None:
     """The arm's posture, and the object it holds, at the end of the stage's last action."""
     present = set(sc.present)
     if sc.stage in (1, 2) and "bottle" in present:
-        grasp = poses.bottle_side_grasp(scene)
-        teleport(scene, *grasp, SIDE_Q)
-        scene.grasp.attach("bottle", finger=BOTTLE.radius)
+        grasp = hold(scene, "bottle", poses.bottle_side_grasp(scene), BOTTLE.radius, SIDE_Q)
         lift = poses.pour_pose(scene, 0.0) if sc.stage == 2 else poses.lifted(grasp, poses.LIFT_HEIGHT)
         teleport(scene, *lift, SIDE_Q)
     elif sc.stage in (4, 5) and "cloth" in present:
-        grasp = poses.cloth_top_grasp(scene)
-        teleport(scene, *grasp, HOME_Q)
-        scene.grasp.attach("cloth", finger=CLOTH.width / 2)
+        grasp = hold(scene, "cloth", poses.cloth_top_grasp(scene), CLOTH.width / 2, HOME_Q)
         teleport(scene, *poses.lifted(grasp, poses.LIFT_HEIGHT), HOME_Q)
     elif sc.stage in (3, 6):
         pos, _ = table_pose(scene, "bottle_place" if sc.stage == 3 else "cloth_place")
         teleport(scene, *poses.top_pose(pos + np.array([0, 0, 0.3]), 0.0), HOME_Q)
+
+
+def hold(scene, name: str, grasp: tuple[np.ndarray, np.ndarray], finger: float, rest) -> tuple[np.ndarray, np.ndarray]:
+    """Jump the hand to `grasp` and attach `name` with the fingers at `finger`, the world as a grasp leaves
+    it; returns `grasp`, for the stage to move the hand on from (lifted, or to the pour)."""
+    teleport(scene, *grasp, rest)
+    scene.grasp.attach(name, finger=finger)
+    return grasp
 
 
 def teleport(scene, pos, quat, rest) -> None:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..assets import TABLE_TOP_Z, CupGeometry, _rigid_body, make_cup
+from ..assets import TABLE_TOP_Z, CupGeometry, _rigid_body, make_cup, visual_body
 from ..geometry import rotate
 from ..grasp import Graspable
 
@@ -107,13 +107,7 @@ def make_mark(p, client: int, rgba, xy) -> int:
     vis = p.createVisualShape(
         p.GEOM_BOX, halfExtents=[MARK_HALF, MARK_HALF, 0.0005], rgbaColor=list(rgba), physicsClientId=client
     )
-    return p.createMultiBody(
-        baseMass=0,
-        baseCollisionShapeIndex=-1,
-        baseVisualShapeIndex=vis,
-        basePosition=[xy[0], xy[1], TABLE_TOP_Z + 0.0006],
-        physicsClientId=client,
-    )
+    return visual_body(p, client, vis, [xy[0], xy[1], TABLE_TOP_Z + 0.0006])
 
 
 # ---------------------------------------------------------------- grasping

@@ -8,9 +8,8 @@ import math
 import numpy as np
 
 from ..arm import FINGER_OPEN, HOME_Q, SIDE_Q
-from ..assets import TABLE_TOP_Z
-from ..geometry import compose, quat_from_axis_angle, rotate
-from ..stage import settle, teleport
+from ..geometry import compose, rotate
+from ..stage import hold, settle, table_pose, teleport
 from . import assets, poses
 from .assets import BLOCK, BOWL, BOX, BOXES, CUBE
 from .config import TabletopScenario
@@ -28,12 +27,6 @@ def build_stage(scene, sc: TabletopScenario) -> None:
         _fill_bowl(scene, scene.config.num_particles)
     _pose_arm(scene, sc)
     settle(scene, 30)
-
-
-def spot_pose(scene, key: str) -> tuple[np.ndarray, np.ndarray]:
-    """The base pose of an object standing at layout spot `key`."""
-    x, y, yaw = scene.layout[key]
-    return np.array([x, y, TABLE_TOP_Z]), quat_from_axis_angle([0, 0, 1], yaw)
 
 
 def add_object(scene, name: str, pos, quat) -> int:
@@ -58,27 +51,28 @@ def _add_objects(scene, sc: TabletopScenario) -> None:
     present = set(sc.present)
     for name in ("bowl", "box"):
         if name in present:
-            add_object(scene, name, *spot_pose(scene, name))
+            add_object(scene, name, *table_pose(scene, name))
     if "cup" in present:  # held from its own spot in stages 1-2, set down on its place spot after
-        add_object(scene, "cup", *spot_pose(scene, "cup" if sc.stage <= 2 else "cup_place"))
+        add_object(scene, "cup", *table_pose(scene, "cup" if sc.stage <= 2 else "cup_place"))
     if "block" in present:  # pushed onto the mark from stage 4 on
         add_object(scene, "block", *_block_pose(scene, sc.stage))
     if "cube" in present:
-        add_object(scene, "cube", *(_in_box(scene) if sc.stage >= 6 and "box" in present else spot_pose(scene, "cube")))
+        in_box = sc.stage >= 6 and "box" in present
+        add_object(scene, "cube", *(_in_box(scene) if in_box else table_pose(scene, "cube")))
     if "brick" in present:
         on_block = sc.stage >= 8 and "block" in present
-        add_object(scene, "brick", *(_on_block(scene) if on_block else spot_pose(scene, "brick")))
+        add_object(scene, "brick", *(_on_block(scene) if on_block else table_pose(scene, "brick")))
 
 
 def _block_pose(scene, stage: int) -> tuple[np.ndarray, np.ndarray]:
-    pos, quat = spot_pose(scene, "block")
+    pos, quat = table_pose(scene, "block")
     if stage >= 4:
         pos[:2] = scene.mark()[:2]
     return pos, quat
 
 
 def _in_box(scene) -> tuple[np.ndarray, np.ndarray]:
-    pos, quat = spot_pose(scene, "box")
+    pos, quat = table_pose(scene, "box")
     return pos + np.array([0.0, 0.0, BOX.base + 0.001]), quat
 
 
@@ -104,9 +98,7 @@ def _pose_arm(scene, sc: TabletopScenario) -> None:
     """The arm's posture, and the object it holds, at the end of the stage's last action."""
     present = set(sc.present)
     if sc.stage in (1, 2) and "cup" in present:
-        grasp = poses.cup_side_grasp(scene)
-        teleport(scene, *grasp, SIDE_Q)
-        scene.grasp.attach("cup", finger=assets.CUP_OUTER)
+        grasp = hold(scene, "cup", poses.cup_side_grasp(scene), assets.CUP_OUTER, SIDE_Q)
         lift = poses.pour_pose(scene, 0.0) if sc.stage == 2 else poses.lifted(grasp, poses.LIFT_HEIGHT)
         teleport(scene, *lift, SIDE_Q)
     elif sc.stage == 5 and "cube" in present:
@@ -119,9 +111,7 @@ def _pose_arm(scene, sc: TabletopScenario) -> None:
 
 
 def _hold_lifted(scene, name: str, finger: float) -> None:
-    grasp = poses.box_top_grasp(scene, name)
-    teleport(scene, *grasp, HOME_Q)
-    scene.grasp.attach(name, finger=finger)
+    grasp = hold(scene, name, poses.box_top_grasp(scene, name), finger, HOME_Q)
     teleport(scene, *poses.lifted(grasp, poses.LIFT_HEIGHT), HOME_Q)
 
 
@@ -130,4 +120,4 @@ def _stage_spot(scene, stage: int) -> np.ndarray:
     key = {3: "cup_place", 4: "mark", 6: "box", 8: "block"}[stage]
     if key == "block" and scene.has("block"):
         return scene.pose("block")[0]
-    return spot_pose(scene, key)[0]
+    return table_pose(scene, key)[0]
