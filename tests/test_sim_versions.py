@@ -8,7 +8,8 @@ import pytest
 import conditionnet.sim.config as bartending_config
 import conditionnet.sim.tabletop.config as tabletop_config
 from conditionnet.datasets import DatasetWriter
-from conditionnet.scripts.monitor import run_warnings, trained_suite
+from conditionnet.monitor.runner import trained_suite
+from conditionnet.scripts.monitor import run_warnings
 from conditionnet.sim.generate import GenerateConfig, _writer, check_resumable
 from conditionnet.sim.simulators import simulator_version
 from conditionnet.suites import load_suite

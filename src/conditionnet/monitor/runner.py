@@ -46,6 +46,28 @@ def task_predecessors(
     return task_suite(suite).predecessors(actions)
 
 
+def training_dataset_header(run_dir: str | os.PathLike) -> dict | None:
+    """The dataset.json of the run's training data (None: an unfinished or shipped run, or moved data)."""
+    from conditionnet.pretrained import resolve_run
+
+    try:
+        data_dir = json.loads(Path(resolve_run(run_dir), "train_summary.json").read_text(encoding="utf-8"))["data_dir"]
+        return json.loads(Path(data_dir, "dataset.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def trained_suite(run_dir: str | os.PathLike) -> str | None:
+    """The suite a run was trained on: a shipped model's card, else its training data's dataset.json."""
+    from conditionnet.pretrained import read_metrics
+
+    shipped = read_metrics(run_dir).get("trained_on", {}).get("suite")
+    if shipped:
+        return str(shipped)
+    header = training_dataset_header(run_dir)
+    return str(header["suite"]) if isinstance(header, dict) and "suite" in header else None
+
+
 def training_renderer(run_dir: str | os.PathLike | None) -> str:
     """The sim renderer of the run's training data ("tiny", the generator's default, when unknown).
 
@@ -60,10 +82,8 @@ def training_renderer(run_dir: str | os.PathLike | None) -> str:
     if shipped in ("tiny", "egl", "auto"):
         return shipped
     try:
-        data_dir = json.loads(Path(run_dir, "train_summary.json").read_text(encoding="utf-8"))["data_dir"]
-        meta = json.loads(Path(data_dir, "dataset.json").read_text(encoding="utf-8"))
-        renderer = meta["extra"]["scene"]["renderer"]
-    except (OSError, ValueError, KeyError, TypeError):  # moved data, imported data, older runs
+        renderer = training_dataset_header(run_dir)["extra"]["scene"]["renderer"]  # type: ignore[index]
+    except (KeyError, TypeError):  # moved data, imported data, older runs
         return "tiny"
     return renderer if renderer in ("tiny", "egl", "auto") else "tiny"
 

@@ -36,8 +36,8 @@ class DataConfig:
     # another action's measured state on the same frames (simulated data only; not in the paper)
     other_action_prob: float = 0.25
     # of those, the share whose sentence for the other action is a hard negative: one of its paraphrases that
-    # shares a content word with the frames' own action ("empty the bottle into the cup" on a pick-up of
-    # the bottle), so a shared object name cannot stand in for the action (not in the paper; 0: off)
+    # uses a word marking the frames' own action ("pour from the container" on a pick-up of the bottle), so a
+    # word of the running action cannot stand in for the action asked about (not in the paper; 0: off)
     hard_negative_prob: float = 0.0
     # every unit of a failed segment this many times per epoch (1: the paper's one visit); failures are
     # a quarter of the paper-preset data and a kind such as a spilled pour only a few segments of it

@@ -223,23 +223,9 @@ def check_rerun(path: str) -> None:
         raise CLIError(f"--rerun: {exc}") from None
 
 
-def trained_suite(run_dir) -> str | None:
-    """The suite a run was trained on: a shipped model's card, else its training data's dataset.json."""
-    from conditionnet.pretrained import read_metrics, resolve_run
-
-    shipped = read_metrics(run_dir).get("trained_on", {}).get("suite")
-    if shipped:
-        return str(shipped)
-    try:
-        summary = json.loads((resolve_run(run_dir) / "train_summary.json").read_text(encoding="utf-8"))
-        header = json.loads((Path(summary["data_dir"]) / "dataset.json").read_text(encoding="utf-8"))
-        return str(header["suite"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None  # unfinished run, or its data moved: nothing to compare
-
-
 def run_warnings(run_dir, suite) -> list[str]:
     """Why the model of `run_dir` may not hold on `suite`'s scenes: another suite, or another simulator version."""
+    from conditionnet.monitor.runner import trained_suite
     from conditionnet.pretrained import simulator_mismatch
     from conditionnet.sim.simulators import SIMULATOR_NAMES, simulator_version
 
