@@ -26,6 +26,7 @@ data:
   swap_prob: 0.5
   other_action_prob: 0.25
   hard_negative_prob: 0.0
+  text_noise: 0.0
   failure_repeat: 1
   relations: ''
   paraphrase: true

@@ -15,6 +15,7 @@ from conditionnet.training.data import (
     TextTable,
     TripletSampler,
     content_words,
+    jitter_text,
     load_relations,
     repeat_failures,
 )
@@ -344,3 +345,22 @@ def test_a_model_type_override_selects_that_models_config():
     assert load_config(None, ["model_type=conditionnet", "model.width=96"]).model.width == 96
     with pytest.raises(ConfigError, match="model_type"):
         load_config(None, ["model_type=nope"])
+
+
+def test_text_noise_keeps_unit_length_moves_by_its_std_and_is_seeded():
+    import torch
+
+    text = torch.nn.functional.normalize(torch.randn(512, 384), dim=-1)
+    a = jitter_text(text, 0.03, torch.Generator().manual_seed(1))
+    b = jitter_text(text, 0.03, torch.Generator().manual_seed(1))
+    assert torch.equal(a, b)
+    assert torch.allclose(a.norm(dim=-1), torch.ones(512), atol=1e-5)
+    cos = (a * text).sum(-1)
+    # |noise|² ≈ 384·0.03², so cos ≈ 1/sqrt(1 + 0.3456) ≈ 0.862
+    assert abs(cos.mean().item() - 0.862) < 0.01
+    assert torch.allclose(jitter_text(text, 0.0, torch.Generator().manual_seed(1)), text, atol=1e-6)
+
+
+def test_text_noise_must_not_be_negative():
+    with pytest.raises(ConfigError, match="data.text_noise"):
+        load_config(None, ["data.text_noise=-0.1"])

@@ -86,8 +86,9 @@ def test_synthetic_features_learn_to_perfection(toy, tmp_path):
     assert float(val[-1]["val_accuracy"]) > 0.9
 
 
-def test_resume_is_exact(toy, tmp_path):
-    cfg = ["optim.epochs=3", "features.source=synthetic", "model.dropout=0.1", "checkpoint_every_steps=3"]
+@pytest.mark.parametrize("noise", [[], ["data.text_noise=0.05"]], ids=["plain", "text_noise"])
+def test_resume_is_exact(toy, tmp_path, noise):
+    cfg = ["optim.epochs=3", "features.source=synthetic", "model.dropout=0.1", "checkpoint_every_steps=3", *noise]
     full = tmp_path / "full"
     train(tiny_cfg(toy, *cfg), toy, full)
     part = tmp_path / "part"
@@ -104,6 +105,16 @@ def test_resume_is_exact(toy, tmp_path):
         assert torch.equal(a[k], b[k]), k
     # the log has each step once, in order
     assert [int(r["step"]) for r in rows(part / "logs" / "train.csv")] == list(range(1, 13))
+
+
+def test_text_noise_changes_training_and_zero_is_off(toy, tmp_path):
+    cfg = ["optim.epochs=1", "features.source=synthetic"]
+    weights = {}
+    for name, extra in {"off": [], "zero": ["data.text_noise=0"], "on": ["data.text_noise=0.05"]}.items():
+        train(tiny_cfg(toy, *cfg, *extra), toy, tmp_path / name)
+        weights[name] = load_file(str(tmp_path / name / "model.safetensors"))
+    assert all(torch.equal(weights["off"][k], weights["zero"][k]) for k in weights["off"])
+    assert not all(torch.equal(weights["off"][k], weights["on"][k]) for k in weights["off"])
 
 
 def test_checkpoints_are_safetensors_and_json_only(toy, tmp_path):

@@ -39,6 +39,10 @@ class DataConfig:
     # uses a word marking the frames' own action ("pour from the container" on a pick-up of the bottle), so a
     # word of the running action cannot stand in for the action asked about (not in the paper; 0: off)
     hard_negative_prob: float = 0.0
+    # std of Gaussian noise added to each coordinate of a training sample's unit-length sentence embedding,
+    # which is then renormalised: the model meets points between the bank's sentences, not only the
+    # sentences themselves (0.03 on 384 dimensions: cosine ≈ 0.86 to the clean embedding; not in the paper; 0: off)
+    text_noise: float = 0.0
     # every unit of a failed segment this many times per epoch (1: the paper's one visit); failures are
     # a quarter of the paper-preset data and a kind such as a spilled pour only a few segments of it
     failure_repeat: int = 1
@@ -111,6 +115,7 @@ class TrainConfig:
             (0.0 <= self.data.swap_prob <= 1.0, "data.swap_prob must be in [0, 1]"),
             (0.0 <= self.data.other_action_prob <= 1.0, "data.other_action_prob must be in [0, 1]"),
             (0.0 <= self.data.hard_negative_prob <= 1.0, "data.hard_negative_prob must be in [0, 1]"),
+            (self.data.text_noise >= 0.0, "data.text_noise must be >= 0 (0: off)"),
             (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),
             (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
             (self.optim.lr > 0, "optim.lr must be > 0"),

@@ -407,6 +407,12 @@ def _tokens(source: TokenSource, spec: TripletSpec, slot: int) -> torch.Tensor:
     return source.tokens(spec.unit.episode_id, spec.camera, frame)
 
 
+def jitter_text(text: torch.Tensor, std: float, generator: torch.Generator) -> torch.Tensor:
+    """(B, D) unit sentence embeddings moved by N(0, std²) per coordinate, renormalised (data.text_noise)."""
+    noise = torch.randn(text.shape, generator=generator, dtype=torch.float32) * std
+    return torch.nn.functional.normalize(text.float() + noise, dim=-1).to(text.dtype)
+
+
 def collate(specs: Sequence[TripletSpec], source: TokenSource, text: TextTable) -> dict[str, torch.Tensor]:
     """Stack a batch: tokens_pre/tokens_post (B, T, D), text (B, text_dim), labels (B, 2), consistency_mask (B,)."""
     first = [_tokens(source, s, 0) for s in specs]

@@ -42,6 +42,7 @@ from .data import (
     TextTable,
     TripletSampler,
     collate,
+    jitter_text,
     load_relations,
     make_units,
     repeat_failures,
@@ -461,6 +462,10 @@ def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, tim
     t0 = time.perf_counter()
     specs = run.sampler.batch(epoch, step)
     batch = collate(specs, run.source, run.table)
+    if cfg.data.text_noise > 0:
+        # a generator of its own, a function of (seed, step, rank): resuming replays it, dropout is unchanged
+        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + global_step * 101 + run.rank + 0x7E47)
+        batch["text"] = jitter_text(batch["text"], cfg.data.text_noise, gen)
     lr = lr_at(
         global_step,
         run.total_steps,
