@@ -125,6 +125,36 @@ def test_texts_file_scores_each_sentence_beside_the_canonical_row(trained, tmp_p
     )
     assert rows[0]["condition_f1"] == pytest.approx(expect["f1"]) and rows[0]["frames"] == len(mine)
     assert "do it another way" in (out / "texts.md").read_text() and "## Phrasings" in (out / "report.md").read_text()
+    summary = m["texts"]["summary"]
+    deltas = [r["condition_f1"] - rows[0]["condition_f1"] for r in rows[1:3]]
+    assert summary["phrasings"] == 2 and summary["within"] == sum(d >= -0.02 for d in deltas)
+    assert summary["mean_delta"] == pytest.approx(sum(deltas) / 2)
+    assert summary["worst"]["delta"] == pytest.approx(min(deltas))
+    assert (out / "texts.md").read_text().startswith(f"{summary['within']}/2 phrasings within 0.02")
+
+
+def test_texts_summary_counts_phrasings_within_the_tolerance_and_names_the_worst():
+    from conditionnet.evaluation.texts import summary_line, texts_summary
+
+    def row(action, sentence, kind, f1):
+        return {"action": action, "sentence": sentence, "kind": kind, "condition_f1": f1}
+
+    rows = [
+        row("a", "a", "canonical", 0.90),
+        row("a", "a one", "phrasing", 0.89),
+        row("a", "a two", "phrasing", 0.50),
+        row("a", "(all 2 phrasings)", "pooled", 0.70),
+        row("b", "b", "canonical", 0.80),
+        row("b", "b one", "phrasing", 0.95),
+        row("b", "b none", "phrasing", float("nan")),
+    ]
+    s = texts_summary(rows)
+    assert (s["phrasings"], s["within"]) == (3, 2)
+    assert s["mean_delta"] == pytest.approx((-0.01 - 0.40 + 0.15) / 3)
+    assert s["worst"] == {"action": "a", "sentence": "a two", "delta": pytest.approx(-0.40)}
+    assert summary_line(s).startswith("2/3 phrasings within 0.02") and '"a two"' in summary_line(s)
+    assert texts_summary(rows, tolerance=0.5)["within"] == 3
+    assert texts_summary(rows[:1])["phrasings"] == 0
 
 
 def test_texts_file_errors_name_the_file_and_the_key(trained, tmp_path):

@@ -267,13 +267,13 @@ def evaluate_run(
 
     text_rows = None
     if phrasings:
-        from .texts import score_texts, texts_markdown
+        from .texts import score_texts, texts_markdown, texts_summary
 
         total = sum(len(v) + 1 for v in phrasings.values())
         bar = tqdm(total=total, desc="evaluate (--texts)", unit="sentence", disable=not progress)
         text_rows = score_texts(predictor, source, ds, episode_ids, cameras, phrasings, batch_size, bar)
         bar.close()
-        metrics["texts"] = {"file": str(texts_file), "rows": text_rows}
+        metrics["texts"] = {"file": str(texts_file), "summary": texts_summary(text_rows), "rows": text_rows}
         write_text_atomic(out_dir / "texts.md", texts_markdown(text_rows) + "\n")
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:

@@ -120,9 +120,46 @@ def _row(action: str, sentence: str, kind: str, scores) -> dict:
     }
 
 
+#: A phrasing counts as robust when its condition F1 is at most this far below its action's canonical text.
+ROBUST_TOLERANCE = 0.02
+
+
+def texts_summary(rows: list[dict], tolerance: float = ROBUST_TOLERANCE) -> dict:
+    """How many phrasings score within ``tolerance`` of their canonical row, the mean Δ and the worst one."""
+    canonical = {r["action"]: r["condition_f1"] for r in rows if r["kind"] == "canonical"}
+    deltas = []
+    for r in rows:
+        base, f1 = canonical[r["action"]], r["condition_f1"]
+        if r["kind"] == "phrasing" and _finite(base) and _finite(f1):  # no labelled frames: not counted
+            deltas.append((f1 - base, r))
+    if not deltas:
+        return {"tolerance": tolerance, "phrasings": 0, "within": 0, "mean_delta": None, "worst": None}
+    worst_delta, worst = min(deltas, key=lambda x: x[0])
+    return {
+        "tolerance": tolerance,
+        "phrasings": len(deltas),
+        "within": sum(d >= -tolerance for d, _ in deltas),
+        "mean_delta": float(np.mean([d for d, _ in deltas])),
+        "worst": {"action": worst["action"], "sentence": worst["sentence"], "delta": float(worst_delta)},
+    }
+
+
+def summary_line(summary: dict) -> str:
+    if not summary["phrasings"]:
+        return "No phrasing had labelled frames to score."
+    w = summary["worst"]
+    return (
+        f"{summary['within']}/{summary['phrasings']} phrasings within {summary['tolerance']} of the canonical "
+        f"condition F1; mean Δ {summary['mean_delta']:+.3f}; worst {w['delta']:+.3f} "
+        f'({w["action"]}: "{w["sentence"]}").'
+    )
+
+
 def texts_markdown(rows: list[dict]) -> str:
     canonical = {r["action"]: r for r in rows if r["kind"] == "canonical"}
     lines = [
+        summary_line(texts_summary(rows)),
+        "",
         "| action | sentence | condition F1 | Δ vs canonical | anomaly F1 | frames | segment × camera |",
         "|---|---|---:|---:|---:|---:|---:|",
     ]
@@ -135,6 +172,10 @@ def texts_markdown(rows: list[dict]) -> str:
             f"| {r['frames']} | {r['segments']} |"
         )
     return "\n".join(lines)
+
+
+def _finite(v) -> bool:
+    return v is not None and v == v
 
 
 def _num(v) -> str:

@@ -79,4 +79,8 @@ def run(args) -> int:
     except (RunError, FeatureSettingsError, TextsFileError) as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))
+    if "texts" in metrics:
+        from conditionnet.evaluation.texts import summary_line
+
+        print(summary_line(metrics["texts"]["summary"]))
     return 0
