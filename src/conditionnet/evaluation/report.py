@@ -265,7 +265,7 @@ def evaluate_run(
     }
     from conditionnet.fileio import write_json_atomic, write_text_atomic
 
-    text_rows = None
+    texts_md = ""
     if phrasings:
         from .texts import score_texts, texts_markdown, texts_summary
 
@@ -273,8 +273,10 @@ def evaluate_run(
         bar = tqdm(total=total, desc="evaluate (--texts)", unit="sentence", disable=not progress)
         text_rows = score_texts(predictor, source, ds, episode_ids, cameras, phrasings, batch_size, bar)
         bar.close()
-        metrics["texts"] = {"file": str(texts_file), "summary": texts_summary(text_rows), "rows": text_rows}
-        write_text_atomic(out_dir / "texts.md", texts_markdown(text_rows) + "\n")
+        summary = texts_summary(text_rows)
+        metrics["texts"] = {"file": str(texts_file), "summary": summary, "rows": text_rows}
+        texts_md = texts_markdown(text_rows, summary)
+        write_text_atomic(out_dir / "texts.md", texts_md + "\n")
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
         w = csv.writer(fh)
@@ -332,7 +334,7 @@ def evaluate_run(
             "![condition confusion](confusion_condition.png) ![anomaly confusion](confusion_anomaly.png)",
             "\n".join(f"![timeline](timelines/{p.name})" for p in pngs),
         ]
-        + ([f"## Phrasings from `{texts_file}`", texts_markdown(text_rows)] if text_rows else [])
+        + ([f"## Phrasings from `{texts_file}`", texts_md] if texts_md else [])
     )
     write_text_atomic(out_dir / "report.md", report + "\n")
     log.info("evaluation written to %s", out_dir)

@@ -155,10 +155,11 @@ def summary_line(summary: dict) -> str:
     )
 
 
-def texts_markdown(rows: list[dict]) -> str:
+def texts_markdown(rows: list[dict], summary: dict) -> str:
+    """The per-sentence table under `summary`'s line (`texts_summary(rows)`)."""
     canonical = {r["action"]: r for r in rows if r["kind"] == "canonical"}
     lines = [
-        summary_line(texts_summary(rows)),
+        summary_line(summary),
         "",
         "| action | sentence | condition F1 | Δ vs canonical | anomaly F1 | frames | segment × camera |",
         "|---|---|---:|---:|---:|---:|---:|",
@@ -179,4 +180,4 @@ def _finite(v) -> bool:
 
 
 def _num(v) -> str:
-    return "n/a" if v is None or v != v else f"{v:.3f}"
+    return f"{v:.3f}" if _finite(v) else "n/a"

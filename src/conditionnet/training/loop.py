@@ -462,9 +462,10 @@ def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, tim
     t0 = time.perf_counter()
     specs = run.sampler.batch(epoch, step)
     batch = collate(specs, run.source, run.table)
-    if cfg.data.text_noise > 0:
-        # a generator of its own, a function of (seed, step, rank): resuming replays it, dropout is unchanged
-        gen = torch.Generator().manual_seed(cfg.seed * 1_000_003 + global_step * 101 + run.rank + 0x7E47)
+    # Dropout and text noise are functions of (seed, step, rank): resuming needs no RNG state.
+    step_seed = cfg.seed * 1_000_003 + global_step * 101 + run.rank
+    if cfg.data.text_noise > 0:  # a generator of its own, so dropout is the same as without noise
+        gen = torch.Generator().manual_seed(step_seed + 0x7E47)
         batch["text"] = jitter_text(batch["text"], cfg.data.text_noise, gen)
     lr = lr_at(
         global_step,
@@ -475,8 +476,7 @@ def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, tim
     )
     for group in run.optimizer.param_groups:
         group["lr"] = lr
-    # Dropout noise is a function of (seed, step, rank): resuming needs no RNG state.
-    torch.manual_seed(cfg.seed * 1_000_003 + global_step * 101 + run.rank)
+    torch.manual_seed(step_seed)
     with autocast(run.precision.precision):
         out = ddp(batch)
     l_cond = condition_loss(out["logits"], batch["labels"])
