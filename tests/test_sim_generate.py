@@ -243,6 +243,37 @@ def test_presets(tmp_path):
         config_from_preset("huge", out=tmp_path)
 
 
+@pytest.mark.parametrize("suite", ["bartending", "tabletop"])
+def test_default_showcase_covers_each_failure_kind_once(suite):
+    from conditionnet.sim.preview import default_showcase
+    from conditionnet.sim.simulators import get_simulator
+
+    sim = get_simulator(suite)
+    cases = default_showcase(suite)
+    assert cases[0] == (sim.task[0], "none")
+    kinds = [kind for _, kind in cases[1:]]
+    catalogue = sim.failures.CATALOGUE
+    assert sorted(kinds) == sorted({k for ks in catalogue.values() for k, _ in ks})
+    assert all(kind in dict(catalogue[action]) for action, kind in cases[1:])
+
+
+def test_showcase_names_an_unknown_suite(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    assert main(["sim", "preview", "--showcase", "--suite", "kitchen", "--out", str(tmp_path / "s.png")]) == 2
+    assert "kitchen" in capsys.readouterr().err
+    assert not (tmp_path / "s.png").exists()
+
+
+@pytest.mark.slow
+def test_showcase_sheet_of_tabletop(tmp_path):
+    from conditionnet.sim.preview import showcase
+
+    cases = [("pick up cup", "none"), ("pick up cup", "grasp_miss")]
+    path = showcase(tmp_path / "show.png", cases=cases, simulator="tabletop")
+    assert path.stat().st_size > 10000
+
+
 @pytest.mark.slow
 def test_showcase_sheet(tmp_path):
     from conditionnet.sim.preview import showcase

@@ -73,7 +73,10 @@ def register(subparsers) -> None:
     p.add_argument(
         "--showcase",
         action="store_true",
-        help="simulate one nominal pour and one episode per failure kind instead of reading DIR",
+        help="simulate one nominal run and one episode per failure kind instead of reading DIR",
+    )
+    p.add_argument(
+        "--suite", default="bartending", help="--showcase: the simulated suite whose task to show (or tabletop)"
     )
     p.add_argument("--seed", type=int, default=0, help="--showcase: scene seed")
     p.add_argument("--episodes", type=int, default=8)
@@ -165,7 +168,10 @@ def _preview(args: argparse.Namespace) -> int:
         from conditionnet.sim.preview import showcase
 
         out = Path(args.out) if args.out else Path("showcase.png")
-        path = showcase(out, seed=args.seed, camera=args.camera or "front")
+        try:
+            path = showcase(out, seed=args.seed, camera=args.camera or "front", simulator=args.suite)
+        except ValueError as exc:
+            raise CLIError(f"sim preview --showcase: {exc}") from None
         print(f"wrote {path}")
         return 0
     if not args.dir:

@@ -116,13 +116,14 @@ def contact_sheet(
     return _save(rows, out_path)
 
 
-def default_showcase() -> list[tuple[str, str]]:
-    """One nominal pour, then every failure kind once (on the first action that has it)."""
-    from .failures import CATALOGUE
+def default_showcase(simulator: str = "bartending") -> list[tuple[str, str]]:
+    """A nominal run of the task's first action, then every failure kind once (on the first action that has it)."""
+    from .simulators import get_simulator
 
-    cases = [("pour juice into cup", "none")]
+    sim = get_simulator(simulator)
+    cases = [(sim.task[0], "none")]
     seen = set()
-    for action, kinds in CATALOGUE.items():
+    for action, kinds in sim.failures.CATALOGUE.items():
         for kind, _ in kinds:
             if kind not in seen:
                 seen.add(kind)
@@ -137,20 +138,22 @@ def showcase(
     camera: str = "front",
     frames_per_phase: int = 2,
     tile: int = 160,
+    simulator: str = "bartending",
 ) -> Path:
-    """Simulate (action, failure kind) cases now and write what each looks like as a labelled sheet."""
-    from . import failures
+    """Simulate (action, failure kind) cases of `simulator`'s task now and write what each looks like as a
+    labelled sheet."""
     from .config import SceneConfig
     from .episode import EpisodeSpec, run_episode
-    from .scene import BartendingScene
+    from .simulators import get_simulator
 
+    sim = get_simulator(simulator)
     rows = []
-    with BartendingScene(SceneConfig(), seed=seed) as scene:
-        for k, (action, kind) in enumerate(cases or default_showcase()):
-            plan = failures.plan(action, kind, np.random.default_rng(seed + k))
+    with sim.scene_class(SceneConfig(), seed=seed) as scene:
+        for k, (action, kind) in enumerate(cases or default_showcase(simulator)):
+            plan = sim.failures.plan(action, kind, np.random.default_rng(seed + k))
             frames: list[np.ndarray] = []
             spec = EpisodeSpec(f"showcase-{k}", seed + k, (action,), 0 if kind != "none" else None, plan)
-            result = run_episode(spec, scene=scene, on_frame=lambda f: frames.append(f[camera]))
+            result = run_episode(spec, scene=scene, on_frame=lambda f: frames.append(f[camera]), simulator=simulator)
             seg = result.segments[0].to_segment()
             picks = _picks(seg, frames_per_phase)
             title = f"{action} [{kind}]" if kind != "none" else action
