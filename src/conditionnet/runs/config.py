@@ -87,7 +87,7 @@ class FeatureConfig:
     # with probability augment_prob; a frame without a cached view stays clean
     augment_views: int = 0
     augment_prob: float = 0.5
-    text_encoder: str = "minilm"  # "minilm" | "clip"
+    text_encoder: str = "minilm"  # "minilm" | "mpnet" | "clip" (encoders.text), "hash" in tests
     text_path: str = ""
 
 
