@@ -153,7 +153,7 @@ def showcase(
             plan = sim.failures.plan(action, kind, np.random.default_rng(seed + k))
             frames: list[np.ndarray] = []
             spec = EpisodeSpec(f"showcase-{k}", seed + k, (action,), 0 if kind != "none" else None, plan)
-            result = run_episode(spec, scene=scene, on_frame=lambda f: frames.append(f[camera]), simulator=simulator)
+            result = run_episode(spec, scene=scene, on_frame=lambda f: frames.append(f[camera]))
             seg = result.segments[0].to_segment()
             picks = _picks(seg, frames_per_phase)
             title = f"{action} [{kind}]" if kind != "none" else action
