@@ -66,6 +66,12 @@ def register(subparsers) -> None:
         metavar="F",
         help="with --augment-views: give views to this share of the frames, a fixed choice (default 1)",
     )
+    p.add_argument(
+        "--preview-views",
+        metavar="PNG",
+        help="with --augment-views K: encode nothing, draw 4 frames of the dataset (or of --split/--episodes), "
+        "each beside its K views, into PNG, to see the views before caching them",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--executor",
@@ -131,6 +137,10 @@ def _features(args: argparse.Namespace) -> int:
             raise CLIError(
                 f"--split {args.split}: {args.dir} has no split.json (make one with `conditionnet data split`)"
             ) from None
+    if args.preview_views:
+        if not args.augment_views:
+            raise CLIError("--preview-views needs --augment-views K (the views to draw)")
+        return _preview_views(args)
     threads = apply_threads(args)
     try:
         enc = load_image_encoder(
@@ -178,6 +188,26 @@ def _features(args: argparse.Namespace) -> int:
             _report(cache, enc.dtype)
     except RayUnavailableError as exc:
         raise CLIError(str(exc)) from None
+    return 0
+
+
+def _preview_views(args: argparse.Namespace) -> int:
+    from PIL import Image
+
+    from conditionnet.datasets import Dataset
+    from conditionnet.encoders.augment import view_sheet
+    from conditionnet.fileio import atomic_path
+
+    data = Dataset(args.dir)
+    ids = list(args.episodes or data.episode_ids)
+    frames = []
+    for k in range(min(4, len(ids))):  # spread over the dataset, one camera after another
+        meta = data.meta(ids[k * len(ids) // min(4, len(ids))])
+        cameras = sorted(meta.cameras)
+        frames.append(data.read_frames(meta.episode_id, cameras[k % len(cameras)], [meta.num_frames // 2])[0])
+    with atomic_path(args.preview_views, suffix=".png") as tmp:
+        Image.fromarray(view_sheet(frames, args.augment_views)).save(tmp, format="PNG")
+    print(f"views: {args.preview_views} ({len(frames)} frames, each beside {args.augment_views} view(s))")
     return 0
 
 
