@@ -12,14 +12,7 @@ import torch
 from conditionnet.datasets import Dataset
 from conditionnet.datasets.synthetic import make_synthetic_dataset
 from conditionnet.encoders import ImageEncoder, VisionTransformer, ViTConfig
-from conditionnet.encoders.augment import (
-    AUGMENT_VERSION,
-    AugmentedEncoder,
-    _recolour_regions,
-    _rgb_to_hsv,
-    augment_frame,
-    frame_selected,
-)
+from conditionnet.encoders.augment import AugmentedEncoder, augment_frame, frame_selected
 from conditionnet.features import FeatureCache, check_cache
 from conditionnet.features.loading import ViewedTokens
 
@@ -47,41 +40,12 @@ def test_a_view_is_a_fixed_function_of_the_pixels_and_the_view_number():
 
 
 def test_views_change_colour_and_geometry_within_bounds():
-    # a flat grey frame with one white square: a view may move, repaint, tint and clutter it, never blank it
+    # a flat grey frame with one white square: a view may move, tint and clutter it, never blank it
     f = torch.full((64, 64, 3), 128, dtype=torch.uint8)
     f[24:40, 24:40] = 255
     means = torch.stack([augment_frame(f, v).float().mean((0, 1)) for v in range(1, 21)])
     assert means.std(0).min() > 3  # colours vary between views
-    luminance = means @ torch.tensor([0.299, 0.587, 0.114])  # a saturated repaint may empty one channel
-    assert (luminance > 20).all() and (luminance < 240).all()
-
-
-def _two_surfaces() -> torch.Tensor:
-    """A green object (lit top, shaded bottom at 0.6 of its brightness) on a near-white table."""
-    x = torch.empty(3, 40, 40)
-    x[:] = torch.tensor([0.95, 0.93, 0.9])[:, None, None]
-    x[:, 10:20, 10:30] = torch.tensor([0.15, 0.55, 0.25])[:, None, None]
-    x[:, 20:30, 10:30] = 0.6 * torch.tensor([0.15, 0.55, 0.25])[:, None, None]
-    return x
-
-
-def test_a_recoloured_region_takes_one_new_colour_and_keeps_its_shading():
-    x = _two_surfaces()
-    inside = (slice(None), slice(12, 28), slice(12, 28))  # the object, away from the majority vote's edge
-    lit, shaded = (slice(None), slice(12, 18), slice(12, 28)), (slice(None), slice(22, 28), slice(12, 28))
-    hues, table_saturations = [], []
-    for seed in range(40):
-        y = _recolour_regions(x, np.random.default_rng(seed))
-        hsv = _rgb_to_hsv(y)
-        if not torch.allclose(y[inside], x[inside], atol=1e-4):
-            assert hsv[0][inside[1:]].std() < 1e-3  # the object's pixels take one hue together
-            hues.append(float(hsv[0][inside[1:]].mean()))
-            ratio = hsv[2][shaded[1:]].mean() / hsv[2][lit[1:]].mean()
-            assert ratio == pytest.approx(0.6, abs=0.02)
-        table_saturations.append(float(hsv[1][0:5, 0:40].mean()))
-    assert 5 <= len(hues) < 40  # some views leave the object alone
-    assert max(hues) - min(hues) > 0.5  # its new colour comes from the whole hue circle, not near green
-    assert max(table_saturations) > 0.5  # a white table is painted in a saturated colour
+    assert (means > 20).all() and (means < 240).all()
 
 
 def test_frame_selection_takes_the_asked_share():
@@ -96,7 +60,7 @@ def test_views_are_cached_beside_the_clean_tokens(tmp_path):
     enc = _tiny_encoder()
     clean = FeatureCache.build(data, enc, progress=False)
     view = FeatureCache.build(data, AugmentedEncoder(enc, 1), progress=False, frame_fraction=0.5)
-    assert view.root != clean.root and f"-aug{AUGMENT_VERSION}-view1" in view.cache_key
+    assert view.root != clean.root and "-aug1-view1" in view.cache_key
     assert 0 < len(view) < len(clean)
     # the view's tokens differ from the clean ones for the same frame
     eid, cam, frame = next(k for k in view.keys())

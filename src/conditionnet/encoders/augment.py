@@ -9,18 +9,14 @@ A view changes what a new camera, scene or light changes and leaves what the lab
 
 - geometry: scale 0.85-1.15, shift up to 8 % of the side, rotation up to 5 degrees (a camera mounted a
   little differently; mirror images are left out: left and right matter to a robot);
-- surface colour: 1-3 colour regions (the pixels of a picked pixel's hue, or all the near-grey pixels when it
-  is grey) repainted in a colour drawn from the whole hue circle, saturation 0-0.9 and value 0.35-1, their
-  shading kept (a bottle, cloth or table of a colour never seen: a small global hue change leaves a green
-  bottle green, and white surfaces have no hue to rotate);
 - colour: brightness x0.55-1.45, contrast x0.7-1.3, saturation x0.5-1.5, hue rotated up to 0.1 turn,
-  each channel's gain x0.9-1.1 (other lamps, other cameras' colour response);
+  each channel's gain x0.9-1.1 (other objects and table colours, other lamps);
 - clutter: up to 3 solid boxes of random colour, each 2-6 % of the image (distractor objects);
 - sensor noise: Gaussian, sigma up to 0.02.
 
 The ranges are fixed here, chosen as common photometric and geometric augmentation strengths before any
-look was scored with them (the repaint's to cover any surface colour, not the simulator's novel palette);
-`AUGMENT_VERSION` is part of the cache key, so changing them never reuses the tokens of the old views.
+held-out look was measured; `AUGMENT_VERSION` is part of the cache key, so changing them never reuses the
+tokens of the old views.
 
 Every draw is seeded from the frame's own pixels and the view number, so a view's tokens depend only on the
 pixels, like the clean cache's: a frame shared by two datasets gets the same view in both, and a rebuilt
@@ -37,8 +33,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-#: Bump when the augmentation changes: it is part of the views' cache keys.
-AUGMENT_VERSION = 2
+#: Bump when the augmentation changes: it is part of the views' cache keys. 2 is taken (a colour-region
+#: repaint whose views may be cached somewhere; docs/results.md, "Looks"): the next change is 3.
+AUGMENT_VERSION = 1
 
 
 def _frame_rng(frame: torch.Tensor, view: int) -> np.random.Generator:
@@ -68,66 +65,6 @@ def _colour(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
     return x * gains
 
 
-def _rgb_to_hsv(x: torch.Tensor) -> torch.Tensor:
-    """(3, H, W) RGB in [0, 1] to HSV, hue in turns [0, 1)."""
-    r, g, b = x
-    v, _ = x.max(0)
-    delta = v - x.min(0).values
-    safe = torch.where(delta > 0, delta, torch.ones_like(delta))
-    hue = torch.where(v == r, (g - b) / safe, torch.where(v == g, 2.0 + (b - r) / safe, 4.0 + (r - g) / safe))
-    hue = torch.where(delta > 0, (hue / 6.0) % 1.0, torch.zeros_like(hue))
-    sat = torch.where(v > 0, delta / torch.where(v > 0, v, torch.ones_like(v)), torch.zeros_like(v))
-    return torch.stack([hue, sat, v])
-
-
-def _hsv_to_rgb(hsv: torch.Tensor) -> torch.Tensor:
-    h, s, v = hsv
-    k = (torch.tensor([5.0, 3.0, 1.0])[:, None, None] + h[None] * 6.0) % 6.0
-    return v[None] - v[None] * s[None] * (torch.minimum(k, 4.0 - k).clamp(0.0, 1.0))
-
-
-def _recolour_regions(x: torch.Tensor, rng: np.random.Generator) -> torch.Tensor:
-    """Repaint 1-3 colour regions, each the pixels that share a picked pixel's colour, keeping their shading.
-
-    The picked pixel comes from a colour chosen evenly among the colours present (at least 0.2 % of the image).
-
-    A region is found by colour alone (no object masks, so it works on any image): the pixels within 0.06
-    turn of the picked hue and at least 0.2 saturated, or, for a grey pick, every pixel under 0.2 saturation;
-    either way only those within a factor 2.5 of its brightness (its lit and shaded sides, not black or glare),
-    smoothed by a majority vote over 5x5 neighbourhoods.
-    """
-    hsv = _rgb_to_hsv(x)
-    hue, sat, val = hsv
-    out = hsv.clone()
-    _, height, width = x.shape
-    # each colour present is picked equally often whatever its area, so a small bottle or cloth is repainted
-    # as often as the table: bins of 1/12 turn for the saturated pixels and one for the grey ones
-    bins = torch.where(sat >= 0.2, (hue * 12).long().clamp(max=11), torch.full_like(hue, 12, dtype=torch.long))
-    counts = torch.bincount(bins.flatten(), minlength=13)
-    present = [b for b in range(13) if int(counts[b]) >= max(1, height * width // 500)]
-    for _ in range(int(rng.integers(1, 4))):
-        pixels = torch.nonzero(bins == int(rng.choice(present)))
-        i, j = (int(c) for c in pixels[int(rng.integers(0, len(pixels)))])
-        h0, s0, v0 = (float(c) for c in hsv[:, i, j])
-        if s0 < 0.2:
-            region = sat < 0.2
-        else:
-            turn = (hue - h0).abs()
-            region = (torch.minimum(turn, 1.0 - turn) < 0.06) & (sat >= 0.2)
-        region &= (val >= v0 / 2.5) & (val <= v0 * 2.5)
-        # a 5x5 majority vote: a textured or noisy surface near a threshold is repainted whole, not speckled
-        region = F.avg_pool2d(region[None].float(), 5, stride=1, padding=2, count_include_pad=False)[0] > 0.5
-        new_h, new_s, new_v = rng.uniform(0.0, 1.0), rng.uniform(0.0, 0.9), rng.uniform(0.35, 1.0)
-        if not region.any():
-            continue
-        out[0][region] = new_h
-        out[1][region] = new_s
-        # the new brightness scales the region's shading, never past white (a clipped surface loses it)
-        gain = min(new_v / max(v0, 0.05), 1.0 / max(float(val[region].max()), 1e-3))
-        out[2][region] = val[region] * gain
-    return _hsv_to_rgb(out)
-
-
 def _rotate_hue(x: torch.Tensor, angle: float) -> torch.Tensor:
     """Rotate the chroma of RGB pixels about the grey axis by ``angle`` radians (YIQ rotation)."""
     to_yiq = torch.tensor([[0.299, 0.587, 0.114], [0.596, -0.274, -0.322], [0.211, -0.523, 0.312]])
@@ -155,7 +92,6 @@ def augment_frame(frame: torch.Tensor, view: int) -> torch.Tensor:
         raise ValueError(f"augmented views are numbered from 1, got {view}")
     rng = _frame_rng(frame, view)
     x = frame.permute(2, 0, 1).float().div(255.0)
-    x = _recolour_regions(x, rng)
     x = _geometry(x, rng)
     x = _colour(x, rng).clamp(0.0, 1.0)
     x = _clutter(x, rng)
