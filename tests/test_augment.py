@@ -186,3 +186,15 @@ def test_cli_previews_views_without_encoding(tmp_path, capsys):
     assert "views:" in capsys.readouterr().out
     assert main(["features", str(root), "--preview-views", str(out)]) == 2
     assert "--preview-views needs --augment-views" in capsys.readouterr().err
+
+
+def test_a_view_sheet_holds_frames_of_different_sizes():
+    from conditionnet.encoders.augment import view_sheet
+
+    small, wide = _frame(1), torch.from_numpy(np.full((24, 56, 3), 90, dtype=np.uint8))
+    sheet = view_sheet([small.numpy(), wide.numpy()], views=1)
+    assert sheet.shape == (2 * 32 + 4, 2 * 56 + 4, 3)  # cells as large as the largest frame
+    assert np.array_equal(sheet[:32, :40], small.numpy())
+    assert np.array_equal(sheet[36:60, :56], wide.numpy())
+    with pytest.raises(ValueError, match="at least one frame"):
+        view_sheet([], views=1)

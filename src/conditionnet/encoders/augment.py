@@ -100,16 +100,19 @@ def augment_frame(frame: torch.Tensor, view: int) -> torch.Tensor:
 
 
 def view_sheet(frames: Sequence[np.ndarray], views: int, gap: int = 4) -> np.ndarray:
-    """A uint8 image of one row per frame: the clean frame, then its views 1..``views``, on white."""
+    """A uint8 image of one row per frame: the clean frame, then its views 1..``views``, on white.
+
+    Cells are as large as the largest frame, so cameras of different sizes share a sheet."""
     if not frames or views < 1:
         raise ValueError("a view sheet needs at least one frame and one view")
-    h, w, _ = np.asarray(frames[0]).shape
+    h = max(np.asarray(f).shape[0] for f in frames)
+    w = max(np.asarray(f).shape[1] for f in frames)
     sheet = np.full((len(frames) * (h + gap) - gap, (views + 1) * (w + gap) - gap, 3), 255, dtype=np.uint8)
     for row, frame in enumerate(frames):
         clean = torch.from_numpy(np.ascontiguousarray(frame, dtype=np.uint8))
         for col, image in enumerate([clean] + [augment_frame(clean, v) for v in range(1, views + 1)]):
             top, left = row * (h + gap), col * (w + gap)
-            sheet[top : top + h, left : left + w] = image.numpy()
+            sheet[top : top + image.shape[0], left : left + image.shape[1]] = image.numpy()
     return sheet
 
 

@@ -194,15 +194,19 @@ def _features(args: argparse.Namespace) -> int:
 def _preview_views(args: argparse.Namespace) -> int:
     from PIL import Image
 
+    from conditionnet.cli import CLIError
     from conditionnet.datasets import Dataset
     from conditionnet.encoders.augment import view_sheet
     from conditionnet.fileio import atomic_path
 
     data = Dataset(args.dir)
     ids = list(args.episodes or data.episode_ids)
+    if not ids:
+        raise CLIError(f"--preview-views: {args.dir} has no episodes to draw")
+    shown = min(4, len(ids))
     frames = []
-    for k in range(min(4, len(ids))):  # spread over the dataset, one camera after another
-        meta = data.meta(ids[k * len(ids) // min(4, len(ids))])
+    for k in range(shown):  # spread over the dataset, one camera after another
+        meta = data.meta(ids[k * len(ids) // shown])
         cameras = sorted(meta.cameras)
         frames.append(data.read_frames(meta.episode_id, cameras[k % len(cameras)], [meta.num_frames // 2])[0])
     with atomic_path(args.preview_views, suffix=".png") as tmp:
