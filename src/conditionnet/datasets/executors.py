@@ -112,6 +112,10 @@ def map_on_actors(
                 ray.kill(actor)
             except Exception:  # already dead
                 pass
+        if running:
+            # ray.kill only asks: wait until the killed tasks have failed, so no actor is still writing files
+            # when on_abandon cleans up after them (or when the caller resumes the same work)
+            ray.wait(list(running), num_returns=len(running), timeout=30)
         if on_abandon is not None:
             for _, item in running.values():
                 on_abandon(item)
