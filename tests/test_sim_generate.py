@@ -289,3 +289,48 @@ def test_quick_preset_runs(tmp_path):
     report = generate(config_from_preset("quick", out=tmp_path / "q", progress=False))
     assert report.written == 36 and not report.errors
     assert validate_dataset(tmp_path / "q") == []
+
+
+def _spawned_workers(pid: int) -> list[int]:
+    """The multiprocessing workers whose parent is `pid` (Linux /proc)."""
+    from pathlib import Path
+
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and b"spawn_main" in cmdline:
+            found.append(int(stat.parent.name))
+    return found
+
+
+@pytest.mark.skipif(not __import__("sys").platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_stops_the_worker_processes_too(tmp_path):
+    import os
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "d"
+    cmd = [sys.executable, "-m", "conditionnet.cli", "sim", "generate", "--episodes", "40", "--workers", "2"]
+    cmd += ["--seed", "3", "--image-size", "48", "--out", str(out), "--no-progress", "--no-preview"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=dict(os.environ))
+    try:
+        deadline = time.monotonic() + 120
+        while not list(out.glob("episodes/*/episode.json")) and time.monotonic() < deadline:
+            assert proc.poll() is None, "generation ended before it could be interrupted"
+            time.sleep(0.2)
+        workers = _spawned_workers(proc.pid)
+        assert len(workers) == 2
+        proc.terminate()
+        assert proc.wait(timeout=60) == 128 + 15
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    deadline = time.monotonic() + 30
+    while any(os.path.exists(f"/proc/{w}") for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(os.path.exists(f"/proc/{w}") for w in workers), "workers outlived the terminated run"

@@ -54,12 +54,15 @@ def register(subparsers) -> None:
         help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL",
     )
     looks = p.add_argument_group(
-        "held-out looks (docs/simulation.md, 'Looks'): for measuring robustness; off by default"
+        "looks (docs/simulation.md, 'Looks'): held-out looks to measure robustness, a random palette to train on; off by default"
     )
     looks.add_argument("--camera-offset", type=float, default=0.0, help="m each camera's eye moves, random direction")
     looks.add_argument("--fov", type=float, default=50.0, help="camera field of view in degrees (training: 50)")
     looks.add_argument(
-        "--palette", choices=("train", "novel"), default="train", help="novel: object and table colours unseen"
+        "--palette",
+        choices=("train", "novel", "random"),
+        default="train",
+        help="novel: object and table colours unseen; random: any colour, drawn per episode (to train on)",
     )
     looks.add_argument("--light", type=float, default=1.0, help="scale of ambient and diffuse light (training: 1.0)")
     looks.add_argument("--distractors", type=int, default=0, help="visual-only objects on the table (0-6)")

@@ -22,7 +22,7 @@ NUM_STAGES = 7
 CAMERA_NAMES: tuple[str, ...] = ("front", "side")
 
 
-PALETTES = ("train", "novel")
+PALETTES = ("train", "novel", "random")
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,9 @@ class Looks:
     changes the look of an episode, never its layout, timing or labels."""
 
     camera_offset: float = 0.0  # m: each camera's eye moved this far in a random direction (training jitter: 0.02)
-    palette: str = "train"  # "novel": bottle, cup, cloth and table colours drawn away from the training palette
+    # "novel": bottle, cup, cloth and table colours drawn away from the training palette; "random": drawn from
+    # the whole colour range each episode (colour randomisation for training data, not a held-out look)
+    palette: str = "train"
     light: float = 1.0  # scales the ambient and diffuse light (training: 1.0; 0.6 dim, 1.4 bright)
     distractors: int = 0  # visual-only objects (no collision) at free spots of the table, 0-6
 

@@ -20,7 +20,7 @@ import signal
 import time
 import traceback
 from collections import Counter
-from contextlib import closing
+from contextlib import closing, contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -296,10 +296,11 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
     report = GenerateReport()
     bar = progress(total=len(indices), desc="sim generate", unit="episode", disable=not cfg.progress, smoothing=0.1)
     try:
-        if cfg.executor == "ray":
-            _run_ray(cfg, indices, workers, report, bar)
-        else:
-            _run_pool(cfg, indices, workers, report, bar)
+        with _sigterm_raises():
+            if cfg.executor == "ray":
+                _run_ray(cfg, indices, workers, report, bar)
+            else:
+                _run_pool(cfg, indices, workers, report, bar)
     finally:
         bar.close()
     report.seconds = time.perf_counter() - t0
@@ -310,6 +311,26 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
 
         report.preview = contact_sheet(cfg.out, cfg.out / "preview.png")
     return report
+
+
+@contextmanager
+def _sigterm_raises():
+    """SIGTERM (`kill`, `timeout`, a job scheduler) raises SystemExit here while the workers run. Left at
+    its default it ends this process at once, skipping the clean-up that stops the workers, so they go on
+    writing episodes with no one to count them."""
+
+    def _exit(signum, _frame):
+        raise SystemExit(128 + signum)
+
+    try:
+        previous = signal.signal(signal.SIGTERM, _exit)
+    except ValueError:  # not the main thread: signals cannot be handled here, keep the default
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _record(report: GenerateReport, bar, kind: str, eid: str | None, payload) -> None:
