@@ -333,4 +333,7 @@ def test_sigterm_stops_the_worker_processes_too(tmp_path):
     deadline = time.monotonic() + 30
     while any(os.path.exists(f"/proc/{w}") for w in workers) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert not any(os.path.exists(f"/proc/{w}") for w in workers), "workers outlived the terminated run"
+    survivors = [w for w in workers if os.path.exists(f"/proc/{w}")]
+    for w in survivors:  # do not leave them writing into tmp_path
+        os.kill(w, 9)
+    assert not survivors, "workers outlived the terminated run"

@@ -31,6 +31,33 @@ def test_looks_change_appearance_but_not_layout_dirt_or_the_episode_noise():
     assert _draw(Looks(distractors=3)).distractors == _draw(Looks(distractors=3)).distractors  # deterministic
 
 
+def test_random_palette_spans_colours_keeps_labels_visible_and_the_layout():
+    base = _draw(Looks())
+    draws = [_draw(Looks(palette="random"), seed) for seed in range(40)]
+    assert draws[4].layout == base.layout and draws[4].noise_seed == base.noise_seed
+    for name in ("bottle", "cup", "cloth", "table"):
+        rgb = np.array([d.colours[name] for d in draws])
+        assert rgb.std(axis=0).min() > 0.15  # far wider than the training jitter (uniform +-0.12: std 0.07)
+        for label in ("juice", "dirt"):  # a table or cup of the juice's or the dirt's colour would hide them
+            assert np.linalg.norm(rgb - np.asarray(PALETTE[label]), axis=1).min() >= 0.35
+    assert all(d.colours["juice"] == _draw(Looks(), seed).colours["juice"] for seed, d in enumerate(draws[:5]))
+    assert _draw(Looks(palette="random")).colours == _draw(Looks(palette="random")).colours  # deterministic
+
+
+def test_random_palette_recolours_the_tabletop_suite_too():
+    from conditionnet.sim.tabletop import TabletopScenario
+    from conditionnet.sim.tabletop.layout import PALETTE as TT_PALETTE
+    from conditionnet.sim.tabletop.layout import RECOLOUR
+    from conditionnet.sim.tabletop.layout import draw_episode as tt_draw
+
+    def draw(looks):
+        return tt_draw(SceneConfig(looks=looks), Randomization(), TabletopScenario(), np.random.default_rng(3))
+
+    plain, random = draw(Looks()), draw(Looks(palette="random"))
+    assert any(random.colours[n] != plain.colours[n] for n in RECOLOUR)
+    assert all(random.colours[n] == plain.colours[n] for n in TT_PALETTE if n not in RECOLOUR)
+
+
 @pytest.mark.parametrize(
     "kwargs, field",
     [

@@ -28,7 +28,7 @@ PALETTES = ("train", "novel", "random")
 @dataclass(frozen=True)
 class Looks:
     """Departures from the look the shipped and default models were trained on, to measure how far a model
-    generalises (docs/simulation.md, "Looks"). All off by default; at the defaults an episode is drawn and
+    generalises (docs/simulation.md, "Looks"), and one to train on (`palette="random"`). All off by default; at the defaults an episode is drawn and
     rendered exactly as without them. Their random choices come from a stream of their own, so turning one on
     changes the look of an episode, never its layout, timing or labels."""
 
@@ -66,7 +66,7 @@ class SceneConfig:
     fov_deg: float = 50.0
     randomize: bool = True  # per-episode poses, colours, light, camera jitter
     robot_visual: str = "collision"  # "collision": low-poly meshes (3x faster to render), "full": visual meshes
-    looks: Looks = Looks()  # held-out looks for robustness measurements (camera, palette, light, distractors)
+    looks: Looks = Looks()  # departures from the training look: camera, palette (novel, random), light, distractors
 
     def __post_init__(self) -> None:
         if self.robot_visual not in ("collision", "full"):
