@@ -40,6 +40,9 @@ def test_random_palette_spans_colours_keeps_labels_visible_and_the_layout():
         assert rgb.std(axis=0).min() > 0.15  # far wider than the training jitter (uniform +-0.12: std 0.07)
         for label in ("juice", "dirt"):  # a table or cup of the juice's or the dirt's colour would hide them
             assert np.linalg.norm(rgb - np.asarray(PALETTE[label]), axis=1).min() >= 0.35
+        if name != "table":  # each object stands out from the table it lies on
+            table = np.array([d.colours["table"] for d in draws])
+            assert np.linalg.norm(rgb - table, axis=1).min() >= 0.35
     assert all(d.colours["juice"] == _draw(Looks(), seed).colours["juice"] for seed, d in enumerate(draws[:5]))
     assert _draw(Looks(palette="random")).colours == _draw(Looks(palette="random")).colours  # deterministic
 

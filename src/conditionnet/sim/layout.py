@@ -94,14 +94,16 @@ def _apply_looks(
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction) + 1e-12
             pose.eye = tuple(np.array(pose.eye) + looks.camera_offset * direction)
-    if looks.palette in ("novel", "random"):
-        keep_clear = [palette[name] for name in palette if name not in recolour]  # the label-carrying colours
+    if looks.palette == "novel":
         for name in recolour:
             if name not in scenario.colours:  # a scenario's explicit colour wins, as for the training palette
-                if looks.palette == "novel":
-                    draw.colours[name] = _novel_colour(palette[name], rng)
-                else:
-                    draw.colours[name] = _random_colour(keep_clear, rng)
+                draw.colours[name] = _novel_colour(palette[name], rng)
+    elif looks.palette == "random":
+        labels = [palette[name] for name in palette if name not in recolour]  # juice, dirt: they carry labels
+        for name in sorted(recolour, key=lambda n: n != "table"):  # the table first: the objects contrast with it
+            if name not in scenario.colours:
+                table = [draw.colours["table"]] if name != "table" and "table" in draw.colours else []
+                draw.colours[name] = _random_colour(labels + table, rng)
     for k in rng.permutation(len(spots))[: looks.distractors]:
         x, y = spots[k]
         draw.distractors.append(
@@ -126,8 +128,9 @@ def _novel_colour(train_rgb, rng, min_distance: float = 0.35) -> tuple[float, fl
 
 
 def _random_colour(keep_clear, rng, min_distance: float = 0.35) -> tuple[float, float, float]:
-    """Any colour, grey to saturated, dark to light, at least `min_distance` (RGB) from each of `keep_clear`
-    (juice, dirt: a table or cup of their colour would hide the spill, the stain or the poured juice)."""
+    """Any colour, grey to saturated, dark to light, at least `min_distance` (RGB) from each of `keep_clear`:
+    the juice and dirt colours (a table or cup of their colour would hide the spill, the stain or the poured
+    juice) and, for an object, the table's (a cloth of the table's colour cannot be seen lying on it)."""
     for _ in range(100):
         rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 0.9), rng.uniform(0.3, 0.95)))
         if all(np.linalg.norm(rgb - np.asarray(c)) >= min_distance for c in keep_clear):
