@@ -54,7 +54,8 @@ def register(subparsers) -> None:
         help="tiny: TinyRenderer (no system packages, reproducible); egl: needs libEGL",
     )
     looks = p.add_argument_group(
-        "looks (docs/simulation.md, 'Looks'): held-out looks to measure robustness, a random palette to train on; off by default"
+        "looks (docs/simulation.md, 'Looks'): held-out looks to measure robustness, "
+        "a random palette to train on; off by default"
     )
     looks.add_argument("--camera-offset", type=float, default=0.0, help="m each camera's eye moves, random direction")
     looks.add_argument("--fov", type=float, default=50.0, help="camera field of view in degrees (training: 50)")

@@ -28,9 +28,9 @@ PALETTES = ("train", "novel", "random")
 @dataclass(frozen=True)
 class Looks:
     """Departures from the look the shipped and default models were trained on, to measure how far a model
-    generalises (docs/simulation.md, "Looks"), and one to train on (`palette="random"`). All off by default; at the defaults an episode is drawn and
-    rendered exactly as without them. Their random choices come from a stream of their own, so turning one on
-    changes the look of an episode, never its layout, timing or labels."""
+    generalises (docs/simulation.md, "Looks"), and one to train on (`palette="random"`). All off by default;
+    at the defaults an episode is drawn and rendered exactly as without them. Their random choices come from a
+    stream of their own, so turning one on changes the look of an episode, never its layout, timing or labels."""
 
     camera_offset: float = 0.0  # m: each camera's eye moved this far in a random direction (training jitter: 0.02)
     # "novel": bottle, cup, cloth and table colours drawn away from the training palette; "random": drawn from

@@ -323,14 +323,14 @@ def _sigterm_raises():
         raise SystemExit(128 + signum)
 
     try:
-        previous = signal.signal(signal.SIGTERM, _exit)
+        previous, installed = signal.signal(signal.SIGTERM, _exit), True
     except ValueError:  # not the main thread: signals cannot be handled here, keep the default
-        yield
-        return
+        previous, installed = None, False
     try:
         yield
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        if installed:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _record(report: GenerateReport, bar, kind: str, eid: str | None, payload) -> None:
