@@ -87,7 +87,7 @@ def _apply_looks(
 ) -> None:
     """Change what `looks` asks for, drawing from its own stream (the episode's other draws stay as they were).
 
-    `recolour`: the names a novel palette changes (not those whose colour carries a label), `spots`: the
+    `recolour`: the names a novel or random palette changes (not those whose colour carries a label), `spots`: the
     free table spots for distractors; a task's own layout passes its own."""
     if looks.camera_offset:
         for pose in draw.cameras.values():
@@ -97,13 +97,18 @@ def _apply_looks(
     if looks.palette == "novel":
         for name in recolour:
             if name not in scenario.colours:  # a scenario's explicit colour wins, as for the training palette
-                draw.colours[name] = _novel_colour(palette[name], rng)
+                # saturated, at least 0.35 (RGB) from the training colour's whole jitter range
+                away = 0.35 + Randomization().colour
+                draw.colours[name] = _colour_away_from([palette[name]], rng, away, (0.45, 0.9), (0.35, 0.85))
     elif looks.palette == "random":
-        labels = [palette[name] for name in palette if name not in recolour]  # juice, dirt: they carry labels
+        # any colour, grey to saturated, dark to light, 0.35 (RGB) from the colours that carry labels (bartending:
+        # juice, dirt; a table or cup of theirs would hide the spill, the stain or the poured juice) and, for an
+        # object, from the table's (a cloth of the table's colour cannot be seen lying on it)
+        labels = [palette[name] for name in palette if name not in recolour]
         for name in sorted(recolour, key=lambda n: n != "table"):  # the table first: the objects contrast with it
             if name not in scenario.colours:
                 table = [draw.colours["table"]] if name != "table" and "table" in draw.colours else []
-                draw.colours[name] = _random_colour(labels + table, rng)
+                draw.colours[name] = _colour_away_from(labels + table, rng, 0.35, (0.0, 0.9), (0.3, 0.95))
     for k in rng.permutation(len(spots))[: looks.distractors]:
         x, y = spots[k]
         draw.distractors.append(
@@ -117,22 +122,11 @@ def _apply_looks(
         )
 
 
-def _novel_colour(train_rgb, rng, min_distance: float = 0.35) -> tuple[float, float, float]:
-    """A saturated colour at least `min_distance` (RGB) from the training colour and its jitter range."""
-    train = np.asarray(train_rgb)
+def _colour_away_from(keep_clear, rng, min_distance: float, saturation, value) -> tuple[float, float, float]:
+    """A colour of any hue, its saturation and value drawn from the given ranges, at least `min_distance` (RGB)
+    from each colour of `keep_clear` (after 100 draws, the last one)."""
     for _ in range(100):
-        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.45, 0.9), rng.uniform(0.35, 0.85)))
-        if np.linalg.norm(rgb - train) >= min_distance + Randomization().colour:
-            break
-    return tuple(float(v) for v in rgb)
-
-
-def _random_colour(keep_clear, rng, min_distance: float = 0.35) -> tuple[float, float, float]:
-    """Any colour, grey to saturated, dark to light, at least `min_distance` (RGB) from each of `keep_clear`:
-    the juice and dirt colours (a table or cup of their colour would hide the spill, the stain or the poured
-    juice) and, for an object, the table's (a cloth of the table's colour cannot be seen lying on it)."""
-    for _ in range(100):
-        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(0.0, 0.9), rng.uniform(0.3, 0.95)))
+        rgb = np.array(colorsys.hsv_to_rgb(rng.uniform(), rng.uniform(*saturation), rng.uniform(*value)))
         if all(np.linalg.norm(rgb - np.asarray(c)) >= min_distance for c in keep_clear):
             break
     return tuple(float(v) for v in rgb)
