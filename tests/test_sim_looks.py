@@ -47,6 +47,20 @@ def test_random_palette_spans_colours_keeps_labels_visible_and_the_layout():
     assert _draw(Looks(palette="random")).colours == _draw(Looks(palette="random")).colours  # deterministic
 
 
+def test_a_palette_share_mixes_palette_and_training_episodes_without_moving_either():
+    seeds = range(60)
+    plain = [_draw(Looks(), seed) for seed in seeds]
+    full = [_draw(Looks(palette="random"), seed) for seed in seeds]
+    mixed = [_draw(Looks(palette="random", palette_share=0.3), seed) for seed in seeds]
+    taken = [m.colours == f.colours for m, f in zip(mixed, full, strict=True)]
+    kept = [m.colours == p.colours for m, p in zip(mixed, plain, strict=True)]
+    assert all(t != k for t, k in zip(taken, kept, strict=True))  # each episode one palette or the other, whole
+    assert 0.15 <= np.mean(taken) <= 0.45  # about the share asked for
+    assert all(m.layout == p.layout and m.noise_seed == p.noise_seed for m, p in zip(mixed, plain, strict=True))
+    again = [_draw(Looks(palette="random", palette_share=0.3), seed).colours for seed in seeds]
+    assert again == [m.colours for m in mixed]  # deterministic
+
+
 def test_random_palette_recolours_the_tabletop_suite_too():
     from conditionnet.sim.tabletop import TabletopScenario
     from conditionnet.sim.tabletop.layout import PALETTE as TT_PALETTE
@@ -68,6 +82,8 @@ def test_random_palette_recolours_the_tabletop_suite_too():
         ({"palette": "neon"}, "palette"),
         ({"light": 5}, "light"),
         ({"distractors": 9}, "distractors"),
+        ({"palette": "random", "palette_share": 0.0}, "palette_share"),
+        ({"palette_share": 0.5}, "palette_share"),
     ],
 )
 def test_bad_looks_name_the_field(kwargs, field):
@@ -96,4 +112,5 @@ def test_sim_generate_takes_the_looks_and_records_them(tmp_path, capsys):
     argv = ["sim", "generate", "--episodes", "1", "--workers", "1", "--palette", "novel", "--distractors", "2"]
     assert main([*argv, "--cameras", "front", "--image-size", "64", "--out", str(tmp_path / "d"), "--no-preview"]) == 0
     scene = json.loads((tmp_path / "d" / "dataset.json").read_text())["extra"]["scene"]
-    assert scene["looks"] == {"camera_offset": 0.0, "palette": "novel", "light": 1.0, "distractors": 2}
+    looks = {"camera_offset": 0.0, "palette": "novel", "palette_share": 1.0, "light": 1.0, "distractors": 2}
+    assert scene["looks"] == looks

@@ -65,6 +65,12 @@ def register(subparsers) -> None:
         default="train",
         help="novel: object and table colours unseen; random: any colour, drawn per episode (to train on)",
     )
+    looks.add_argument(
+        "--palette-share",
+        type=float,
+        default=1.0,
+        help="share of episodes drawn with --palette, the rest with the training palette (default 1: all)",
+    )
     looks.add_argument("--light", type=float, default=1.0, help="scale of ambient and diffuse light (training: 1.0)")
     looks.add_argument("--distractors", type=int, default=0, help="visual-only objects on the table (0-6)")
     p.add_argument("--no-preview", action="store_true", help="skip the contact sheet (preview.png)")
@@ -103,7 +109,11 @@ def _generate(args: argparse.Namespace) -> int:
         raise CLIError(f"sim generate --image-size: {args.image_size} is too small; use >= 32 (default 224)")
     try:
         looks = Looks(
-            camera_offset=args.camera_offset, palette=args.palette, light=args.light, distractors=args.distractors
+            camera_offset=args.camera_offset,
+            palette=args.palette,
+            palette_share=args.palette_share,
+            light=args.light,
+            distractors=args.distractors,
         )
         scene = SceneConfig(
             image_size=(args.image_size, args.image_size),

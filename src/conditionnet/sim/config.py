@@ -36,6 +36,9 @@ class Looks:
     # "novel": bottle, cup, cloth and table colours drawn away from the training palette; "random": drawn from
     # the whole colour range each episode (colour randomisation for training data, not a held-out look)
     palette: str = "train"
+    # the share of episodes drawn with that palette, the rest with the training palette (which ones: a draw of
+    # their own per episode), so randomised colours can be mixed into training data rather than replace it
+    palette_share: float = 1.0
     light: float = 1.0  # scales the ambient and diffuse light (training: 1.0; 0.6 dim, 1.4 bright)
     distractors: int = 0  # visual-only objects (no collision) at free spots of the table, 0-6
 
@@ -44,6 +47,10 @@ class Looks:
             raise ValueError(f"Looks.camera_offset must be in [0, 0.3] m, got {self.camera_offset}")
         if self.palette not in PALETTES:
             raise ValueError(f"Looks.palette must be one of {PALETTES}, got {self.palette!r}")
+        if not 0.0 < self.palette_share <= 1.0:
+            raise ValueError(f"Looks.palette_share must be in (0, 1], got {self.palette_share}")
+        if self.palette == "train" and self.palette_share != 1.0:
+            raise ValueError("Looks.palette_share needs palette 'novel' or 'random' (the training palette is the rest)")
         if not 0.2 <= self.light <= 2.0:
             raise ValueError(f"Looks.light must be in [0.2, 2.0], got {self.light}")
         if not 0 <= int(self.distractors) <= 6:

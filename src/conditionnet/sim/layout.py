@@ -58,6 +58,7 @@ class Distractor:
 DISTRACTOR_SPOTS = ((0.40, -0.42), (0.64, -0.40), (0.80, -0.30), (0.26, -0.28), (0.82, 0.42), (0.46, 0.44))
 # per-(episode seed) stream for the looks, separate from the episode's own draws
 _LOOKS_STREAM = 0x100C5
+_PALETTE_SHARE_STREAM = 0x5A4E  # with _LOOKS_STREAM: whether an episode takes the palette, apart from its colours
 
 
 def draw_episode(
@@ -94,13 +95,17 @@ def _apply_looks(
             direction = rng.normal(size=3)
             direction /= np.linalg.norm(direction) + 1e-12
             pose.eye = tuple(np.array(pose.eye) + looks.camera_offset * direction)
-    if looks.palette == "novel":
+    palette_name = looks.palette
+    if looks.palette_share < 1.0:
+        taken = np.random.default_rng([draw.noise_seed, _LOOKS_STREAM, _PALETTE_SHARE_STREAM]).uniform()
+        palette_name = looks.palette if taken < looks.palette_share else "train"
+    if palette_name == "novel":
         for name in recolour:
             if name not in scenario.colours:  # a scenario's explicit colour wins, as for the training palette
                 # saturated, at least 0.35 (RGB) from the training colour's whole jitter range
                 away = 0.35 + Randomization().colour
                 draw.colours[name] = _colour_away_from([palette[name]], rng, away, (0.45, 0.9), (0.35, 0.85))
-    elif looks.palette == "random":
+    elif palette_name == "random":
         # any colour, grey to saturated, dark to light, 0.35 (RGB) from the colours that carry labels (bartending:
         # juice, dirt; a table or cup of theirs would hide the spill, the stain or the poured juice) and, for an
         # object, from the table's (a cloth of the table's colour cannot be seen lying on it)
