@@ -44,6 +44,46 @@ def test_a_header_without_a_version_counts_as_version_1(tmp_path):
     check_resumable(writer)  # bartending is version 1
 
 
+def test_resuming_with_other_scene_settings_is_refused_naming_the_setting(tmp_path):
+    from conditionnet.sim.config import Looks, SceneConfig
+
+    cfg = GenerateConfig(out=tmp_path / "d")
+    check_resumable(_writer(cfg), cfg.scene)  # the same settings resume
+    header = (tmp_path / "d" / "dataset.json").read_text()
+    other = SceneConfig(looks=Looks(palette="random"))
+    with pytest.raises(ValueError, match=r"extra\.scene\.looks\.palette: 'train' on disk, 'random' asked.*new --out"):
+        check_resumable(_writer(GenerateConfig(out=tmp_path / "d", scene=other)), other)
+    with pytest.raises(ValueError, match=r"extra\.scene\.fov_deg: 50\.0 on disk, 60\.0 asked"):
+        check_resumable(_writer(cfg), SceneConfig(fov_deg=60.0))
+    assert (tmp_path / "d" / "dataset.json").read_text() == header  # the header on disk is left as it was
+
+
+def test_a_setting_the_header_predates_counts_as_its_default(tmp_path):
+    from conditionnet.sim.config import Looks, SceneConfig
+
+    cfg = GenerateConfig(out=tmp_path / "d")
+    path = tmp_path / "d" / "dataset.json"
+    _writer(cfg)
+    info = json.loads(path.read_text())
+    del info["extra"]["scene"]["looks"]["palette_share"]  # a dataset written before the field existed
+    path.write_text(json.dumps(info))
+    check_resumable(_writer(cfg), cfg.scene)
+    with pytest.raises(ValueError, match=r"looks\.palette_share: 1\.0 on disk, 0\.5 asked"):
+        check_resumable(_writer(cfg), SceneConfig(looks=Looks(palette="random", palette_share=0.5)))
+
+
+def test_sim_generate_refuses_to_resume_with_other_looks(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    argv = ["sim", "generate", "--episodes", "1", "--workers", "1", "--cameras", "front", "--image-size", "64"]
+    argv += ["--out", str(tmp_path / "d"), "--no-preview", "--no-progress"]
+    assert main(argv) == 0
+    capsys.readouterr()
+    assert main([*argv, "--episodes", "2", "--light", "0.6"]) == 2
+    assert "extra.scene.looks.light: 1.0 on disk, 0.6 asked" in capsys.readouterr().err
+    assert len(list((tmp_path / "d" / "episodes").iterdir())) == 1  # nothing added
+
+
 def _run_trained_on(tmp_path, suite: str):
     data = tmp_path / "data"
     DatasetWriter(data, suite=suite)

@@ -177,19 +177,45 @@ def write_episode(writer, spec: EpisodeSpec, scene) -> dict[str, Any]:
     }
 
 
-def check_resumable(writer) -> None:
-    """Refuse to add episodes to a dataset another version of the simulator wrote (ValueError naming it).
+def check_resumable(writer, scene: SceneConfig | None = None) -> None:
+    """Refuse to add episodes to a dataset another version of the simulator wrote, or one written with other
+    scene settings than `scene` (looks, renderer, field of view, ...): ValueError naming the field.
 
-    A dataset header without a version was written before versions were recorded: version "1".
+    A dataset header without a version was written before versions were recorded: version "1". A setting the
+    header lacks (added to SceneConfig later) counts as its default.
     """
+    header = writer.root / "dataset.json"
     stored = str(writer.info.extra.get("simulator_version", "1"))
     installed = simulator_version(writer.info.suite)
     if stored != installed:
         raise ValueError(
-            f"{writer.root / 'dataset.json'}: extra.simulator_version is {stored}, but the installed "
+            f"{header}: extra.simulator_version is {stored}, but the installed "
             f"{writer.info.suite} simulator is version {installed}; one dataset must not mix the two. "
             "Generate into a new --out directory."
         )
+    on_disk = writer.info.extra.get("scene")
+    if scene is None or not isinstance(on_disk, dict):
+        return  # not written by the simulator: nothing to compare
+    asked = _jsonable(asdict(scene))
+    differences = _differences(on_disk, asked, _jsonable(asdict(type(scene)())))
+    if differences:
+        raise ValueError(
+            f"{header}: the dataset was generated with other scene settings ({'; '.join(differences)}), and "
+            "one dataset must not mix two. Resume with the options it was made with, or generate into a new --out "
+            "directory."
+        )
+
+
+def _differences(on_disk: dict, asked: dict, default: dict, prefix: str = "") -> list[str]:
+    """`extra.scene.<field>: X on disk, Y asked` for each setting of `asked` that `on_disk` holds otherwise."""
+    out = []
+    for key, value in asked.items():
+        stored = on_disk.get(key, default.get(key))
+        if isinstance(value, dict) and isinstance(stored, dict):
+            out += _differences(stored, value, default.get(key) or {}, f"{prefix}{key}.")
+        elif stored != value:
+            out.append(f"extra.scene.{prefix}{key}: {stored!r} on disk, {value!r} asked")
+    return out
 
 
 def stale_episode(writer, spec: EpisodeSpec) -> str | None:
@@ -290,7 +316,7 @@ def generate(cfg: GenerateConfig) -> GenerateReport:
     from ..datasets.progress import progress
 
     t0 = time.perf_counter()
-    check_resumable(_writer(cfg))  # creates (or checks) dataset.json once, before workers race for it
+    check_resumable(_writer(cfg), cfg.scene)  # creates (or checks) dataset.json once, before workers race for it
     indices = episode_keys(cfg)
     workers = max(1, min(cfg.workers, len(indices)))
     report = GenerateReport()
