@@ -27,6 +27,7 @@ data:
   other_action_prob: 0.25
   hard_negative_prob: 0.0
   text_noise: 0.0
+  text_contrast: 0
   failure_repeat: 1
   relations: ''
   paraphrase: true

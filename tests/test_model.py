@@ -5,7 +5,11 @@ import torch
 
 from conditionnet.models import MODELS, build_model, get_model_classes
 from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
-from conditionnet.models.conditionnet.modeling_conditionnet import sinusoidal_positions
+from conditionnet.models.conditionnet.modeling_conditionnet import (
+    TEXT_CONTRAST_TEMPERATURE,
+    sinusoidal_positions,
+    supervised_contrastive,
+)
 
 torch.set_num_threads(1)
 
@@ -34,6 +38,25 @@ def test_forward_shapes_and_consistency_loss():
     assert out["logits"].shape == (4, 2, 3)
     assert set(out["aux_losses"]) == {"consistency"}
     assert out["aux_losses"]["consistency"].ndim == 0
+
+
+def test_text_contrast_loss_reads_the_projected_sentences_only():
+    torch.manual_seed(0)
+    model = ConditionNet(tiny())
+    b = batch()
+    b["contrast_text"] = torch.randn(10, 16, generator=torch.Generator().manual_seed(1))
+    b["contrast_labels"] = torch.tensor([0, 0, 1, 1, 2, 2, 0, 1, 2, 3])
+    out = model(b)
+    expected = supervised_contrastive(
+        model.text_proj(b["contrast_text"]), b["contrast_labels"], TEXT_CONTRAST_TEMPERATURE
+    )
+    assert out["aux_losses"]["text_contrast"].item() == pytest.approx(expected.item(), rel=1e-6)
+    model.zero_grad()
+    out["aux_losses"]["text_contrast"].backward()
+    grads = {n for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert grads == {"text_proj.weight", "text_proj.bias"} or grads == {"text_proj.weight"}
+    # the condition logits do not depend on the contrast sentences
+    assert torch.equal(out["logits"], model(batch())["logits"])
 
 
 def test_two_stage_api_matches_forward():

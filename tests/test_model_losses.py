@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from conditionnet.models.conditionnet.modeling_conditionnet import symmetric_info_nce
+from conditionnet.models.conditionnet.modeling_conditionnet import supervised_contrastive, symmetric_info_nce
 from conditionnet.models.losses import IGNORE_INDEX, condition_loss
 from conditionnet.training.losses import loss_weights_from_first_batch
 
@@ -80,3 +80,28 @@ def test_loss_weights_normalise_first_batch_to_one():
     w = loss_weights_from_first_batch({"condition": 1.1, "consistency": 4.0})
     assert w == {"condition": pytest.approx(1 / 1.1), "consistency": 0.25}
     assert loss_weights_from_first_batch({"consistency": 0.0}) == {"consistency": 1.0}
+
+
+def test_supervised_contrastive_hand_computed_three_items():
+    # unit vectors a=(1,0), b=(0.6,0.8) of class 0, c=(0,1) of class 1; tau = 1. Anchor c has no positive.
+    z = torch.tensor([[1.0, 0.0], [0.6, 0.8], [0.0, 1.0]])
+    labels = torch.tensor([0, 0, 1])
+    # anchor a: -log(e^0.6 / (e^0.6 + e^0)); anchor b: -log(e^0.6 / (e^0.6 + e^0.8))
+    a = -math.log(math.exp(0.6) / (math.exp(0.6) + 1))
+    b = -math.log(math.exp(0.6) / (math.exp(0.6) + math.exp(0.8)))
+    assert supervised_contrastive(z, labels, 1.0).item() == pytest.approx((a + b) / 2, rel=1e-6)
+    # only directions count
+    assert supervised_contrastive(z * torch.tensor([[3.0], [0.5], [2.0]]), labels, 1.0).item() == pytest.approx(
+        (a + b) / 2, rel=1e-6
+    )
+
+
+def test_supervised_contrastive_prefers_classes_apart_and_is_zero_without_positives():
+    torch.manual_seed(0)
+    centres = torch.randn(3, 16)
+    labels = torch.arange(3).repeat_interleave(4)
+    clustered = centres[labels] + 0.05 * torch.randn(12, 16)
+    mixed = torch.randn(12, 16)
+    assert supervised_contrastive(clustered, labels, 0.1) < supervised_contrastive(mixed, labels, 0.1)
+    singles = supervised_contrastive(torch.randn(3, 16, requires_grad=True), torch.arange(3), 0.1)
+    assert singles.item() == 0.0 and singles.requires_grad

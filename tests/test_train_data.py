@@ -364,3 +364,16 @@ def test_text_noise_keeps_unit_length_moves_by_its_std_and_is_seeded():
 def test_text_noise_must_not_be_negative():
     with pytest.raises(ConfigError, match="data.text_noise"):
         load_config(None, ["data.text_noise=-0.1"])
+
+
+def test_contrast_batch_draws_each_actions_own_sentences():
+    bank = load_paraphrase_bank("bartending")
+    text = TextTable([PICK, PLACE, POUR], bank, max_per_action=256, seed=0)
+    rows, labels = text.contrast_batch(300, np.random.default_rng(0))
+    assert rows.shape == labels.shape == (300,)
+    for r, a in zip(rows.tolist(), labels.tolist()):
+        assert r in set(text.paraphrases[text.actions[a]].tolist())
+    assert set(labels.tolist()) == {0, 1, 2}  # every action drawn
+    assert len(set(rows.tolist())) > 100  # paraphrases, not only the canonical sentences
+    again = text.contrast_batch(300, np.random.default_rng(0))
+    assert np.array_equal(rows, again[0]) and np.array_equal(labels, again[1])

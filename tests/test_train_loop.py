@@ -5,14 +5,15 @@ import json
 import os
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import pytest
 import torch
 from safetensors.torch import load_file
 
-from conditionnet.runs.config import load_config
+from conditionnet.runs.config import ConfigError, load_config
 from conditionnet.testing import TINY_MODEL, PatchColorEncoder, write_toy_dataset
-from conditionnet.training.loop import TrainingError, lr_at, train
+from conditionnet.training.loop import TrainingError, _check_text_contrast, lr_at, train
 
 torch.set_num_threads(1)
 
@@ -86,8 +87,13 @@ def test_synthetic_features_learn_to_perfection(toy, tmp_path):
     assert float(val[-1]["val_accuracy"]) > 0.9
 
 
-@pytest.mark.parametrize("noise", [[], ["data.text_noise=0.05"]], ids=["plain", "text_noise"])
+@pytest.mark.parametrize(
+    "noise",
+    [[], ["data.text_noise=0.05"], ["data.text_contrast=16", "data.paraphrase_bank=BANK"]],
+    ids=["plain", "text_noise", "text_contrast"],
+)
 def test_resume_is_exact(toy, tmp_path, noise):
+    noise = [o.replace("BANK", str(toy / "toy_paraphrases.yaml")) for o in noise]
     cfg = ["optim.epochs=3", "features.source=synthetic", "model.dropout=0.1", "checkpoint_every_steps=3", *noise]
     full = tmp_path / "full"
     train(tiny_cfg(toy, *cfg), toy, full)
@@ -115,6 +121,36 @@ def test_text_noise_changes_training_and_zero_is_off(toy, tmp_path):
         weights[name] = load_file(str(tmp_path / name / "model.safetensors"))
     assert all(torch.equal(weights["off"][k], weights["zero"][k]) for k in weights["off"])
     assert not all(torch.equal(weights["off"][k], weights["on"][k]) for k in weights["off"])
+
+
+def test_text_contrast_pulls_paraphrases_together_and_leaves_the_triplets_alone(toy, tmp_path):
+    bank = f"data.paraphrase_bank={toy / 'toy_paraphrases.yaml'}"
+    cfg = ["optim.epochs=6", "features.source=synthetic", bank]
+    train(tiny_cfg(toy, *cfg), toy, tmp_path / "off")
+    train(tiny_cfg(toy, *cfg, "data.text_contrast=32"), toy, tmp_path / "on")
+    off, on = rows(tmp_path / "off" / "logs" / "train.csv"), rows(tmp_path / "on" / "logs" / "train.csv")
+    # step 1: the same triplets, dropout and initial weights, so the same condition loss
+    assert off[0]["loss_condition"] == on[0]["loss_condition"]
+    assert off[0]["loss_text_contrast"] == ""
+    contrast = [float(r["loss_text_contrast"]) for r in on]
+    assert contrast[-1] < contrast[0] - 0.3
+    weights = json.loads((tmp_path / "on" / "checkpoints" / "latest.json").read_text())
+    state = json.loads((tmp_path / "on" / "checkpoints" / weights["dir"] / "state.json").read_text())
+    assert "text_contrast" in state["loss_weights"]
+
+
+def test_text_contrast_needs_paraphrases_and_a_model_that_reads_it(toy, tmp_path):
+    with pytest.raises(TrainingError, match="data.text_contrast: no action has a paraphrase"):
+        train(
+            tiny_cfg(toy, "features.source=synthetic", "data.text_contrast=16", "data.paraphrase=false"),
+            toy,
+            tmp_path / "a",
+        )
+    with pytest.raises(TrainingError, match="model_type 'dino_mlp' has no paraphrase-contrastive loss"):
+        cfg = load_config(None, ["model_type=dino_mlp", "data.text_contrast=16"])
+        _check_text_contrast(SimpleNamespace(cfg=cfg, model=torch.nn.Linear(2, 2), table=None))
+    with pytest.raises(ConfigError, match="data.text_contrast must be 0"):
+        tiny_cfg(toy, "data.text_contrast=1").validate()
 
 
 def test_checkpoints_are_safetensors_and_json_only(toy, tmp_path):

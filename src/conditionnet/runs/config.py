@@ -43,6 +43,11 @@ class DataConfig:
     # which is then renormalised: the model meets points between the bank's sentences, not only the
     # sentences themselves (0.03 on 384 dimensions: cosine ≈ 0.86 to the clean embedding; not in the paper; 0: off)
     text_noise: float = 0.0
+    # sentences per step for the paraphrase-contrastive loss on the text projection (supervised contrastive,
+    # Khosla et al. 2020): the bank's sentences of one action are pulled together and those of different
+    # actions apart, so an unseen wording lands among its own action's (docs/training.md; not in the
+    # paper; 0: off)
+    text_contrast: int = 0
     # every unit of a failed segment this many times per epoch (1: the paper's one visit); failures are
     # a quarter of the paper-preset data and a kind such as a spilled pour only a few segments of it
     failure_repeat: int = 1
@@ -116,6 +121,10 @@ class TrainConfig:
             (0.0 <= self.data.other_action_prob <= 1.0, "data.other_action_prob must be in [0, 1]"),
             (0.0 <= self.data.hard_negative_prob <= 1.0, "data.hard_negative_prob must be in [0, 1]"),
             (self.data.text_noise >= 0.0, "data.text_noise must be >= 0 (0: off)"),
+            (
+                self.data.text_contrast == 0 or self.data.text_contrast >= 2,
+                "data.text_contrast must be 0 (off) or >= 2 sentences per step (e.g. 128)",
+            ),
             (self.data.failure_repeat >= 1, "data.failure_repeat must be an integer >= 1 (1: no oversampling)"),
             (self.optim.epochs >= 1, "optim.epochs must be >= 1"),
             (self.optim.lr > 0, "optim.lr must be > 0"),

@@ -224,6 +224,16 @@ class TextTable:
         rows = self.paraphrases[action]
         return int(rows[rng.integers(len(rows))])
 
+    def contrast_batch(self, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """`count` (row, action index) draws for the paraphrase-contrastive loss (`data.text_contrast`):
+        an action uniformly, then one of its sentences (canonical or paraphrase) uniformly."""
+        labels = rng.integers(len(self.actions), size=count)
+        rows = np.empty(count, dtype=np.int64)
+        for i, a in enumerate(labels.tolist()):
+            options = self.paraphrases[self.actions[a]]
+            rows[i] = options[rng.integers(len(options))]
+        return rows, labels.astype(np.int64)
+
     def _word_shares(self, action: str) -> dict[str, float]:
         """Content word -> the share of `action`'s sentences (canonical and paraphrases) that use it."""
         rows = [self.canonical[action], *self.paraphrases[action].tolist()]

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
 import torch
 import torch.distributed as dist
 
@@ -211,6 +212,7 @@ def train(
     run.source = _with_views(run, run.source)
     _build_text(run, ds, text_encoder)  # after the source: the sampler draws views only if it has them
     _build_model(run)
+    _check_text_contrast(run)
     _open_run_dir(run)
     global_step, epoch, interrupted, tps = _run_epochs(run)
     _check_replicas(run)
@@ -355,6 +357,22 @@ def _build_model(run: _Session) -> None:
         log.warning("%s: no checkpoint yet; starting from scratch", run.run_dir)
 
 
+def _check_text_contrast(run: _Session) -> None:
+    """data.text_contrast needs a model with a text projection that reads it, and paraphrases to contrast."""
+    if run.cfg.data.text_contrast <= 0:
+        return
+    if not getattr(run.model, "supports_text_contrast", False):
+        raise TrainingError(
+            f"data.text_contrast: model_type {run.cfg.model_type!r} has no paraphrase-contrastive loss "
+            "(only conditionnet); set data.text_contrast=0"
+        )
+    if all(len(run.table.paraphrases[a]) < 2 for a in run.table.actions):
+        raise TrainingError(
+            "data.text_contrast: no action has a paraphrase to contrast (data.paraphrase is off or the bank "
+            "covers none of the dataset's actions); set data.paraphrase=true with a bank, or data.text_contrast=0"
+        )
+
+
 def _open_run_dir(run: _Session) -> None:
     """Rank 0 writes config.yaml, split.json and the logs (CSV rows past a resumed checkpoint are dropped)."""
     cfg, resumed_at = run.cfg, (run.state["global_step"] if run.resume else None)
@@ -392,6 +410,7 @@ TRAIN_LOG_FIELDS = [
     "loss",
     "loss_condition",
     "loss_consistency",
+    "loss_text_contrast",
     "accuracy",
     "logit_scale",
     "triplets_per_s",
@@ -467,6 +486,10 @@ def _train_step(run: _Session, ddp, epoch: int, step: int, global_step: int, tim
     if cfg.data.text_noise > 0:  # a generator of its own, so dropout is the same as without noise
         gen = torch.Generator().manual_seed(step_seed + 0x7E47)
         batch["text"] = jitter_text(batch["text"], cfg.data.text_noise, gen)
+    if cfg.data.text_contrast > 0:  # a generator of its own too: the triplets are those of a run without it
+        rows, labels = run.table.contrast_batch(cfg.data.text_contrast, np.random.default_rng([step_seed, 0x7C5]))
+        batch["contrast_text"] = run.table.embeddings[torch.from_numpy(rows)]
+        batch["contrast_labels"] = torch.from_numpy(labels)
     lr = lr_at(
         global_step,
         run.total_steps,
@@ -537,6 +560,7 @@ def _log_row(global_step, epoch, lr, loss, l_cond, aux, out, batch, timer) -> di
         "loss": f"{loss.item():.5f}",
         "loss_condition": f"{l_cond.item():.5f}",
         "loss_consistency": f"{aux['consistency'].item():.5f}" if "consistency" in aux else "",
+        "loss_text_contrast": f"{aux['text_contrast'].item():.5f}" if "text_contrast" in aux else "",
         "accuracy": f"{acc:.4f}",
         "logit_scale": f"{float(out['logit_scale']):.3f}" if "logit_scale" in out else "",
         "triplets_per_s": f"{timer[0] / max(timer[1], 1e-9):.2f}",

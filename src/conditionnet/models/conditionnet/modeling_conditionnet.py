@@ -48,6 +48,31 @@ def symmetric_info_nce(
     return -(row.sum() + col.sum()) / b
 
 
+# SupCon's temperature (Khosla et al. 2020 report 0.1 as their best on image classes)
+TEXT_CONTRAST_TEMPERATURE = 0.1
+
+
+def supervised_contrastive(z: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Supervised contrastive loss (Khosla et al. 2020, L_out) over K embeddings z (K, D) with class labels (K,):
+
+        L = 1/|A| Σ_{i∈A} -1/|P(i)| Σ_{p∈P(i)} log( exp(z_i·z_p/τ) / Σ_{k≠i} exp(z_i·z_k/τ) )
+
+    on unit-length z; P(i) are the other items of i's class and A the items with at least one. Here the items
+    are sentences and the classes actions: paraphrases of one action are drawn together, of others apart.
+    """
+    z = F.normalize(z.float(), dim=-1)
+    eye = torch.eye(z.shape[0], dtype=torch.bool, device=z.device)
+    sim = (z @ z.T / temperature).masked_fill(eye, torch.finfo(torch.float32).min)
+    log_p = sim - torch.logsumexp(sim, dim=1, keepdim=True)
+    positive = (labels[:, None] == labels[None, :]) & ~eye
+    count = positive.sum(1)
+    anchors = count > 0
+    if not anchors.any():
+        return z.sum() * 0.0
+    per_anchor = -(log_p.masked_fill(~positive, 0.0)).sum(1)[anchors] / count[anchors]
+    return per_anchor.mean()
+
+
 def sinusoidal_positions(num_positions: int, dim: int) -> torch.Tensor:
     """The fixed sine/cosine table of Vaswani et al. (2017): (num_positions, dim)."""
     position = torch.arange(num_positions, dtype=torch.float32)[:, None]
@@ -260,6 +285,7 @@ class ConditionNet(nn.Module):
 
     config_class = ConditionNetConfig
     feature_kind = "dinov2_tokens"  # what the trainer must feed: cached backbone tokens (N, 257, 384)
+    supports_text_contrast = True  # forward reads batch["contrast_text"] (training's data.text_contrast)
 
     def __init__(self, config: ConditionNetConfig):
         super().__init__()
@@ -357,7 +383,9 @@ class ConditionNet(nn.Module):
         """Triplet batch -> {"logits": (B, 2, 3) for (I-, I+), "aux_losses": {"consistency": scalar}}.
 
         batch: tokens_pre / tokens_post (B, 1+L², D), text (B, text_dim) the (paraphrased) action,
-        optional text_consistency (B, text_dim) and consistency_mask (B,) bool (successful triplets).
+        optional text_consistency (B, text_dim) and consistency_mask (B,) bool (successful triplets), and
+        optional contrast_text (K, text_dim) with contrast_labels (K,) action indices: sentences drawn from the
+        paraphrase bank for the "text_contrast" loss on the text projection (`supervised_contrastive`).
         """
         pre, post, text = batch["tokens_pre"], batch["tokens_post"], batch["text"]
         b = pre.shape[0]
@@ -374,4 +402,9 @@ class ConditionNet(nn.Module):
             with torch.autocast(e_a.device.type, enabled=False):  # cosines and logsumexp in fp32
                 out["aux_losses"]["consistency"] = symmetric_info_nce(e_a, s_p, mask, scale.float())
             out["logit_scale"] = scale.detach()
+        if "contrast_text" in batch:
+            z = self.text_proj(batch["contrast_text"].to(self.text_proj.weight.dtype))
+            with torch.autocast(z.device.type, enabled=False):
+                loss = supervised_contrastive(z, batch["contrast_labels"], TEXT_CONTRAST_TEMPERATURE)
+            out["aux_losses"]["text_contrast"] = loss
         return out
