@@ -228,10 +228,7 @@ class TextTable:
         """`count` (row, action index) draws for the paraphrase-contrastive loss (`data.text_contrast`):
         an action uniformly, then one of its sentences (canonical or paraphrase) uniformly."""
         labels = rng.integers(len(self.actions), size=count)
-        rows = np.empty(count, dtype=np.int64)
-        for i, a in enumerate(labels.tolist()):
-            options = self.paraphrases[self.actions[a]]
-            rows[i] = options[rng.integers(len(options))]
+        rows = np.array([self.sample(self.actions[a], rng, paraphrase=True) for a in labels.tolist()], dtype=np.int64)
         return rows, labels.astype(np.int64)
 
     def _word_shares(self, action: str) -> dict[str, float]:
