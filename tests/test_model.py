@@ -5,11 +5,8 @@ import torch
 
 from conditionnet.models import MODELS, build_model, get_model_classes
 from conditionnet.models.conditionnet import ConditionNet, ConditionNetConfig
-from conditionnet.models.conditionnet.modeling_conditionnet import (
-    TEXT_CONTRAST_TEMPERATURE,
-    sinusoidal_positions,
-    supervised_contrastive,
-)
+from conditionnet.models.conditionnet.modeling_conditionnet import TEXT_CONTRAST_TEMPERATURE, sinusoidal_positions
+from conditionnet.models.losses import supervised_contrastive
 
 torch.set_num_threads(1)
 

@@ -5,8 +5,8 @@ import math
 import pytest
 import torch
 
-from conditionnet.models.conditionnet.modeling_conditionnet import supervised_contrastive, symmetric_info_nce
-from conditionnet.models.losses import IGNORE_INDEX, condition_loss
+from conditionnet.models.conditionnet.modeling_conditionnet import symmetric_info_nce
+from conditionnet.models.losses import IGNORE_INDEX, condition_loss, supervised_contrastive
 from conditionnet.training.losses import loss_weights_from_first_batch
 
 

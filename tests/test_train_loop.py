@@ -87,6 +87,21 @@ def test_synthetic_features_learn_to_perfection(toy, tmp_path):
     assert float(val[-1]["val_accuracy"]) > 0.9
 
 
+def test_the_run_records_its_text_weights_and_is_read_with_them_only(toy, tmp_path):
+    from dataclasses import replace
+
+    from conditionnet.features.loading import FeatureSettingsError, load_text_encoder_for
+    from conditionnet.runs import load_run
+
+    run = tmp_path / "run"
+    train(tiny_cfg(toy, "optim.epochs=1", "features.source=synthetic"), toy, run)
+    cfg = load_run(run).config
+    assert cfg.features.text_weights == load_text_encoder_for(cfg).cache_key
+    other = replace(cfg, features=replace(cfg.features, text_weights="minilm-w0123456789abcdef-d384"))
+    with pytest.raises(FeatureSettingsError, match="features.text_weights"):
+        load_text_encoder_for(other)
+
+
 @pytest.mark.parametrize(
     "noise",
     [[], ["data.text_noise=0.05"], ["data.text_contrast=16", "data.paraphrase_bank=BANK"]],

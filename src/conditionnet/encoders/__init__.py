@@ -7,7 +7,12 @@ txt = load_text_encoder("minilm")           # (N, 384) unit-norm sentence embedd
 
 from conditionnet.encoders.image import ImageEncoder, load_image_encoder
 from conditionnet.encoders.sources import WeightsNotFoundError, resolve_image_weights
-from conditionnet.encoders.text import TextEncoder, TextEncoderNotFoundError, load_text_encoder
+from conditionnet.encoders.text import (
+    TextEncoder,
+    TextEncoderNotFoundError,
+    load_text_encoder,
+    sentence_transformer_dir,
+)
 from conditionnet.encoders.vit import VisionTransformer, ViTConfig
 
 __all__ = [
@@ -20,4 +25,5 @@ __all__ = [
     "load_image_encoder",
     "load_text_encoder",
     "resolve_image_weights",
+    "sentence_transformer_dir",
 ]

@@ -18,14 +18,23 @@ class FeatureSettingsError(ValueError):
 
 
 def load_text_encoder_for(cfg):
-    """The text encoder of `cfg.features` (``hash``: the weight-free test double)."""
+    """The text encoder of `cfg.features` (``hash``: the weight-free test double), checked against the weights
+    key training recorded (`features.text_weights`, empty in runs from before it was recorded)."""
     if cfg.features.text_encoder == "hash":
         from conditionnet.testing import HashTextEncoder
 
-        return HashTextEncoder(cfg.model.text_dim)
-    from conditionnet.encoders import load_text_encoder
+        encoder = HashTextEncoder(cfg.model.text_dim)
+    else:
+        from conditionnet.encoders import load_text_encoder
 
-    return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
+        encoder = load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
+    expected = getattr(cfg.features, "text_weights", "")
+    if expected and encoder.cache_key != expected:
+        raise FeatureSettingsError(
+            f"features.text_weights: the run's text was embedded with {expected}, but {encoder.source} gives "
+            f"{encoder.cache_key}; set features.text_path to the encoder folder the run was trained with"
+        )
+    return encoder
 
 
 def load_image_encoder_for(cfg, dtype: str | None = None):

@@ -94,6 +94,9 @@ class FeatureConfig:
     augment_prob: float = 0.5
     text_encoder: str = "minilm"  # "minilm" | "mpnet" | "clip" (encoders.text), "hash" in tests
     text_path: str = ""
+    # the text encoder's weights key (`TextEncoder.cache_key`), recorded by training: the run's text is read with
+    # those weights or not at all (a features.text_path folder replaced since gives an error, not other text)
+    text_weights: str = ""
 
 
 @dataclass

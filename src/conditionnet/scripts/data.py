@@ -1,8 +1,9 @@
-"""`conditionnet data {validate,info,split,import,export}`: inspect, prepare, import and export datasets."""
+"""`conditionnet data ...`: inspect, prepare, import and export datasets; start, split and adapt to paraphrase banks."""
 
 from __future__ import annotations
 
 import argparse
+import os
 
 
 def register(subparsers) -> None:
@@ -35,6 +36,7 @@ def register(subparsers) -> None:
     _add_export_parser(sub)
     _add_paraphrases_parser(sub)
     _add_holdout_parser(sub)
+    _add_adapt_text_parser(sub)
 
 
 def _add_export_parser(sub) -> None:
@@ -309,3 +311,114 @@ def _holdout_phrasings(args: argparse.Namespace) -> int:
     if missing:
         print(f"no held-out sentence for: {', '.join(missing)} (the bank does not cover them)")
     return 0
+
+
+def _add_adapt_text_parser(sub) -> None:
+    from conditionnet.training.configuration_text_adapt import TextAdaptConfig
+
+    d = TextAdaptConfig()
+    p = sub.add_parser(
+        "adapt-text",
+        help="fine-tune the text encoder on a suite's paraphrase bank so each action's wordings embed together",
+        description=(
+            "Fine-tune a sentence-transformers text encoder (MiniLM or MPNet) with a supervised contrastive loss on "
+            "the sentences a training run draws from the bank (docs/training.md, 'Adapting the text encoder'). "
+            "Writes a sentence-transformers folder; train with features.text_encoder=ENCODER "
+            "features.text_path=OUT. --check FILE (a --texts YAML of phrasings kept out of the bank) reports how "
+            "many of its sentences the embedding alone assigns to the right action, before and after."
+        ),
+    )
+    p.add_argument("--suite", required=True, metavar="NAME|FILE", help="the suite whose actions to adapt to")
+    p.add_argument("--bank", default=None, metavar="NAME|FILE", help="paraphrase bank (default: the suite's)")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder to write the adapted encoder into")
+    p.add_argument("--encoder", choices=("minilm", "mpnet"), default=d.encoder, help="default %(default)s")
+    p.add_argument(
+        "--source", default=None, metavar="DIR", help="the encoder's folder (default: found as training finds it)"
+    )
+    p.add_argument("--steps", type=int, default=d.steps, help="default %(default)s")
+    p.add_argument("--batch-size", type=int, default=d.batch_size, help="sentences per step (default %(default)s)")
+    p.add_argument("--lr", type=float, default=d.lr, help="AdamW learning rate (default %(default)s)")
+    p.add_argument("--temperature", type=float, default=d.temperature, help="default %(default)s")
+    p.add_argument("--per-action", type=int, default=d.per_action, help="sentences per action (default %(default)s)")
+    p.add_argument("--seed", type=int, default=d.seed)
+    p.add_argument(
+        "--check", action="append", default=[], metavar="TEXTS.yaml", help="phrasings to read out (repeatable)"
+    )
+    p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    p.add_argument("--no-progress", action="store_true")
+    p.set_defaults(func=_adapt_text)
+
+
+def _adapt_text(args: argparse.Namespace) -> int:
+    from conditionnet.cli import CLIError
+    from conditionnet.datasets.progress import progress
+    from conditionnet.encoders.text import TextEncoderNotFoundError, sentence_transformer_dir
+    from conditionnet.evaluation.texts import TextsFileError, load_texts
+    from conditionnet.suites import SuiteError, load_suite
+    from conditionnet.text import load_paraphrase_bank
+    from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
+    from conditionnet.training.text_adapt import adapt_text_encoder, file_digest
+
+    cfg = TextAdaptConfig(
+        args.encoder, args.steps, args.batch_size, args.lr, args.temperature, args.per_action, args.seed
+    )
+    try:
+        cfg.validate()
+        suite = load_suite(args.suite)
+        bank = load_paraphrase_bank(args.bank or args.suite)
+        actions = [a.text for a in suite.actions]
+        check: dict[str, list[str]] = {}
+        for path in args.check:
+            for action, sentences in load_texts(path, actions).items():
+                check.setdefault(action, []).extend(sentences)
+        source = sentence_transformer_dir(args.encoder, args.source)
+    except (SuiteError, TextsFileError, TextAdaptError, TextEncoderNotFoundError) as exc:
+        raise CLIError(str(exc)) from None
+    except (OSError, ValueError) as exc:
+        raise CLIError(f"--bank: {exc}") from None
+    if bank is None:
+        raise CLIError(f"suite {suite.name!r} has no paraphrase bank; start one with `conditionnet data paraphrases`")
+    bank_file = args.bank if args.bank and os.path.isfile(args.bank) else None
+    provenance = {
+        "suite": suite.name,
+        "bank": {"name": bank.name, "file": bank_file, "sha256": file_digest(bank_file) if bank_file else None},
+        "check_files": args.check,
+    }
+    bar = progress(total=cfg.steps, desc="adapt-text", unit="step", disable=args.no_progress)
+
+    def on_step(loss: float) -> None:
+        bar.update(1)
+        bar.set_postfix(loss=f"{loss:.3f}")
+
+    try:
+        meta = adapt_text_encoder(
+            source, bank, actions, cfg, args.out, check=check, on_step=on_step, force=args.force, provenance=provenance
+        )
+    except TextAdaptError as exc:
+        raise CLIError(str(exc)) from None
+    finally:
+        bar.close()
+    _print_adaptation(meta, args)
+    return 0
+
+
+def _print_adaptation(meta: dict, args: argparse.Namespace) -> None:
+    loss = meta["loss"]
+    print(
+        f"adapted {args.encoder} on {meta['sentences']} sentences of {len(meta['actions'])} actions in "
+        f"{meta['seconds']:.0f} s: loss {loss['first']:.3f} -> {loss['last_10_mean']:.3f} (mean of the last 10 steps)"
+    )
+    check = meta.get("check")
+    if check:
+        print(f"\n--check: the action named by the embedding alone ({check['sentences']} sentences)\n")
+        print("| action | sentences | right before | right after |\n|---|---|---|---|")
+        for action in dict.fromkeys(r["action"] for r in check["rows"]):
+            rows = [r for r in check["rows"] if r["action"] == action]
+            print(
+                f"| {action} | {len(rows)} | {sum(r['right_before'] for r in rows)} | {sum(r['right_after'] for r in rows)} |"
+            )
+        print(f"| all | {check['sentences']} | {check['right_before']} | {check['right_after']} |")
+        for r in check["rows"]:
+            if not r["right_after"]:
+                print(f"  still read as {r['after']!r}: {r['sentence']!r} ({r['action']})")
+    print(f"\nwrote {args.out}; train with features.text_encoder={args.encoder} features.text_path={args.out}")

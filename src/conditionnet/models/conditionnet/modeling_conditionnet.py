@@ -19,6 +19,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from conditionnet.models.losses import supervised_contrastive
+
 from .configuration_conditionnet import ConditionNetConfig
 
 
@@ -50,27 +52,6 @@ def symmetric_info_nce(
 
 # SupCon's temperature (Khosla et al. 2020 report 0.1 as their best on image classes)
 TEXT_CONTRAST_TEMPERATURE = 0.1
-
-
-def supervised_contrastive(z: torch.Tensor, labels: torch.Tensor, temperature: float) -> torch.Tensor:
-    """Supervised contrastive loss (Khosla et al. 2020, L_out) over K embeddings z (K, D) with class labels (K,):
-
-        L = 1/|A| Σ_{i∈A} -1/|P(i)| Σ_{p∈P(i)} log( exp(z_i·z_p/τ) / Σ_{k≠i} exp(z_i·z_k/τ) )
-
-    on unit-length z; P(i) are the other items of i's class and A the items with at least one. Here the items
-    are sentences and the classes actions: paraphrases of one action are drawn together, of others apart.
-    """
-    z = F.normalize(z.float(), dim=-1)
-    eye = torch.eye(z.shape[0], dtype=torch.bool, device=z.device)
-    sim = (z @ z.T / temperature).masked_fill(eye, torch.finfo(torch.float32).min)
-    log_p = sim - torch.logsumexp(sim, dim=1, keepdim=True)
-    positive = (labels[:, None] == labels[None, :]) & ~eye
-    count = positive.sum(1)
-    anchors = count > 0
-    if not anchors.any():
-        return z.sum() * 0.0
-    per_anchor = -(log_p.masked_fill(~positive, 0.0)).sum(1)[anchors] / count[anchors]
-    return per_anchor.mean()
 
 
 def sinusoidal_positions(num_positions: int, dim: int) -> torch.Tensor:

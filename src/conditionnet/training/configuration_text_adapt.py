@@ -1,0 +1,37 @@
+"""Settings of the text-encoder adaptation (`conditionnet data adapt-text`, `conditionnet.training.text_adapt`).
+
+Torch-free, so the command line can show the defaults without loading torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+class TextAdaptError(ValueError):
+    """A setting or input of the adaptation is unusable; the message names it and the fix."""
+
+
+@dataclass(frozen=True)
+class TextAdaptConfig:
+    encoder: str = "minilm"  # the sentence-transformers encoder adapted: minilm or mpnet
+    steps: int = 200
+    batch_size: int = 64  # sentences per step
+    lr: float = 2e-5  # AdamW; the usual rate for fine-tuning a sentence encoder
+    temperature: float = 0.1  # SupCon's (Khosla et al. report 0.1 as their best)
+    per_action: int = 256  # distinct sentences per action, as training's data.max_paraphrases_per_action
+    seed: int = 0
+    min_cosine_verb: float = 0.6  # the bank's meaning check, as training's data.min_cosine_*
+    min_cosine_object: float = 0.6
+
+    def validate(self) -> None:
+        checks = [
+            ("--steps", self.steps >= 1, "give at least 1"),
+            ("--batch-size", self.batch_size >= 2, "give at least 2 (the loss compares sentences of a batch)"),
+            ("--lr", self.lr > 0, "give a positive learning rate"),
+            ("--temperature", self.temperature > 0, "give a positive temperature"),
+            ("--per-action", self.per_action >= 1, "give at least 1"),
+        ]
+        for option, ok, fix in checks:
+            if not ok:
+                raise TextAdaptError(f"{option}: {getattr(self, option[2:].replace('-', '_'))} is not usable; {fix}")

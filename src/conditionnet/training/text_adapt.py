@@ -1,0 +1,189 @@
+"""Adapting a sentence-transformers text encoder to a task's actions (`conditionnet data adapt-text`).
+
+A frozen encoder can place a paraphrase nearer another action's sentences than its own ("raise the bottle of
+juice so it clears the table" beside the put-down); no loss on the model's text projection can move it back,
+since the projection sees nothing but the embedding. This fine-tunes the encoder itself with the supervised
+contrastive loss (Khosla et al. 2020, `conditionnet.models.losses.supervised_contrastive`) over the sentences a
+training run draws: the same `TextTable` (each action's canonical text and up to `per_action` paraphrases from
+the bank, after the bank's meaning check), and the same draw as `data.text_contrast` (an action uniformly,
+then one of its sentences). Paraphrases of one action are pulled together and apart from the other actions'.
+
+The result is a sentence-transformers directory (safetensors weights) with `adaptation.json` (settings, source
+encoder and its weights digest, bank digest, loss, the optional check) beside it; a run trained with
+`features.text_path=DIR` reads it for training, evaluation and monitoring.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from conditionnet.encoders.text import TextEncoder, weights_digest, wrap_sentence_transformer
+from conditionnet.fileio import write_json_atomic, write_text_atomic
+from conditionnet.models.losses import supervised_contrastive
+from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
+from conditionnet.training.data import TextTable
+
+log = logging.getLogger(__name__)
+
+ADAPTATION_FILE = "adaptation.json"
+LOSS_FILE = "adaptation_loss.csv"
+#: sentences per action whose mean similarity names a checked sentence's action (`identify_actions`)
+READOUT_NEIGHBOURS = 5
+
+
+def adaptation_table(bank, actions: Sequence[str], encoder: TextEncoder, cfg: TextAdaptConfig) -> TextTable:
+    """The sentences to adapt on: what a training run with this bank would embed (meaning check applied)."""
+    if bank is not None:
+        bank = bank.checked(encoder, sorted(actions), cfg.min_cosine_verb, cfg.min_cosine_object)
+        bank.warn_uncovered(sorted(actions))
+    return TextTable(actions, bank, cfg.per_action, seed=cfg.seed)
+
+
+def identify_actions(encoder: TextEncoder, table: TextTable, sentences: Sequence[str]) -> list[str]:
+    """Per sentence, the action whose `READOUT_NEIGHBOURS` most similar table sentences are the most similar on
+    average: how well the embedding alone tells the actions apart, with no model trained on it."""
+    ref = encoder.encode(table.strings)
+    sim = encoder.encode(list(sentences)) @ ref.T
+    scores = []
+    for action in table.actions:
+        rows = sorted({table.canonical[action], *table.paraphrases[action].tolist()})
+        scores.append(sim[:, rows].topk(min(READOUT_NEIGHBOURS, len(rows)), dim=1).values.mean(1))
+    return [table.actions[i] for i in torch.stack(scores, 1).argmax(1).tolist()]
+
+
+def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[float], None] | None = None):
+    """`cfg.steps` AdamW steps of the supervised contrastive loss on `model` (a SentenceTransformer), in place;
+    the per-step losses. Deterministic for a seed on one machine (dropout and the draws are seeded)."""
+    torch.manual_seed(cfg.seed)
+    rng = np.random.default_rng([cfg.seed, 0xAD7])
+    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
+    tokenize = getattr(model, "preprocess", None) or model.tokenize  # newer sentence-transformers rename `tokenize`
+    model.train()
+    losses = []
+    try:
+        for _ in range(cfg.steps):
+            rows, labels = table.contrast_batch(cfg.batch_size, rng)
+            features = tokenize([table.strings[r] for r in rows.tolist()])
+            z = F.normalize(model(features)["sentence_embedding"], dim=-1)
+            loss = supervised_contrastive(z, torch.from_numpy(labels), cfg.temperature)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            losses.append(float(loss.detach()))
+            if on_step is not None:
+                on_step(losses[-1])
+    finally:
+        model.eval()
+    return losses
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def check_rows(table: TextTable, check: dict[str, list[str]], before: list[str], after: list[str]) -> list[dict]:
+    pairs = [(a, s) for a, ss in check.items() for s in ss]
+    return [
+        {"action": a, "sentence": s, "before": b, "after": f, "right_before": b == a, "right_after": f == a}
+        for (a, s), b, f in zip(pairs, before, after)
+    ]
+
+
+def save_adapted(model, out: str | os.PathLike, meta: dict, losses: list[float], force: bool = False) -> Path:
+    """Write the adapted encoder to `out` whole or not at all: saved in a temporary folder beside it, then
+    renamed into place (a replaced `out` is removed only after the new one is in place)."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    try:
+        model.save(str(tmp), safe_serialization=True)
+        write_text_atomic(tmp / LOSS_FILE, "step,loss\n" + "".join(f"{i + 1},{v:.6f}\n" for i, v in enumerate(losses)))
+        write_json_atomic(tmp / ADAPTATION_FILE, meta)
+        for f in tmp.rglob("*"):
+            f.chmod(0o755 if f.is_dir() else 0o644)
+        tmp.chmod(0o755)
+        old = None
+        if out.exists():
+            if not force:
+                raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            os.replace(out, old)
+        os.replace(tmp, out)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    return out
+
+
+def adapt_text_encoder(
+    source_dir: str | os.PathLike,
+    bank,
+    actions: Sequence[str],
+    cfg: TextAdaptConfig,
+    out: str | os.PathLike,
+    *,
+    check: dict[str, list[str]] | None = None,
+    on_step: Callable[[float], None] | None = None,
+    force: bool = False,
+    provenance: dict | None = None,
+) -> dict:
+    """Fine-tune the sentence-transformers model in `source_dir` on `bank`'s sentences for `actions`, write it to
+    `out`, and return what `adaptation.json` holds. `check` (action -> sentences, e.g. held-out phrasings) is
+    read out with `identify_actions` before and after."""
+    from sentence_transformers import SentenceTransformer
+
+    cfg.validate()
+    out = Path(out)
+    if out.exists() and not force:
+        raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
+    unknown = sorted(set(check or {}) - set(actions))
+    if unknown:
+        raise TextAdaptError(f"--check: {', '.join(unknown)} not among the suite's actions ({', '.join(actions)})")
+    source_dir = Path(source_dir)
+    digest = weights_digest(source_dir)
+    model = SentenceTransformer(str(source_dir), device="cpu", local_files_only=True)
+    source = wrap_sentence_transformer(model, cfg.encoder, f"sentence-transformers:{source_dir}", digest)
+    table = adaptation_table(bank, actions, source, cfg)
+    sentences = [s for ss in (check or {}).values() for s in ss]
+    before = identify_actions(source, table, sentences) if sentences else []
+    start = time.perf_counter()
+    losses = fine_tune(model, table, cfg, on_step)
+    seconds = time.perf_counter() - start
+    adapted = wrap_sentence_transformer(model, cfg.encoder, "adapted", "adapted")
+    after = identify_actions(adapted, table, sentences) if sentences else []
+    meta = {
+        "settings": asdict(cfg),
+        "source": {"encoder": cfg.encoder, "dir": str(source_dir), "weights_digest": digest},
+        "actions": sorted(table.actions),
+        "sentences": len(table.strings),
+        "loss": {"first": losses[0], "last_10_mean": float(np.mean(losses[-10:]))},
+        "seconds": round(seconds, 1),
+        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "threads": torch.get_num_threads(),
+        **(provenance or {}),
+    }
+    if sentences:
+        rows = check_rows(table, check or {}, before, after)
+        meta["check"] = {
+            "sentences": len(rows),
+            "right_before": sum(r["right_before"] for r in rows),
+            "right_after": sum(r["right_after"] for r in rows),
+            "rows": rows,
+        }
+    save_adapted(model, out, meta, losses, force=force)
+    log.info("adapted %s: %s", cfg.encoder, out)
+    return meta
