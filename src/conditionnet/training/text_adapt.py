@@ -93,7 +93,7 @@ def file_digest(path: str | os.PathLike) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def check_rows(table: TextTable, check: dict[str, list[str]], before: list[str], after: list[str]) -> list[dict]:
+def check_rows(check: dict[str, list[str]], before: list[str], after: list[str]) -> list[dict]:
     pairs = [(a, s) for a, ss in check.items() for s in ss]
     return [
         {"action": a, "sentence": s, "before": b, "after": f, "right_before": b == a, "right_after": f == a}
@@ -107,6 +107,7 @@ def save_adapted(model, out: str | os.PathLike, meta: dict, losses: list[float],
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    old = out.with_name(f".{out.name}.old-{os.getpid()}")
     try:
         model.save(str(tmp), safe_serialization=True)
         write_text_atomic(tmp / LOSS_FILE, "step,loss\n" + "".join(f"{i + 1},{v:.6f}\n" for i, v in enumerate(losses)))
@@ -114,18 +115,17 @@ def save_adapted(model, out: str | os.PathLike, meta: dict, losses: list[float],
         for f in tmp.rglob("*"):
             f.chmod(0o755 if f.is_dir() else 0o644)
         tmp.chmod(0o755)
-        old = None
         if out.exists():
             if not force:
                 raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
             os.replace(out, old)
         os.replace(tmp, out)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        if old.exists() and not out.exists():
+            os.replace(old, out)
         raise
+    shutil.rmtree(old, ignore_errors=True)
     return out
 
 
@@ -177,7 +177,7 @@ def adapt_text_encoder(
         **(provenance or {}),
     }
     if sentences:
-        rows = check_rows(table, check or {}, before, after)
+        rows = check_rows(check or {}, before, after)
         meta["check"] = {
             "sentences": len(rows),
             "right_before": sum(r["right_before"] for r in rows),
