@@ -223,3 +223,17 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
         assert figure in card
     assert "conditionnet train --data D --out R" in card
     assert json.loads((dest / "metrics.json").read_text()) == metrics
+
+
+def test_ship_refuses_a_run_whose_text_encoder_is_a_local_folder(tiny, tmp_path, capsys):
+    import yaml
+
+    from conditionnet.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(tiny.run, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["features"]["text_path"] = str(tmp_path / "adapted")
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["ship", "--run", str(run), "--dest", str(tmp_path / "pkg")]) == 2
+    assert "features.text_path" in capsys.readouterr().err and not (tmp_path / "pkg").exists()

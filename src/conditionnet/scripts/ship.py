@@ -65,6 +65,11 @@ def run(args) -> int:
     if not (run_dir / "model.safetensors").exists():
         raise CLIError(f"{run_dir / 'model.safetensors'}: not found; ship a finished run (train it to the end)")
     loaded = load_run(run_dir)
+    if loaded.config.features.text_path:
+        raise CLIError(
+            f"{run_dir / 'config.yaml'}: features.text_path={loaded.config.features.text_path} is a folder on this "
+            "machine that the package would not carry; ship a run whose text encoder is installed (minilm, mpnet)"
+        )
     summary = json.loads((run_dir / "train_summary.json").read_text(encoding="utf-8"))
     data_dir = Path(summary["data_dir"])
     metrics = _measure(run_dir, data_dir, args.scenes, args.latency_ms)
