@@ -171,3 +171,10 @@ def test_cli_errors_name_the_option(tmp_path, capsys):
     assert main([*base, "--check", str(bad)]) == 2
     assert "juggle balls" in capsys.readouterr().err
     assert not (tmp_path / "enc").exists()
+
+
+def test_cli_names_a_bank_file_that_is_not_there(tmp_path, capsys):
+    missing = tmp_path / "no_bank.yaml"
+    argv = ["data", "adapt-text", "--suite", "bartending", "--bank", str(missing), "--out", str(tmp_path / "enc")]
+    assert main(argv) == 2
+    assert f"--bank {missing}" in capsys.readouterr().err and not (tmp_path / "enc").exists()

@@ -266,21 +266,12 @@ def _add_holdout_parser(sub) -> None:
     p.set_defaults(func=_holdout_phrasings)
 
 
-def _holdout_phrasings(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
-    import yaml
-
+def _suite_and_bank(args: argparse.Namespace):
+    """The suite of `--suite` and the bank of `--bank` (default: the suite's); a CLIError naming the option."""
     from conditionnet.cli import CLIError
-    from conditionnet.experiments.paraphrase_split import holdout_phrasings, split_bank, write_bank
-    from conditionnet.fileio import write_text_atomic
     from conditionnet.suites import SuiteError, load_suite
     from conditionnet.text import load_paraphrase_bank
 
-    if not 0.0 < args.holdout < 1.0:
-        raise CLIError(f"--holdout must be in (0, 1), got {args.holdout}")
-    if args.per_action < 1:
-        raise CLIError(f"--per-action must be >= 1, got {args.per_action}")
     try:
         suite = load_suite(args.suite)
     except (SuiteError, FileNotFoundError) as exc:
@@ -289,8 +280,27 @@ def _holdout_phrasings(args: argparse.Namespace) -> int:
         bank = load_paraphrase_bank(args.bank or args.suite)
     except (OSError, ValueError) as exc:
         raise CLIError(f"--bank: {exc}") from None
+    if bank is None and args.bank:
+        raise CLIError(f"--bank {args.bank}: not a bank file, suite name or suite file; pass one of those")
     if bank is None:
         raise CLIError(f"suite {suite.name!r} has no paraphrase bank; start one with `conditionnet data paraphrases`")
+    return suite, bank
+
+
+def _holdout_phrasings(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import yaml
+
+    from conditionnet.cli import CLIError
+    from conditionnet.experiments.paraphrase_split import holdout_phrasings, split_bank, write_bank
+    from conditionnet.fileio import write_text_atomic
+
+    if not 0.0 < args.holdout < 1.0:
+        raise CLIError(f"--holdout must be in (0, 1), got {args.holdout}")
+    if args.per_action < 1:
+        raise CLIError(f"--per-action must be >= 1, got {args.per_action}")
+    suite, bank = _suite_and_bank(args)
     split = split_bank(bank, args.holdout, args.seed)
     actions = [a.text for a in suite.actions]
     texts = holdout_phrasings(split, actions, args.per_action, args.seed)
@@ -352,36 +362,33 @@ def _add_adapt_text_parser(sub) -> None:
 def _adapt_text(args: argparse.Namespace) -> int:
     from conditionnet.cli import CLIError
     from conditionnet.datasets.progress import progress
+    from conditionnet.encoders.onnx_import import sha256_file
     from conditionnet.encoders.text import TextEncoderNotFoundError, sentence_transformer_dir
     from conditionnet.evaluation.texts import TextsFileError, load_texts
-    from conditionnet.suites import SuiteError, load_suite
-    from conditionnet.text import load_paraphrase_bank
     from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
-    from conditionnet.training.text_adapt import adapt_text_encoder, file_digest
+    from conditionnet.training.text_adapt import adapt_text_encoder
 
     cfg = TextAdaptConfig(
         args.encoder, args.steps, args.batch_size, args.lr, args.temperature, args.per_action, args.seed
     )
     try:
         cfg.validate()
-        suite = load_suite(args.suite)
-        bank = load_paraphrase_bank(args.bank or args.suite)
-        actions = [a.text for a in suite.actions]
-        check: dict[str, list[str]] = {}
+    except TextAdaptError as exc:
+        raise CLIError(str(exc)) from None
+    suite, bank = _suite_and_bank(args)
+    actions = [a.text for a in suite.actions]
+    check: dict[str, list[str]] = {}
+    try:
         for path in args.check:
             for action, sentences in load_texts(path, actions).items():
                 check.setdefault(action, []).extend(sentences)
         source = sentence_transformer_dir(args.encoder, args.source)
-    except (SuiteError, TextsFileError, TextAdaptError, TextEncoderNotFoundError) as exc:
+    except (TextsFileError, TextEncoderNotFoundError) as exc:
         raise CLIError(str(exc)) from None
-    except (OSError, ValueError) as exc:
-        raise CLIError(f"--bank: {exc}") from None
-    if bank is None:
-        raise CLIError(f"suite {suite.name!r} has no paraphrase bank; start one with `conditionnet data paraphrases`")
     bank_file = args.bank if args.bank and os.path.isfile(args.bank) else None
     provenance = {
         "suite": suite.name,
-        "bank": {"name": bank.name, "file": bank_file, "sha256": file_digest(bank_file) if bank_file else None},
+        "bank": {"name": bank.name, "file": bank_file, "sha256": sha256_file(bank_file) if bank_file else None},
         "check_files": args.check,
     }
     bar = progress(total=cfg.steps, desc="adapt-text", unit="step", disable=args.no_progress)

@@ -15,7 +15,6 @@ encoder and its weights digest, bank digest, loss, the optional check) beside it
 
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 import shutil
@@ -27,10 +26,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from conditionnet.encoders.text import TextEncoder, weights_digest, wrap_sentence_transformer
 from conditionnet.fileio import write_json_atomic, write_text_atomic
+from conditionnet.hardware import cpu_info
 from conditionnet.models.losses import supervised_contrastive
 from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
 from conditionnet.training.data import TextTable
@@ -76,7 +75,7 @@ def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[
         for _ in range(cfg.steps):
             rows, labels = table.contrast_batch(cfg.batch_size, rng)
             features = tokenize([table.strings[r] for r in rows.tolist()])
-            z = F.normalize(model(features)["sentence_embedding"], dim=-1)
+            z = model(features)["sentence_embedding"]  # supervised_contrastive normalises
             loss = supervised_contrastive(z, torch.from_numpy(labels), cfg.temperature)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -89,8 +88,9 @@ def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[
     return losses
 
 
-def file_digest(path: str | os.PathLike) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+def refuse_existing(out: Path, force: bool) -> None:
+    if out.exists() and not force:
+        raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
 
 
 def check_rows(check: dict[str, list[str]], before: list[str], after: list[str]) -> list[dict]:
@@ -115,9 +115,8 @@ def save_adapted(model, out: str | os.PathLike, meta: dict, losses: list[float],
         for f in tmp.rglob("*"):
             f.chmod(0o755 if f.is_dir() else 0o644)
         tmp.chmod(0o755)
+        refuse_existing(out, force)  # again: it may have appeared while the model trained
         if out.exists():
-            if not force:
-                raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
             os.replace(out, old)
         os.replace(tmp, out)
     except BaseException:
@@ -148,8 +147,7 @@ def adapt_text_encoder(
 
     cfg.validate()
     out = Path(out)
-    if out.exists() and not force:
-        raise TextAdaptError(f"--out {out}: exists; pass --force to replace it or choose another folder")
+    refuse_existing(out, force)
     unknown = sorted(set(check or {}) - set(actions))
     if unknown:
         raise TextAdaptError(f"--check: {', '.join(unknown)} not among the suite's actions ({', '.join(actions)})")
@@ -172,7 +170,7 @@ def adapt_text_encoder(
         "sentences": len(table.strings),
         "loss": {"first": losses[0], "last_10_mean": float(np.mean(losses[-10:]))},
         "seconds": round(seconds, 1),
-        "torch_cpu_capability": torch.backends.cpu.get_cpu_capability(),
+        "cpu": cpu_info().to_dict(),
         "threads": torch.get_num_threads(),
         **(provenance or {}),
     }
