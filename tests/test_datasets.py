@@ -147,6 +147,26 @@ def test_validator_reports_each_defect(tmp_path):
     assert all(p.fix for p in problems)
 
 
+def test_module_cli_prints_user_errors_without_a_traceback(tmp_path):
+    # `python -m conditionnet.cli` (how torchrun and accelerate launch it) must catch the scripts' CLIError too
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "conditionnet.cli",
+            "data",
+            "holdout-phrasings",
+            "--suite",
+            "nosuch",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 2 and run.stderr.startswith("error: ") and "Traceback" not in run.stderr
+
+
 def test_validate_cli_prints_defects_and_exits_nonzero(tmp_path):
     root = make_synthetic_dataset(tmp_path / "b", episodes=8)
     _break(root)

@@ -70,4 +70,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # `python -m conditionnet.cli` (torchrun, accelerate) runs this file as __main__, a module apart from the
+    # conditionnet.cli the scripts raise CLIError from; the imported main catches their errors.
+    from conditionnet.cli import main as _main
+
+    sys.exit(_main())
