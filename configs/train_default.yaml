@@ -56,7 +56,7 @@ features:
   image_dtype: auto          # precision: bf16 only where the CPU computes it natively, else fp32
   build_if_missing: true
   text_encoder: minilm
-  text_path: ''              # a sentence-transformers folder, e.g. from `conditionnet data adapt-text`
+  text_path: ''              # a sentence-transformers folder or a text adapter from `conditionnet data adapt-text`
   text_weights: ''           # recorded by training: the text encoder's weights key
 seed: 0
 amp: auto                    # training precision, same rule (docs/performance.md)

@@ -225,7 +225,7 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
     assert json.loads((dest / "metrics.json").read_text()) == metrics
 
 
-def test_ship_refuses_a_run_whose_text_encoder_is_a_local_folder(tiny, tmp_path, capsys):
+def test_ship_refuses_a_run_whose_text_encoder_is_a_whole_local_encoder(tiny, tmp_path, capsys):
     import yaml
 
     from conditionnet.cli import main
@@ -233,7 +233,35 @@ def test_ship_refuses_a_run_whose_text_encoder_is_a_local_folder(tiny, tmp_path,
     run = tmp_path / "run"
     shutil.copytree(tiny.run, run)
     cfg = yaml.safe_load((run / "config.yaml").read_text())
+    (tmp_path / "adapted").mkdir()
+    (tmp_path / "adapted" / "model.safetensors").write_text("a whole fine-tuned encoder")
     cfg["features"]["text_path"] = str(tmp_path / "adapted")
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     assert main(["ship", "--run", str(run), "--dest", str(tmp_path / "pkg")]) == 2
     assert "features.text_path" in capsys.readouterr().err and not (tmp_path / "pkg").exists()
+
+
+def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_folder(tiny, tmp_path):
+    import yaml
+
+    from conditionnet.scripts.ship import TEXT_ADAPTER, _copy_config
+
+    adapter = tmp_path / "adapter"
+    adapter.mkdir()
+    for name, body in [("adapter_config.json", "{}"), ("adapter_model.safetensors", "w"), ("adaptation.json", "{}")]:
+        (adapter / name).write_text(body)
+    run = tmp_path / "run"
+    shutil.copytree(tiny.run, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["features"]["text_path"] = str(adapter)
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    dest = tmp_path / "pkg"
+    dest.mkdir()
+    _copy_config(run, load_run(run), dest)
+    shutil.copy2(run / "model.safetensors", dest / "model.safetensors")
+    assert sorted(p.name for p in (dest / TEXT_ADAPTER).iterdir()) == sorted(p.name for p in adapter.iterdir())
+    assert yaml.safe_load((dest / "config.yaml").read_text())["features"]["text_path"] == TEXT_ADAPTER
+    shutil.rmtree(adapter)  # the shipped copy does not depend on the original folder
+    moved = tmp_path / "elsewhere"
+    shutil.move(dest, moved)
+    assert load_run(moved).config.features.text_path == str(moved / TEXT_ADAPTER)

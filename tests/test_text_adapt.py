@@ -12,7 +12,12 @@ import yaml
 
 from conditionnet.cli import main
 from conditionnet.encoders import load_text_encoder
-from conditionnet.encoders.text import minilm_model_dir
+from conditionnet.encoders.text import (
+    TextEncoderNotFoundError,
+    minilm_model_dir,
+    weights_digest,
+    wrap_sentence_transformer,
+)
 from conditionnet.models.losses import supervised_contrastive
 from conditionnet.suites import load_suite
 from conditionnet.testing.doubles import HashTextEncoder
@@ -24,6 +29,7 @@ from conditionnet.training.text_adapt import (
     LOSS_FILE,
     adapt_text_encoder,
     adaptation_table,
+    add_lora,
     fine_tune,
     identify_actions,
     save_adapted,
@@ -57,6 +63,7 @@ def _table_loss(model, table: TextTable) -> float:
 @pytest.mark.parametrize(
     "field, value, option",
     [
+        ("lora_rank", -1, "--lora-rank"),
         ("steps", 0, "--steps"),
         ("batch_size", 1, "--batch-size"),
         ("lr", 0.0, "--lr"),
@@ -95,19 +102,49 @@ def test_fine_tune_pulls_each_actions_paraphrases_together(bank):
 
 
 @needs_minilm
-def test_adapt_writes_a_loadable_encoder_with_its_record(tmp_path, bank):
+def test_lora_trains_only_the_adapter_and_loads_back_as_trained(tmp_path, bank):
+    model = _sentence_transformer()
+    base = {k: v.clone() for k, v in model[0].auto_model.state_dict().items()}
+    cfg = TextAdaptConfig(steps=15, lora_rank=4, batch_size=16, per_action=8)
+    table = adaptation_table(bank, ACTIONS, HashTextEncoder(), cfg)
+    before = _table_loss(model, table)
+    adapter = add_lora(model, cfg)
+    losses = fine_tune(model, table, cfg)
+    assert _table_loss(model, table) < before - 0.1
+    state = model[0].auto_model.state_dict()
+    kept = {k.replace(".base_layer", ""): v for k, v in state.items() if "lora_" not in k}
+    assert kept.keys() == base.keys() and all(torch.equal(kept[k], base[k]) for k in base)
+    out = tmp_path / "adapter"
+    meta = {"source": {"encoder": "minilm", "weights_digest": weights_digest(minilm_model_dir())}}
+    save_adapted(model, out, meta, losses, adapter=adapter)
+    sentences = ["wipe table", "raise the bottle"]
+    trained = wrap_sentence_transformer(model, "minilm", "in memory", "x").encode(sentences)
+    assert torch.allclose(load_text_encoder("minilm", out).encode(sentences), trained, atol=1e-4)  # merged on load
+
+
+@needs_minilm
+@pytest.mark.parametrize("lora_rank, weights", [(4, "adapter_model.safetensors"), (0, "model.safetensors")])
+def test_adapt_writes_a_loadable_encoder_with_its_record(tmp_path, bank, lora_rank, weights):
     out = tmp_path / "adapted"
     check = {"wipe table": ["run the rag across the table"], "pick up bottle": ["raise the bottle"]}
     meta = adapt_text_encoder(
         minilm_model_dir(),
         bank,
         ACTIONS,
-        TextAdaptConfig(steps=2, **SMALL),
+        TextAdaptConfig(steps=2, lora_rank=lora_rank, **{**SMALL, "lr": 1e-3 if lora_rank else 1e-4}),
         out,
         check=check,
         provenance={"suite": "x"},
     )
-    assert (out / "model.safetensors").is_file() and not list(out.glob("*.bin"))
+    assert (out / weights).is_file() and not list(out.glob("*.bin"))
+    if lora_rank:  # the adapter alone: small enough for a shipped model to carry
+        assert not (out / "model.safetensors").exists() and (out / weights).stat().st_size < 2_000_000
+        assert sorted(p.name for p in out.iterdir()) == [
+            "adaptation.json",
+            "adaptation_loss.csv",
+            "adapter_config.json",
+            "adapter_model.safetensors",
+        ]
     assert json.loads((out / ADAPTATION_FILE).read_text()) == meta
     assert meta["settings"]["steps"] == 2 and meta["suite"] == "x" and len(meta["source"]["weights_digest"]) == 64
     assert meta["check"]["sentences"] == 2 and [r["sentence"] for r in meta["check"]["rows"]] == [
@@ -120,6 +157,17 @@ def test_adapt_writes_a_loadable_encoder_with_its_record(tmp_path, bank):
     e_a, e_s = adapted.encode(["wipe table"]), source.encode(["wipe table"])
     assert not torch.allclose(e_a, e_s) and float(e_a @ e_s.T) > 0.9  # moved, not wrecked, in two steps
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary folder left
+
+
+@needs_minilm
+def test_an_adapter_is_refused_on_other_base_weights(tmp_path, bank):
+    out = tmp_path / "adapted"
+    adapt_text_encoder(minilm_model_dir(), bank, ACTIONS, TextAdaptConfig(steps=1, lora_rank=2, **SMALL), out)
+    record = json.loads((out / ADAPTATION_FILE).read_text())
+    record["source"] = {**record["source"], "weights_digest": "0" * 64, "dir": str(tmp_path / "gone")}
+    (out / ADAPTATION_FILE).write_text(json.dumps(record))
+    with pytest.raises(TextEncoderNotFoundError, match="weights 0000000000000000.*remake the adapter"):
+        load_text_encoder("minilm", out)
 
 
 @needs_minilm
@@ -136,7 +184,7 @@ def test_adapt_refuses_an_existing_out_and_unknown_check_actions(tmp_path, bank)
 
 
 def test_a_failed_save_leaves_the_old_folder_and_no_temporary(tmp_path):
-    class Broken:
+    class Broken:  # a SentenceTransformer whose save fails halfway
         def save(self, path, safe_serialization=True):
             Path(path, "model.safetensors").write_bytes(b"half")
             raise OSError("disk full")
@@ -178,3 +226,33 @@ def test_cli_names_a_bank_file_that_is_not_there(tmp_path, capsys):
     argv = ["data", "adapt-text", "--suite", "bartending", "--bank", str(missing), "--out", str(tmp_path / "enc")]
     assert main(argv) == 2
     assert f"--bank {missing}" in capsys.readouterr().err and not (tmp_path / "enc").exists()
+
+
+@needs_minilm
+def test_a_run_trained_with_an_adapter_ships_with_it_and_reads_the_same_text(tmp_path, bank):
+    import shutil
+
+    from conditionnet.features.loading import load_text_encoder_for
+    from conditionnet.runs import load_run
+    from conditionnet.runs.config import load_config
+    from conditionnet.scripts.info import run_info
+    from conditionnet.scripts.ship import TEXT_ADAPTER, _copy_config
+    from conditionnet.testing import TINY_MODEL, write_toy_dataset
+    from conditionnet.training.loop import train
+
+    adapter = tmp_path / "adapter"
+    adapt_text_encoder(minilm_model_dir(), bank, ACTIONS, TextAdaptConfig(steps=1, lora_rank=2, **SMALL), adapter)
+    data = write_toy_dataset(tmp_path / "toy", episodes=4)
+    overrides = ["features.text_encoder=minilm", "model.text_dim=384", f"features.text_path={adapter}"]
+    cfg = load_config(None, [*TINY_MODEL, *overrides, "progress=false", "num_threads=1", "optim.epochs=1"])
+    train(cfg, data, tmp_path / "run")
+    recorded = load_run(tmp_path / "run").config.features.text_weights
+    assert recorded.startswith("minilm-") and recorded != load_text_encoder("minilm").cache_key
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    _copy_config(tmp_path / "run", load_run(tmp_path / "run"), shipped)
+    shutil.copy2(tmp_path / "run" / "model.safetensors", shipped)
+    shutil.rmtree(adapter)
+    assert load_text_encoder_for(load_run(shipped).config).cache_key == recorded  # the copy, same weights
+    info = run_info(shipped)
+    assert info["text_path"] == str(shipped / TEXT_ADAPTER) and info["text_weights"] == recorded

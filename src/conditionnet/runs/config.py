@@ -93,6 +93,8 @@ class FeatureConfig:
     augment_views: int = 0
     augment_prob: float = 0.5
     text_encoder: str = "minilm"  # "minilm" | "mpnet" | "clip" (encoders.text), "hash" in tests
+    # the text encoder's folder, or a text adapter (`conditionnet data adapt-text`); a relative path that the run
+    # folder holds is read from there (a shipped model's text_adapter/), else from the working directory
     text_path: str = ""
     # the text encoder's weights key (`TextEncoder.cache_key`), recorded by training: the run's text is read with
     # those weights or not at all (a features.text_path folder replaced since gives an error, not other text)

@@ -333,7 +333,8 @@ def _add_adapt_text_parser(sub) -> None:
         description=(
             "Fine-tune a sentence-transformers text encoder (MiniLM or MPNet) with a supervised contrastive loss on "
             "the sentences a training run draws from the bank (docs/training.md, 'Adapting the text encoder'). "
-            "Writes a sentence-transformers folder; train with features.text_encoder=ENCODER "
+            "By default it trains a LoRA adapter (a folder of about 1 MB; --lora-rank 0 fine-tunes every weight and "
+            "writes a whole sentence-transformers folder, with --lr 2e-5). Train with features.text_encoder=ENCODER "
             "features.text_path=OUT. --check FILE (a --texts YAML of phrasings kept out of the bank) reports how "
             "many of its sentences the embedding alone assigns to the right action, before and after."
         ),
@@ -344,6 +345,9 @@ def _add_adapt_text_parser(sub) -> None:
     p.add_argument("--encoder", choices=("minilm", "mpnet"), default=d.encoder, help="default %(default)s")
     p.add_argument(
         "--source", default=None, metavar="DIR", help="the encoder's folder (default: found as training finds it)"
+    )
+    p.add_argument(
+        "--lora-rank", type=int, default=d.lora_rank, help="LoRA rank; 0 fine-tunes every weight (default %(default)s)"
     )
     p.add_argument("--steps", type=int, default=d.steps, help="default %(default)s")
     p.add_argument("--batch-size", type=int, default=d.batch_size, help="sentences per step (default %(default)s)")
@@ -369,7 +373,14 @@ def _adapt_text(args: argparse.Namespace) -> int:
     from conditionnet.training.text_adapt import adapt_text_encoder
 
     cfg = TextAdaptConfig(
-        args.encoder, args.steps, args.batch_size, args.lr, args.temperature, args.per_action, args.seed
+        encoder=args.encoder,
+        lora_rank=args.lora_rank,
+        steps=args.steps,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        temperature=args.temperature,
+        per_action=args.per_action,
+        seed=args.seed,
     )
     try:
         cfg.validate()

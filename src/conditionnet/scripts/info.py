@@ -64,6 +64,8 @@ def run_info(run_dir: Path) -> dict:
         "epochs": cfg.optim.epochs,
         "train_summary": summary,
         "text_encoder": cfg.features.text_encoder,
+        "text_path": cfg.features.text_path,  # the encoder's folder or text adapter, "" for the installed one
+        "text_weights": cfg.features.text_weights,
         "eval": {},
     }
     for name in ("eval", "eval-paraphrased"):

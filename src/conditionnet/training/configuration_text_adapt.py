@@ -15,9 +15,10 @@ class TextAdaptError(ValueError):
 @dataclass(frozen=True)
 class TextAdaptConfig:
     encoder: str = "minilm"  # the sentence-transformers encoder adapted: minilm or mpnet
+    lora_rank: int = 8  # rank of the LoRA adapter trained (a ~1 MB file); 0 fine-tunes every weight (~90 MB)
     steps: int = 200
     batch_size: int = 64  # sentences per step
-    lr: float = 2e-5  # AdamW; the usual rate for fine-tuning a sentence encoder
+    lr: float = 5e-4  # AdamW; a usual LoRA rate (a whole-encoder fine-tune, --lora-rank 0, wants about 2e-5)
     temperature: float = 0.1  # SupCon's (Khosla et al. report 0.1 as their best)
     per_action: int = 256  # distinct sentences per action, as training's data.max_paraphrases_per_action
     seed: int = 0
@@ -26,6 +27,7 @@ class TextAdaptConfig:
 
     def validate(self) -> None:
         checks = [
+            ("--lora-rank", self.lora_rank >= 0, "give a positive rank, or 0 to fine-tune every weight"),
             ("--steps", self.steps >= 1, "give at least 1"),
             ("--batch-size", self.batch_size >= 2, "give at least 2 (the loss compares sentences of a batch)"),
             ("--lr", self.lr > 0, "give a positive learning rate"),

@@ -8,9 +8,12 @@ training run draws: the same `TextTable` (each action's canonical text and up to
 the bank, after the bank's meaning check), and the same draw as `data.text_contrast` (an action uniformly,
 then one of its sentences). Paraphrases of one action are pulled together and apart from the other actions'.
 
-The result is a sentence-transformers directory (safetensors weights) with `adaptation.json` (settings, source
-encoder and its weights digest, bank digest, loss, the optional check) beside it; a run trained with
-`features.text_path=DIR` reads it for training, evaluation and monitoring.
+By default only a LoRA adapter is trained (Hu et al. 2021, through peft: rank-8 updates of every linear layer,
+about 340 k weights for MiniLM), so the result is a folder of about 1 MB that a shipped model can carry; the
+base encoder stays where it is installed and is checked by its weights digest when the adapter is loaded.
+`lora_rank=0` fine-tunes every weight and writes a whole sentence-transformers folder instead. Either way the
+folder holds `adaptation.json` (settings, source encoder and its weights digest, bank digest, loss, the
+optional check); a run trained with `features.text_path=DIR` reads it for training, evaluation and monitoring.
 """
 
 from __future__ import annotations
@@ -27,7 +30,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from conditionnet.encoders.text import TextEncoder, weights_digest, wrap_sentence_transformer
+from conditionnet.encoders.text import (
+    ADAPTATION_FILE,
+    TextEncoder,
+    peft_quiet,
+    weights_digest,
+    wrap_sentence_transformer,
+)
 from conditionnet.fileio import write_json_atomic, write_text_atomic
 from conditionnet.hardware import cpu_info
 from conditionnet.models.losses import supervised_contrastive
@@ -36,7 +45,6 @@ from conditionnet.training.data import TextTable
 
 log = logging.getLogger(__name__)
 
-ADAPTATION_FILE = "adaptation.json"
 LOSS_FILE = "adaptation_loss.csv"
 #: sentences per action whose mean similarity names a checked sentence's action (`identify_actions`)
 READOUT_NEIGHBOURS = 5
@@ -62,12 +70,24 @@ def identify_actions(encoder: TextEncoder, table: TextTable, sentences: Sequence
     return [table.actions[i] for i in torch.stack(scores, 1).argmax(1).tolist()]
 
 
+def add_lora(model, cfg: TextAdaptConfig):
+    """Put a LoRA adapter of rank `cfg.lora_rank` on every linear layer of `model`'s transformer (a
+    SentenceTransformer's first module), in place, and freeze the rest; the peft model that saves the adapter.
+    Seeded: the adapter's random half is drawn here."""
+    from peft import LoraConfig, get_peft_model
+
+    torch.manual_seed(cfg.seed)
+    lora = LoraConfig(r=cfg.lora_rank, lora_alpha=2 * cfg.lora_rank, lora_dropout=0.1, target_modules="all-linear")
+    with peft_quiet():
+        return get_peft_model(model[0].auto_model, lora)  # injects the adapter's layers into the module itself
+
+
 def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[float], None] | None = None):
     """`cfg.steps` AdamW steps of the supervised contrastive loss on `model` (a SentenceTransformer), in place;
     the per-step losses. Deterministic for a seed on one machine (dropout and the draws are seeded)."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xAD7])
-    optimizer = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
+    optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
     tokenize = getattr(model, "preprocess", None) or model.tokenize  # newer sentence-transformers rename `tokenize`
     model.train()
     losses = []
@@ -101,15 +121,22 @@ def check_rows(check: dict[str, list[str]], before: list[str], after: list[str])
     ]
 
 
-def save_adapted(model, out: str | os.PathLike, meta: dict, losses: list[float], force: bool = False) -> Path:
+def save_adapted(
+    model, out: str | os.PathLike, meta: dict, losses: list[float], force: bool = False, adapter=None
+) -> Path:
     """Write the adapted encoder to `out` whole or not at all: saved in a temporary folder beside it, then
-    renamed into place (a replaced `out` is removed only after the new one is in place)."""
+    renamed into place (a replaced `out` is removed only after the new one is in place). With `adapter` (the
+    peft model of `add_lora`) only the adapter is written, else the whole SentenceTransformer `model`."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
     old = out.with_name(f".{out.name}.old-{os.getpid()}")
     try:
-        model.save(str(tmp), safe_serialization=True)
+        if adapter is not None:
+            adapter.save_pretrained(str(tmp))  # adapter_config.json, adapter_model.safetensors
+            (tmp / "README.md").unlink(missing_ok=True)  # peft's blank model-card template; adaptation.json says it
+        else:
+            model.save(str(tmp), safe_serialization=True)
         write_text_atomic(tmp / LOSS_FILE, "step,loss\n" + "".join(f"{i + 1},{v:.6f}\n" for i, v in enumerate(losses)))
         write_json_atomic(tmp / ADAPTATION_FILE, meta)
         for f in tmp.rglob("*"):
@@ -156,6 +183,7 @@ def adapt_text_encoder(
     model = SentenceTransformer(str(source_dir), device="cpu", local_files_only=True)
     source = wrap_sentence_transformer(model, cfg.encoder, f"sentence-transformers:{source_dir}", digest)
     table = adaptation_table(bank, actions, source, cfg)
+    adapter = add_lora(model, cfg) if cfg.lora_rank else None
     sentences = [s for ss in (check or {}).values() for s in ss]
     before = identify_actions(source, table, sentences) if sentences else []
     start = time.perf_counter()
@@ -182,6 +210,6 @@ def adapt_text_encoder(
             "right_after": sum(r["right_after"] for r in rows),
             "rows": rows,
         }
-    save_adapted(model, out, meta, losses, force=force)
+    save_adapted(model, out, meta, losses, force=force, adapter=adapter)
     log.info("adapted %s: %s", cfg.encoder, out)
     return meta
