@@ -262,6 +262,13 @@ def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_fo
     assert sorted(p.name for p in (dest / TEXT_ADAPTER).iterdir()) == sorted(p.name for p in adapter.iterdir())
     assert yaml.safe_load((dest / "config.yaml").read_text())["features"]["text_path"] == TEXT_ADAPTER
     shutil.rmtree(adapter)  # the shipped copy does not depend on the original folder
-    moved = tmp_path / "elsewhere"
+    moved = tmp_path / "conditionnet" / "pretrained" / "tiny"
     shutil.move(dest, moved)
     assert load_run(moved).config.features.text_path == str(moved / TEXT_ADAPTER)
+    tomllib = pytest.importorskip("tomllib")
+    patterns = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"
+    ]["conditionnet"]
+    package = tmp_path / "conditionnet"
+    installed = {p for pattern in patterns for p in package.glob(pattern)}
+    assert {p for p in moved.rglob("*") if p.is_file()} <= installed  # every shipped file goes into the wheel
