@@ -1,8 +1,9 @@
-"""The held-out phrasings (configs/texts/heldout_bartending.yaml) are out of training and usable by evaluate."""
+"""The held-out phrasing files (configs/texts/*.yaml) are out of training and usable by evaluate."""
 
 import re
 from pathlib import Path
 
+import pytest
 import yaml
 
 from conditionnet.evaluation.texts import load_texts
@@ -36,26 +37,34 @@ def test_heldout_phrasings_are_sentences_the_training_bank_cannot_make():
 BANK_HOLDOUT = ROOT / "configs" / "texts" / "bank_holdout_bartending.yaml"
 
 
-def test_bank_holdout_phrasings_are_sentences_the_training_bank_cannot_make():
+FRESH = ROOT / "configs" / "texts" / "fresh_bartending.yaml"
+
+
+@pytest.mark.parametrize("path, least", [(BANK_HOLDOUT, 4), (FRESH, 7)], ids=["bank_holdout", "fresh"])
+def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least):
     # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
     # training could sample: check every sentence the bank makes for its action (ParaphraseBank.enumerate
-    # with no cap gives all of them), and the template match above across all object names.
+    # with no cap gives all of them; case and final punctuation ignored), and the template match above
+    # across all object names.
     import numpy as np
 
     from conditionnet.text.paraphrases import ParaphraseBank, tidy
 
+    def plain(sentence: str) -> str:
+        return tidy(sentence).lower().rstrip(".?!")
+
     bank = yaml.safe_load(BANK.read_text())
     texts = load_texts(
-        BANK_HOLDOUT,
+        path,
         [a["text"] for a in yaml.safe_load((BANK.parent.parent / "bartending.yaml").read_text())["actions"]],
     )
-    assert len(texts) == 6 and all(len(v) == 4 for v in texts.values())
+    assert len(texts) == 6 and all(len(v) >= least for v in texts.values())
     loaded = ParaphraseBank.load(BANK)
     made = []
     for action, sentences in texts.items():
-        generated = {tidy(s).lower() for s in loaded.enumerate(action, 10**7, np.random.default_rng(0))}
+        generated = {plain(s) for s in loaded.enumerate(action, 10**7, np.random.default_rng(0))}
         assert "pick up the rag" in generated or action != "pick up cloth"  # the enumeration is the full bank
-        made += [s for s in sentences if tidy(s).lower() in generated or bank_can_generate(s, bank)]
+        made += [s for s in sentences if plain(s) in generated or bank_can_generate(s, bank)]
     assert made == []
 
 
