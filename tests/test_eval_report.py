@@ -97,7 +97,7 @@ def test_cli_evaluate_and_info(trained, capsys):
     assert texts - {"lift block", "lower block"}  # paraphrases were used
     assert main(["info", str(run)]) == 0
     text = capsys.readouterr().out
-    assert "trainable" in text and "per timestep" in text
+    assert "trainable" in text and "per timestep" in text and "text encoder: hash" in text
     assert main(["evaluate", "--run", str(data / "nope")]) == 2
 
 

@@ -134,6 +134,7 @@ def run(args) -> int:
             f"training: {state}; {info['epochs']} epochs"
             + (f"; {s.get('triplets_per_second', 0):.1f} triplets/s" if s else "")
         )
+        print(f"text encoder: {info['text_encoder']}" + (f" from {info['text_path']}" if info["text_path"] else ""))
         for name, tasks in info["eval"].items():
             for task, v in tasks.items():
                 print(f"{name} {task}: " + ", ".join(f"{k} {x:.3f}" for k, x in v.items()))
