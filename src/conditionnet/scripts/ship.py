@@ -28,8 +28,8 @@ REFERENCE = Path("tests/data/pretrained_bartending_reference.npz")
 # The scenario runs' inference latency: the measured monitor step at 168 px on a 2-core AVX2-only CPU
 # (docs/performance.md), fixed so the card's pass rate does not depend on what else the machine is doing.
 SHIP_LATENCY_MS = 90.0
-SHIP_SCENES = "100-104"
-TEXT_ADAPTER = "text_adapter"  # where a shipped model keeps the LoRA adapter of its text encoder  # held-out scene seeds (docs/results.md): reported, never tuned on
+SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, never tuned on
+TEXT_ADAPTER = "text_adapter"  # where a shipped model keeps the LoRA adapter of its text encoder
 
 
 def register(subparsers) -> None:

@@ -183,9 +183,9 @@ def adapt_text_encoder(
     model = SentenceTransformer(str(source_dir), device="cpu", local_files_only=True)
     source = wrap_sentence_transformer(model, cfg.encoder, f"sentence-transformers:{source_dir}", digest)
     table = adaptation_table(bank, actions, source, cfg)
-    adapter = add_lora(model, cfg) if cfg.lora_rank else None
     sentences = [s for ss in (check or {}).values() for s in ss]
     before = identify_actions(source, table, sentences) if sentences else []
+    adapter = add_lora(model, cfg) if cfg.lora_rank else None
     start = time.perf_counter()
     losses = fine_tune(model, table, cfg, on_step)
     seconds = time.perf_counter() - start
