@@ -37,6 +37,15 @@ def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
         raise
 
 
+def share_tree(folder: str | os.PathLike) -> None:
+    """Make `folder` and everything under it readable by every user (folders 0755, files 0644): a folder made
+    with mkdtemp is 0700, and written outputs are meant to be shared like the data (and packaged)."""
+    folder = Path(folder)
+    for f in folder.rglob("*"):
+        f.chmod(0o755 if f.is_dir() else 0o644)
+    folder.chmod(0o755)
+
+
 def write_text_atomic(path: str | os.PathLike, text: str) -> Path:
     with atomic_path(path) as tmp:
         tmp.write_text(text, encoding="utf-8")

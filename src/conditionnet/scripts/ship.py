@@ -223,13 +223,14 @@ def _copy_config(run_dir: Path, loaded, tmp: Path) -> None:
     the config names it relative to the folder (`load_run` reads it from there)."""
     import yaml
 
+    from conditionnet.fileio import share_tree
+
     text_path = loaded.config.features.text_path
     if not text_path:
         shutil.copy2(run_dir / "config.yaml", tmp / "config.yaml")
         return
     shutil.copytree(text_path, tmp / TEXT_ADAPTER)
-    for f in (tmp / TEXT_ADAPTER).rglob("*"):
-        f.chmod(0o755 if f.is_dir() else 0o644)
+    share_tree(tmp / TEXT_ADAPTER)  # package data: readable by every user of the install
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text(encoding="utf-8"))
     cfg["features"]["text_path"] = TEXT_ADAPTER
     (tmp / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False), encoding="utf-8")

@@ -37,7 +37,7 @@ from conditionnet.encoders.text import (
     weights_digest,
     wrap_sentence_transformer,
 )
-from conditionnet.fileio import write_json_atomic, write_text_atomic
+from conditionnet.fileio import share_tree, write_json_atomic, write_text_atomic
 from conditionnet.hardware import cpu_info
 from conditionnet.models.losses import supervised_contrastive
 from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
@@ -139,9 +139,7 @@ def save_adapted(
             model.save(str(tmp), safe_serialization=True)
         write_text_atomic(tmp / LOSS_FILE, "step,loss\n" + "".join(f"{i + 1},{v:.6f}\n" for i, v in enumerate(losses)))
         write_json_atomic(tmp / ADAPTATION_FILE, meta)
-        for f in tmp.rglob("*"):
-            f.chmod(0o755 if f.is_dir() else 0o644)
-        tmp.chmod(0o755)
+        share_tree(tmp)
         refuse_existing(out, force)  # again: it may have appeared while the model trained
         if out.exists():
             os.replace(out, old)
