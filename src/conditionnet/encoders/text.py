@@ -257,14 +257,14 @@ def adapter_base_dir(name: str, adapter: Path) -> tuple[Path, str]:
             "`conditionnet data adapt-text`"
         ) from None
     candidates = [Path(recorded_dir)] if recorded_dir and (Path(recorded_dir) / "modules.json").exists() else []
-    candidates.append(sentence_transformer_dir(name))
-    for base in candidates:
-        if weights_digest(base) == recorded:
+    installed = sentence_transformer_dir(name)
+    for base in [*candidates, installed]:
+        found = weights_digest(base)
+        if found == recorded:
             return base, recorded
     raise TextEncoderNotFoundError(
-        f"{adapter}: a LoRA adapter for {name} weights {recorded[:16]}, but {candidates[-1]} holds weights "
-        f"{weights_digest(candidates[-1])[:16]}; install the encoder it was made on, or remake the adapter with "
-        "`conditionnet data adapt-text`"
+        f"{adapter}: a LoRA adapter for {name} weights {recorded[:16]}, but {installed} holds weights "
+        f"{found[:16]}; install the encoder it was made on, or remake the adapter with `conditionnet data adapt-text`"
     )
 
 
