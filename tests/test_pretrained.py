@@ -222,7 +222,15 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
     ):
         assert figure in card
     assert "conditionnet train --data D --out R" in card
+    assert "`minilm` (frozen)" in card
     assert json.loads((dest / "metrics.json").read_text()) == metrics
+
+    from conditionnet.scripts.ship import model_card
+
+    metrics["trained_on"]["text_adapter"] = {"settings": {"lora_rank": 8, "steps": 200}, "bank": {"name": "b.yaml"}}
+    row = next(line for line in model_card("tiny", metrics).splitlines() if line.startswith("| text encoder"))
+    assert "LoRA adapter in `text_adapter/` (rank 8, 200 steps" in row and "`b.yaml`" in row
+    assert "(frozen)" not in row  # adapted, so not the installed encoder as it is
 
 
 def test_ship_refuses_a_run_whose_text_encoder_is_a_whole_local_encoder(tiny, tmp_path, capsys):
@@ -272,3 +280,40 @@ def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_fo
     package = tmp_path / "conditionnet"
     installed = {p for pattern in patterns for p in package.glob(pattern)}
     assert {p for p in moved.rglob("*") if p.is_file()} <= installed  # every shipped file goes into the wheel
+
+
+def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_path, monkeypatch):
+    import conditionnet.cli as cli
+    from conditionnet.scripts.ship import TEXT_ADAPTER, run_recipe
+
+    calls: list[list[str]] = []
+    made = {
+        "adapt-text": tmp_path / TEXT_ADAPTER / "adaptation.json",
+        "train": tmp_path / "run" / "model.safetensors",
+        "evaluate": tmp_path / "run" / "eval" / "metrics.json",
+    }
+
+    def fake_main(argv):  # records each step and leaves the file that marks it finished
+        calls.append(argv)
+        step = argv[1] if argv[0] == "data" else argv[0]
+        if step in made:
+            made[step].parent.mkdir(parents=True, exist_ok=True)
+            made[step].write_text("{}")
+        return 0
+
+    monkeypatch.setattr(cli, "main", fake_main)
+    run_recipe(tmp_path)
+    steps = [c[1] if c[0] == "data" else c[0] for c in calls]
+    assert steps == ["sim", "features", "adapt-text", "train", "evaluate"]
+    assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[3]
+
+    # a re-run after training stopped part-way: generation and features re-check themselves, the finished
+    # adapter is kept, training resumes from its checkpoints
+    made["train"].unlink()
+    made["evaluate"].unlink()
+    (tmp_path / "run" / "checkpoints").mkdir()
+    calls.clear()
+    run_recipe(tmp_path)
+    steps = [c[1] if c[0] == "data" else c[0] for c in calls]
+    assert steps == ["sim", "features", "train", "evaluate"]
+    assert calls[2][-1] == "--resume"
