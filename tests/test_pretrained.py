@@ -304,8 +304,9 @@ def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_pat
     monkeypatch.setattr(cli, "main", fake_main)
     run_recipe(tmp_path)
     steps = [c[1] if c[0] == "data" else c[0] for c in calls]
-    assert steps == ["sim", "features", "adapt-text", "train", "evaluate"]
-    assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[3]
+    assert steps == ["sim", "features", "features", "adapt-text", "train", "evaluate"]
+    assert "--augment-views" in calls[2] and "features.augment_views=1" in calls[4]
+    assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[4]
 
     # a re-run after training stopped part-way: generation and features re-check themselves, the finished
     # adapter is kept, training resumes from its checkpoints
@@ -315,5 +316,5 @@ def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_pat
     calls.clear()
     run_recipe(tmp_path)
     steps = [c[1] if c[0] == "data" else c[0] for c in calls]
-    assert steps == ["sim", "features", "train", "evaluate"]
-    assert calls[2][-1] == "--resume"
+    assert steps == ["sim", "features", "features", "train", "evaluate"]
+    assert calls[3][-1] == "--resume"

@@ -1,8 +1,8 @@
 """`conditionnet ship [--run RUN] --name NAME`: make a shipped model (from a finished run, or from scratch).
 
 Without --run it first runs the recipe that makes the shipped bartending model (`recipe`: paper-preset
-data, 168 px features, a LoRA adapter of the text encoder, the CPU monitoring config), in --work, each step
-resuming when re-run.
+data, 168 px features with augmented views, a LoRA adapter of the text encoder, the CPU monitoring config),
+in --work, each step resuming when re-run.
 
 Writes `src/conditionnet/pretrained/NAME/` (see `conditionnet.pretrained`): the weights in bf16
 safetensors, the run's config.yaml, metrics.json (validation metrics, scenario pass rate over five scenes,
@@ -88,14 +88,28 @@ def run(args) -> int:
 
 
 def recipe(work: Path) -> list[list[str]]:
-    """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features, a LoRA
-    adapter of MiniLM trained on the suite's paraphrase bank (the wording lever that measured best,
-    docs/results.md), and the CPU monitoring config with training seed 1, shortened to 20 epochs (1,160
-    steps) so a remake trains in about an hour on a 2-core AVX2 CPU."""
+    """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features, one
+    augmented view of 60 % of the training frames (better on every look never trained on, docs/results.md
+    "Looks"), a LoRA adapter of MiniLM trained on the suite's paraphrase bank (the wording lever that
+    measured best, "Levers for wording"), and the CPU monitoring config with training seed 1, shortened to
+    20 epochs (1,160 steps) so a remake trains in about an hour on a 2-core AVX2 CPU."""
     data, adapter, run = work / "data", work / TEXT_ADAPTER, work / "run"
     return [
         ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2", "--out", str(data)],
         ["features", str(data), "--image-size", "168"],
+        # the view setting measured under docs/results.md "Looks"
+        [
+            "features",
+            str(data),
+            "--image-size",
+            "168",
+            "--split",
+            "train",
+            "--augment-views",
+            "1",
+            "--augment-fraction",
+            "0.6",
+        ],
         ["data", "adapt-text", "--suite", "bartending", "--out", str(adapter)],
         [
             "train",
@@ -107,6 +121,7 @@ def recipe(work: Path) -> list[list[str]]:
             "configs/train_monitor_cpu.yaml",
             "seed=1",
             "optim.epochs=20",
+            "features.augment_views=1",
             f"features.text_path={adapter}",
         ],
         ["evaluate", "--run", str(run)],
