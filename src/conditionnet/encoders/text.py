@@ -276,8 +276,10 @@ def _adapted_sentence_transformer(name: str, adapter: Path) -> TextEncoder:
     base, base_digest = adapter_base_dir(name, adapter)
     st = SentenceTransformer(str(base), device="cpu", local_files_only=True)
     # peft edits the transformer's layers in place: load the adapter into them, then fold it into their weights
+    transformer = st[0].auto_model
+    assert isinstance(transformer, torch.nn.Module)  # typed `Tensor | Module` by torch's Module.__getattr__
     with peft_quiet():
-        PeftModel.from_pretrained(st[0].auto_model, str(adapter)).merge_and_unload()
+        PeftModel.from_pretrained(transformer, str(adapter)).merge_and_unload()
     st.eval()
     digest = hashlib.sha256(f"{base_digest}:{weights_digest(adapter)}".encode()).hexdigest()
     log.info("text encoder: %s from %s with the adapter %s", name, base, adapter)
