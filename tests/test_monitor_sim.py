@@ -93,6 +93,23 @@ def test_sim_scenarios_over_several_seeds_write_a_pass_rate(tmp_path):
     assert len(json.loads((tmp_path / "summary.json").read_text())) == 4
 
 
+def test_run_seeds_resumes_from_the_scenario_runs_a_cut_short_job_finished(tmp_path):
+    from conditionnet.monitor.runner import run_seeds
+
+    run_seeds(None, ["nominal"], tmp_path, [0, 3], oracle=True, video=False)
+    kept = tmp_path / "seed-3" / "nominal" / "summary.json"
+    marked = json.loads(kept.read_text()) | {"false_alarms": 7}  # a value only the file can supply
+    kept.write_text(json.dumps(marked))
+    (tmp_path / "seed-0" / "nominal" / "summary.json").write_text('{"scenario": "nomi')  # cut short mid-write
+
+    results = run_seeds(None, ["nominal"], tmp_path, [0, 3], oracle=True, video=False, resume=True)
+    assert [(r.seed, r.false_alarms) for r in results] == [(0, 0), (3, 7)]  # 0 run again, 3 read back
+    assert json.loads((tmp_path / "seed-0" / "nominal" / "summary.json").read_text())["seed"] == 0
+    assert [r["false_alarms"] for r in json.loads((tmp_path / "summary.json").read_text())] == [0, 7]
+    again = run_seeds(None, ["nominal"], tmp_path, [3], oracle=True, video=False)  # without resume: run
+    assert again[0].false_alarms == 0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_sim_all_scenarios_other_seeds(tmp_path, seed):

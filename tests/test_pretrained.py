@@ -219,6 +219,7 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
         "push_spill (scene 101: finished)",
         "version **1**",
         "168 px",
+        "1 false alarm in all",
     ):
         assert figure in card
     assert "conditionnet train --data D --out R" in card

@@ -287,11 +287,14 @@ def _load_model_once(run_dir, oracle: bool, kwargs: dict) -> None:
 
 
 def run_scenarios(
-    run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0, **kwargs
+    run_dir, names: Sequence[str], out_dir, oracle: bool = False, seed: int = 0, resume: bool = False, **kwargs
 ) -> list[ScenarioResult]:
     """Run several scenarios (each into out_dir/<name>/) and write summary.json + summary.md.
 
-    With `rerun=FILE.rrd` each scenario is recorded to FILE-<name>.rrd (`recording.recording_path`)."""
+    With `rerun=FILE.rrd` each scenario is recorded to FILE-<name>.rrd (`recording.recording_path`). With
+    `resume`, a scenario whose folder already holds the summary.json of a finished run of it (same
+    scenario, seed and source) is read back instead of run again: the caller vouches that the model and
+    settings are the ones that wrote it."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     _load_model_once(run_dir, oracle, kwargs)
@@ -302,12 +305,24 @@ def run_scenarios(
             from .recording import recording_path
 
             kwargs["rerun"] = recording_path(rerun, name)
-        res = run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
+        done = _finished_result(out / name, name, seed, oracle) if resume else None
+        res = done or run_scenario(run_dir, name, out / name, oracle=oracle, seed=seed, **kwargs)
         log.info("%s: %s (%s)", name, "pass" if res.passed else "FAIL", "; ".join(res.problems) or res.task_result)
         results.append(res)
         _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
         write_text_atomic(out / "summary.md", summary_markdown(results))
     return results
+
+
+def _finished_result(folder: Path, name: str, seed: int, oracle: bool) -> ScenarioResult | None:
+    """The ScenarioResult a finished run left in `folder` (its summary.json), if it is this scenario's."""
+    path = folder / "summary.json"
+    try:
+        result = ScenarioResult(**json.loads(path.read_text(encoding="utf-8")))
+    except (OSError, ValueError, TypeError):
+        return None  # absent, cut short or of another format: run it again
+    source = "oracle" if oracle else "model"
+    return result if (result.scenario, result.seed, result.source) == (name, seed, source) else None
 
 
 def run_seeds(

@@ -178,7 +178,10 @@ def _measure(run_dir: Path, data_dir: Path, scenes: str, latency_ms: float) -> d
     if len(rows) != len(seeds) * len(SCENARIOS):
         t0 = time.perf_counter()
         config = MonitorConfig(latency_s=latency_ms / 1e3)
-        results = run_seeds(run_dir, list(SCENARIOS), mon_dir, seeds, config=config, video=False, progress=True)
+        # resume: a cut-short ship keeps the scenario runs it finished (same run, same settings)
+        results = run_seeds(
+            run_dir, list(SCENARIOS), mon_dir, seeds, config=config, video=False, progress=True, resume=True
+        )
         rows = [r.row() for r in results]
         print(f"scenarios: {len(rows)} runs in {time.perf_counter() - t0:.0f} s")
     keep = ("accuracy", "precision", "recall", "f1", "support")
@@ -391,7 +394,7 @@ Validation split of its own dataset ({v["episodes"]} episodes never trained on, 
 
 Monitoring scenarios (all six, held-out scenes {s["scenes"][0]}–{s["scenes"][-1]}, inference latency
 {s.get("latency_ms", 0):g} ms per frame): **{s["passed"]}/{s["runs"]}** reached their expected outcome;
-{s["false_alarms"]} false alarms in all. Runs that did not: {failed}.
+{s["false_alarms"]} false alarm{"" if s["false_alarms"] == 1 else "s"} in all. Runs that did not: {failed}.
 
 ## Limits
 
