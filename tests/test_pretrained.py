@@ -283,7 +283,7 @@ def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_fo
     assert {p for p in moved.rglob("*") if p.is_file()} <= installed  # every shipped file goes into the wheel
 
 
-def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_path, monkeypatch):
+def test_ship_recipe_adds_views_and_the_text_adapter_only_when_asked_and_resumes(tmp_path, monkeypatch):
     import conditionnet.cli as cli
     from conditionnet.scripts.ship import TEXT_ADAPTER, run_recipe
 
@@ -302,10 +302,19 @@ def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_pat
             made[step].write_text("{}")
         return 0
 
+    def steps():
+        return [c[1] if c[0] == "data" else c[0] for c in calls]
+
     monkeypatch.setattr(cli, "main", fake_main)
-    run_recipe(tmp_path)
-    steps = [c[1] if c[0] == "data" else c[0] for c in calls]
-    assert steps == ["sim", "features", "features", "adapt-text", "train", "evaluate"]
+    run_recipe(tmp_path)  # the shipped model's recipe
+    assert steps() == ["sim", "features", "train", "evaluate"]
+    assert not any("augment" in a or "text_path" in a for c in calls for a in c)
+
+    for f in made.values():
+        f.unlink(missing_ok=True)
+    calls.clear()
+    run_recipe(tmp_path, views=True, text_adapter=True)
+    assert steps() == ["sim", "features", "features", "adapt-text", "train", "evaluate"]
     assert "--augment-views" in calls[2] and "features.augment_views=1" in calls[4]
     assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[4]
 
@@ -315,7 +324,6 @@ def test_ship_recipe_adapts_the_text_encoder_before_training_and_resumes(tmp_pat
     made["evaluate"].unlink()
     (tmp_path / "run" / "checkpoints").mkdir()
     calls.clear()
-    run_recipe(tmp_path)
-    steps = [c[1] if c[0] == "data" else c[0] for c in calls]
-    assert steps == ["sim", "features", "features", "train", "evaluate"]
+    run_recipe(tmp_path, views=True, text_adapter=True)
+    assert steps() == ["sim", "features", "features", "train", "evaluate"]
     assert calls[3][-1] == "--resume"

@@ -171,6 +171,21 @@ def test_an_adapter_is_refused_on_other_base_weights(tmp_path, bank):
 
 
 @needs_minilm
+def test_an_adapter_reads_the_installed_encoder_before_the_folder_it_records(tmp_path, bank):
+    from conditionnet.encoders.text import adapter_base_dir
+
+    out = tmp_path / "adapted"
+    adapt_text_encoder(minilm_model_dir(), bank, ACTIONS, TextAdaptConfig(steps=1, lora_rank=2, **SMALL), out)
+    maker = tmp_path / "maker_venv_minilm"  # the folder of the machine that made it, same weights
+    maker.symlink_to(minilm_model_dir(), target_is_directory=True)
+    record = json.loads((out / ADAPTATION_FILE).read_text())
+    record["source"]["dir"] = str(maker)
+    (out / ADAPTATION_FILE).write_text(json.dumps(record))
+    base, digest = adapter_base_dir("minilm", out)
+    assert base == minilm_model_dir() and digest == record["source"]["weights_digest"]
+
+
+@needs_minilm
 def test_adapt_refuses_an_existing_out_and_unknown_check_actions(tmp_path, bank):
     out = tmp_path / "adapted"
     out.mkdir()

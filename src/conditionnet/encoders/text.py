@@ -244,9 +244,10 @@ def peft_quiet():
 
 
 def adapter_base_dir(name: str, adapter: Path) -> tuple[Path, str]:
-    """The base encoder an adapter folder was trained on, and its weights digest: the folder adaptation.json
-    names if it is still there with those weights, else where `name` is installed; an error if the weights
-    found are not the ones the adapter was trained on (its low-rank update only fits those)."""
+    """The base encoder an adapter folder was trained on, and its weights digest: where `name` is installed if
+    it holds those weights, else the folder adaptation.json names (an encoder of the user's own, `--source`);
+    an error if neither holds the weights the adapter was trained on (its low-rank update only fits those).
+    The installed one comes first so that a shipped adapter never reads the folder of the machine that made it."""
     record = adapter / ADAPTATION_FILE
     try:
         source = json.loads(record.read_text(encoding="utf-8"))["source"]
@@ -256,15 +257,22 @@ def adapter_base_dir(name: str, adapter: Path) -> tuple[Path, str]:
             f"{record}: unreadable or without source.weights_digest ({exc}); remake the adapter with "
             "`conditionnet data adapt-text`"
         ) from None
-    candidates = [Path(recorded_dir)] if recorded_dir and (Path(recorded_dir) / "modules.json").exists() else []
-    installed = sentence_transformer_dir(name)
-    for base in [*candidates, installed]:
+    try:
+        candidates = [sentence_transformer_dir(name)]
+    except TextEncoderNotFoundError:
+        candidates = []  # not installed: only the recorded folder can serve
+    if recorded_dir and (Path(recorded_dir) / "modules.json").exists():
+        candidates.append(Path(recorded_dir))
+    held = []
+    for base in candidates:
         found = weights_digest(base)
         if found == recorded:
             return base, recorded
+        held.append(f"{base} holds weights {found[:16]}")
     raise TextEncoderNotFoundError(
-        f"{adapter}: a LoRA adapter for {name} weights {recorded[:16]}, but {installed} holds weights "
-        f"{found[:16]}; install the encoder it was made on, or remake the adapter with `conditionnet data adapt-text`"
+        f"{adapter}: a LoRA adapter for {name} weights {recorded[:16]}, but "
+        f"{'; '.join(held) or f'{name} is not installed'}; install the encoder it was made on, or remake the "
+        "adapter with `conditionnet data adapt-text`"
     )
 
 

@@ -1,8 +1,8 @@
 """`conditionnet ship [--run RUN] --name NAME`: make a shipped model (from a finished run, or from scratch).
 
 Without --run it first runs the recipe that makes the shipped bartending model (`recipe`: paper-preset
-data, 168 px features with augmented views, a LoRA adapter of the text encoder, the CPU monitoring config),
-in --work, each step resuming when re-run.
+data, 168 px features, the CPU monitoring config; `--views` and `--text-adapter` add augmented views and a
+LoRA adapter of the text encoder), in --work, each step resuming when re-run.
 
 Writes `src/conditionnet/pretrained/NAME/` (see `conditionnet.pretrained`): the weights in bf16
 safetensors, the run's config.yaml, metrics.json (validation metrics, scenario pass rate over five scenes,
@@ -50,6 +50,17 @@ def register(subparsers) -> None:
         default=SHIP_LATENCY_MS,
         help=f"scenario runs' inference latency (default {SHIP_LATENCY_MS:g})",
     )
+    p.add_argument(
+        "--views",
+        action="store_true",
+        help="without --run: train with one augmented view of 60%% of the training frames (better on unseen looks)",
+    )
+    p.add_argument(
+        "--text-adapter",
+        action="store_true",
+        help="without --run: adapt MiniLM to the suite's bank with a LoRA adapter first (better on unseen wording; "
+        "with --views it cost held-out monitoring scenes, docs/results.md)",
+    )
     p.add_argument("--reference", default=str(REFERENCE), help=f"regression fixture to write (default {REFERENCE})")
     add_threads_argument(p)
     p.set_defaults(func=run)
@@ -61,9 +72,9 @@ def run(args) -> int:
     from conditionnet.runs import load_run
 
     apply_threads(args)
-    commands = [" ".join(["conditionnet", *c]) for c in recipe(Path(args.work))]
+    commands = [" ".join(["conditionnet", *c]) for c in recipe(Path(args.work), args.views, args.text_adapter)]
     if args.run is None:
-        run_recipe(Path(args.work))
+        run_recipe(Path(args.work), args.views, args.text_adapter)
     run_dir = Path(args.run or Path(args.work) / "run")
     if not (run_dir / "model.safetensors").exists():
         raise CLIError(f"{run_dir / 'model.safetensors'}: not found; ship a finished run (train it to the end)")
@@ -87,45 +98,30 @@ def run(args) -> int:
     return 0
 
 
-def recipe(work: Path) -> list[list[str]]:
-    """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features, one
-    augmented view of 60 % of the training frames (better on every look never trained on, docs/results.md
-    "Looks"), a LoRA adapter of MiniLM trained on the suite's paraphrase bank (the wording lever that
-    measured best, "Levers for wording"), and the CPU monitoring config with training seed 1, shortened to
-    20 epochs (1,160 steps) so a remake trains in about an hour on a 2-core AVX2 CPU."""
+def recipe(work: Path, views: bool = False, text_adapter: bool = False) -> list[list[str]]:
+    """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features and the
+    CPU monitoring config with training seed 1, shortened to 20 epochs (1,160 steps) so a remake trains in
+    about an hour on a 2-core AVX2 CPU.
+
+    `views` adds one augmented view of 60 % of the training frames, `text_adapter` a LoRA adapter of MiniLM
+    trained on the suite's paraphrase bank. Together they raised the held-out phrasings and looks a model
+    gets right, but cost held-out monitoring scenes (docs/results.md, "A remake with views and the adapted
+    text encoder"), so the shipped model is made without them."""
     data, adapter, run = work / "data", work / TEXT_ADAPTER, work / "run"
-    return [
+    steps = [
         ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2", "--out", str(data)],
         ["features", str(data), "--image-size", "168"],
-        # the view setting measured under docs/results.md "Looks"
-        [
-            "features",
-            str(data),
-            "--image-size",
-            "168",
-            "--split",
-            "train",
-            "--augment-views",
-            "1",
-            "--augment-fraction",
-            "0.6",
-        ],
-        ["data", "adapt-text", "--suite", "bartending", "--out", str(adapter)],
-        [
-            "train",
-            "--data",
-            str(data),
-            "--out",
-            str(run),
-            "--config",
-            "configs/train_monitor_cpu.yaml",
-            "seed=1",
-            "optim.epochs=20",
-            "features.augment_views=1",
-            f"features.text_path={adapter}",
-        ],
-        ["evaluate", "--run", str(run)],
     ]
+    train = ["train", "--data", str(data), "--out", str(run), "--config", "configs/train_monitor_cpu.yaml"]
+    train += ["seed=1", "optim.epochs=20"]
+    if views:  # the view setting measured under docs/results.md "Looks"
+        steps.append(["features", str(data), "--image-size", "168", "--split", "train"])
+        steps[-1] += ["--augment-views", "1", "--augment-fraction", "0.6"]
+        train.append("features.augment_views=1")
+    if text_adapter:
+        steps.append(["data", "adapt-text", "--suite", "bartending", "--out", str(adapter)])
+        train.append(f"features.text_path={adapter}")
+    return [*steps, train, ["evaluate", "--run", str(run)]]
 
 
 def _done(argv: list[str], work: Path) -> bool:
@@ -140,10 +136,10 @@ def _done(argv: list[str], work: Path) -> bool:
     return step in done and done[step].exists()
 
 
-def run_recipe(work: Path) -> None:
+def run_recipe(work: Path, views: bool = False, text_adapter: bool = False) -> None:
     from conditionnet.cli import CLIError, main
 
-    for argv in recipe(work):
+    for argv in recipe(work, views, text_adapter):
         if _done(argv, work):
             continue
         if argv[0] == "train" and (work / "run" / "checkpoints").exists():
