@@ -184,6 +184,12 @@ def test_an_adapter_reads_the_installed_encoder_before_the_folder_it_records(tmp
     base, digest = adapter_base_dir("minilm", out)
     assert base == minilm_model_dir() and digest == record["source"]["weights_digest"]
 
+    record["source"] = {**record["source"], "weights_digest": "0" * 64, "dir": str(maker)}
+    (out / ADAPTATION_FILE).write_text(json.dumps(record))
+    with pytest.raises(TextEncoderNotFoundError) as refused:  # the same folder twice is digested and named once
+        adapter_base_dir("minilm", out)
+    assert str(refused.value).count("holds weights") == 1
+
 
 @needs_minilm
 def test_adapt_refuses_an_existing_out_and_unknown_check_actions(tmp_path, bank):

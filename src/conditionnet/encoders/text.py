@@ -261,8 +261,10 @@ def adapter_base_dir(name: str, adapter: Path) -> tuple[Path, str]:
         candidates = [sentence_transformer_dir(name)]
     except TextEncoderNotFoundError:
         candidates = []  # not installed: only the recorded folder can serve
-    if recorded_dir and (Path(recorded_dir) / "modules.json").exists():
-        candidates.append(Path(recorded_dir))
+    recorded_path = Path(recorded_dir) if recorded_dir else None
+    if recorded_path and (recorded_path / "modules.json").exists():
+        if not any(recorded_path.resolve() == c.resolve() for c in candidates):  # made from the installed one
+            candidates.append(recorded_path)
     held = []
     for base in candidates:
         found = weights_digest(base)

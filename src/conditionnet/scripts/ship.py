@@ -115,8 +115,8 @@ def recipe(work: Path, views: bool = False, text_adapter: bool = False) -> list[
     train = ["train", "--data", str(data), "--out", str(run), "--config", "configs/train_monitor_cpu.yaml"]
     train += ["seed=1", "optim.epochs=20"]
     if views:  # the view setting measured under docs/results.md "Looks"
-        steps.append(["features", str(data), "--image-size", "168", "--split", "train"])
-        steps[-1] += ["--augment-views", "1", "--augment-fraction", "0.6"]
+        views_step = ["features", str(data), "--image-size", "168", "--split", "train"]
+        steps.append([*views_step, "--augment-views", "1", "--augment-fraction", "0.6"])
         train.append("features.augment_views=1")
     if text_adapter:
         steps.append(["data", "adapt-text", "--suite", "bartending", "--out", str(adapter)])
