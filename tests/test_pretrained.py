@@ -233,6 +233,31 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
     assert "LoRA adapter in `text_adapter/` (rank 8, 200 steps" in row and "`b.yaml`" in row
     assert "(frozen)" not in row  # adapted, so not the installed encoder as it is
 
+    metrics["trained_on"]["text_normaliser"] = {"settings": {"lora_rank": 8, "steps": 200}, "bank": {"name": "b"}}
+    card = model_card("tiny", metrics)
+    row = next(line for line in card.splitlines() if line.startswith("| text encoder"))
+    assert "text normaliser in `text_normaliser/` (a LoRA adapter of rank 8, 200 steps" in row
+    assert "reads any sentence as one of them" in card
+
+
+def test_ship_refuses_a_text_normaliser_made_for_another_encoder(tiny, tmp_path, capsys):
+    from conditionnet.cli import main
+
+    (tmp_path / "norm").mkdir()
+    (tmp_path / "norm" / "adaptation.json").write_text('{"objective": "contrast", "actions": []}')
+    argv = [
+        "ship",
+        "--run",
+        str(tiny.run),
+        "--dest",
+        str(tmp_path / "pkg"),
+        "--text-normaliser",
+        str(tmp_path / "norm"),
+    ]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert "--text-normaliser" in err and "objective 'contrast'" in err and not (tmp_path / "pkg").exists()
+
 
 def test_ship_refuses_a_run_whose_text_encoder_is_a_whole_local_encoder(tiny, tmp_path, capsys):
     import yaml
@@ -250,15 +275,21 @@ def test_ship_refuses_a_run_whose_text_encoder_is_a_whole_local_encoder(tiny, tm
     assert "features.text_path" in capsys.readouterr().err and not (tmp_path / "pkg").exists()
 
 
-def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_folder(tiny, tmp_path):
+def test_ship_carries_a_text_adapter_and_normaliser_and_the_shipped_config_reads_them_from_the_folder(tiny, tmp_path):
     import yaml
 
-    from conditionnet.scripts.ship import TEXT_ADAPTER, _copy_config
+    from conditionnet.scripts.ship import TEXT_ADAPTER, TEXT_NORMALISER, _copy_config
 
-    adapter = tmp_path / "adapter"
-    adapter.mkdir()
-    for name, body in [("adapter_config.json", "{}"), ("adapter_model.safetensors", "w"), ("adaptation.json", "{}")]:
-        (adapter / name).write_text(body)
+    adapter, normaliser = tmp_path / "adapter", tmp_path / "normaliser"
+    for folder in (adapter, normaliser):
+        folder.mkdir()
+        for name, body in [
+            ("adapter_config.json", "{}"),
+            ("adapter_model.safetensors", "w"),
+            ("adaptation.json", "{}"),
+        ]:
+            (folder / name).write_text(body)
+    (normaliser / "anchors.safetensors").write_text("a")
     run = tmp_path / "run"
     shutil.copytree(tiny.run, run)
     cfg = yaml.safe_load((run / "config.yaml").read_text())
@@ -266,14 +297,18 @@ def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_fo
     (run / "config.yaml").write_text(yaml.safe_dump(cfg))
     dest = tmp_path / "pkg"
     dest.mkdir()
-    _copy_config(run, load_run(run), dest)
+    _copy_config(run, load_run(run), dest, str(normaliser))
     shutil.copy2(run / "model.safetensors", dest / "model.safetensors")
     assert sorted(p.name for p in (dest / TEXT_ADAPTER).iterdir()) == sorted(p.name for p in adapter.iterdir())
-    assert yaml.safe_load((dest / "config.yaml").read_text())["features"]["text_path"] == TEXT_ADAPTER
-    shutil.rmtree(adapter)  # the shipped copy does not depend on the original folder
+    assert sorted(p.name for p in (dest / TEXT_NORMALISER).iterdir()) == sorted(p.name for p in normaliser.iterdir())
+    features = yaml.safe_load((dest / "config.yaml").read_text())["features"]
+    assert (features["text_path"], features["text_normaliser"]) == (TEXT_ADAPTER, TEXT_NORMALISER)
+    shutil.rmtree(adapter)  # the shipped copy does not depend on the original folders
+    shutil.rmtree(normaliser)
     moved = tmp_path / "conditionnet" / "pretrained" / "tiny"
     shutil.move(dest, moved)
-    assert load_run(moved).config.features.text_path == str(moved / TEXT_ADAPTER)
+    loaded = load_run(moved).config.features
+    assert (loaded.text_path, loaded.text_normaliser) == (str(moved / TEXT_ADAPTER), str(moved / TEXT_NORMALISER))
     tomllib = pytest.importorskip("tomllib")
     patterns = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["tool"]["setuptools"][
         "package-data"
@@ -283,23 +318,28 @@ def test_ship_carries_a_text_adapter_and_the_shipped_config_reads_it_from_the_fo
     assert {p for p in moved.rglob("*") if p.is_file()} <= installed  # every shipped file goes into the wheel
 
 
-def test_ship_recipe_adds_views_and_the_text_adapter_only_when_asked_and_resumes(tmp_path, monkeypatch):
+def test_ship_recipe_makes_a_normaliser_adds_views_and_the_text_adapter_only_when_asked_and_resumes(
+    tmp_path, monkeypatch
+):
     import conditionnet.cli as cli
-    from conditionnet.scripts.ship import TEXT_ADAPTER, run_recipe
+    from conditionnet.scripts.ship import TEXT_ADAPTER, TEXT_NORMALISER, run_recipe
 
     calls: list[list[str]] = []
     made = {
-        "adapt-text": tmp_path / TEXT_ADAPTER / "adaptation.json",
         "train": tmp_path / "run" / "model.safetensors",
         "evaluate": tmp_path / "run" / "eval" / "metrics.json",
     }
 
+    def marker(argv):
+        if argv[:2] == ["data", "adapt-text"]:
+            return Path(argv[argv.index("--out") + 1]) / "adaptation.json"
+        return made.get(argv[0])
+
     def fake_main(argv):  # records each step and leaves the file that marks it finished
         calls.append(argv)
-        step = argv[1] if argv[0] == "data" else argv[0]
-        if step in made:
-            made[step].parent.mkdir(parents=True, exist_ok=True)
-            made[step].write_text("{}")
+        if (path := marker(argv)) is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text("{}")
         return 0
 
     def steps():
@@ -307,19 +347,21 @@ def test_ship_recipe_adds_views_and_the_text_adapter_only_when_asked_and_resumes
 
     monkeypatch.setattr(cli, "main", fake_main)
     run_recipe(tmp_path)  # the shipped model's recipe
-    assert steps() == ["sim", "features", "train", "evaluate"]
+    assert steps() == ["sim", "features", "adapt-text", "train", "evaluate"]
+    assert calls[2][-3:] == ["canonical", "--out", str(tmp_path / TEXT_NORMALISER)]
     assert not any("augment" in a or "text_path" in a for c in calls for a in c)
 
-    for f in made.values():
+    for f in [*made.values(), tmp_path / TEXT_NORMALISER / "adaptation.json"]:
         f.unlink(missing_ok=True)
     calls.clear()
     run_recipe(tmp_path, views=True, text_adapter=True)
-    assert steps() == ["sim", "features", "features", "adapt-text", "train", "evaluate"]
-    assert "--augment-views" in calls[2] and "features.augment_views=1" in calls[4]
-    assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[4]
+    assert steps() == ["sim", "features", "features", "adapt-text", "adapt-text", "train", "evaluate"]
+    assert "--augment-views" in calls[2] and "features.augment_views=1" in calls[5]
+    assert f"features.text_path={tmp_path / TEXT_ADAPTER}" in calls[5]
+    assert "--objective" not in calls[3]  # the adapter the model trains on, then the normaliser
 
     # a re-run after training stopped part-way: generation and features re-check themselves, the finished
-    # adapter is kept, training resumes from its checkpoints
+    # adapter and normaliser are kept, training resumes from its checkpoints
     made["train"].unlink()
     made["evaluate"].unlink()
     (tmp_path / "run" / "checkpoints").mkdir()

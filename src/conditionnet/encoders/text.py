@@ -12,6 +12,11 @@ A ``minilm`` or ``mpnet`` path may also be a LoRA adapter folder made by `condit
 (``adapter_config.json``, ``adapter_model.safetensors`` and ``adaptation.json`` naming the base encoder's weights
 digest): the base encoder is found as usual, checked against that digest, and the adapter merged into it.
 
+A *text normaliser* (`conditionnet data adapt-text --objective canonical`) is such an adapter trained to map
+each wording of a suite's action onto the unadapted encoder's embedding of the action's canonical sentence:
+`load_text_normaliser` puts it in front of a run's own encoder (`features.text_normaliser`), so a model trained
+on the unadapted encoder reads paraphrases as their action, with no retraining.
+
 All return L2-normalised float32 embeddings (the consistency loss and paraphrase checks use cosine).
 """
 
@@ -46,6 +51,15 @@ TEXT_ENCODERS = ("minilm", "mpnet", "clip")
 #: what `conditionnet data adapt-text` writes: peft's adapter files, and its record naming the base encoder
 ADAPTER_CONFIG = "adapter_config.json"
 ADAPTATION_FILE = "adaptation.json"
+#: a text normaliser's anchors: the unadapted encoder's embeddings of the canonical sentences, row by row
+ANCHORS_FILE = "anchors.safetensors"
+#: the least cosine between a normaliser's stored anchors and the run's encoder's embedding of the same sentences:
+#: below it the normaliser was made on other weights and would map into a space the model never read
+ANCHOR_MATCH = 0.999
+
+
+class TextNormaliserError(ValueError):
+    """A text normaliser folder does not fit the run it is used with; the message names the file and the fix."""
 
 
 class TextEncoderNotFoundError(FileNotFoundError):
@@ -377,3 +391,57 @@ def load_text_encoder(name: str = "minilm", path: str | os.PathLike | None = Non
     if name == "clip":
         return _load_clip(path)
     raise ValueError(f"unknown text encoder {name!r}; choose one of {TEXT_ENCODERS}")
+
+
+class NormalisedTextEncoder(TextEncoder):
+    """A run's text encoder with a text normaliser in front: a canonical sentence of the normaliser's suite keeps
+    the run's own embedding (its anchor), any other sentence is embedded by the adapted encoder, which was
+    trained to put it on its action's anchor. Same space, dimension and `cache_key` as the run's encoder (the
+    key checks the weights the model was trained with), so a run reads either the same way."""
+
+    def __init__(self, base: TextEncoder, adapted: TextEncoder, anchors: dict[str, torch.Tensor], folder: Path):
+        super().__init__(base.name, adapted._embed, base.dim, f"{base.source}+normaliser:{folder}", base._digest)
+        self._cache.update(anchors)  # served from the cache, so never embedded by the adapted encoder
+        self.folder = folder
+
+
+def load_text_normaliser(path: str | os.PathLike, base: TextEncoder) -> NormalisedTextEncoder:
+    """The normaliser in `path` (made by `conditionnet data adapt-text --objective canonical`) in front of `base`,
+    the run's text encoder; an error naming the file unless it was made for `base`'s embedding space."""
+    from safetensors.torch import load_file
+
+    folder = Path(path).expanduser()
+    record_path = folder / ADAPTATION_FILE
+    remake = f"make one with `conditionnet data adapt-text --objective canonical --encoder {base.name}`"
+    try:
+        record = json.loads(record_path.read_text(encoding="utf-8"))
+        sentences = list(record["actions"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise TextNormaliserError(
+            f"features.text_normaliser={folder}: not a text normaliser ({exc}); {remake}"
+        ) from None
+    if record.get("objective") != "canonical":
+        raise TextNormaliserError(
+            f"{record_path}: objective {record.get('objective', 'contrast')!r}, an adapter to train a model on "
+            f"(features.text_path), not a text normaliser; {remake}"
+        )
+    try:
+        anchors = load_file(str(folder / ANCHORS_FILE))["anchors"].float()
+    except (OSError, ValueError, KeyError) as exc:
+        raise TextNormaliserError(f"{folder / ANCHORS_FILE}: unreadable ({exc}); {remake}") from None
+    if anchors.shape != (len(sentences), base.dim):
+        raise TextNormaliserError(
+            f"{folder / ANCHORS_FILE}: anchors {tuple(anchors.shape)}, not one {base.dim}-d row per sentence of "
+            f"{record_path}; {remake}"
+        )
+    own = base.encode(sentences)
+    match = (own * torch.nn.functional.normalize(anchors, dim=-1)).sum(-1)
+    if float(match.min()) < ANCHOR_MATCH:
+        worst = int(match.argmin())
+        raise TextNormaliserError(
+            f"{folder / ANCHORS_FILE}: made on other text weights than the run's ({base.source} embeds "
+            f"{sentences[worst]!r} at cosine {float(match[worst]):.3f} from the stored anchor); {remake} on the "
+            "encoder the run was trained with"
+        )
+    adapted = load_text_encoder(base.name, folder)
+    return NormalisedTextEncoder(base, adapted, dict(zip(sentences, own)), folder)

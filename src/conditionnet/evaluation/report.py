@@ -261,6 +261,8 @@ def evaluate_run(
         "cameras": cameras,
         "run": str(run_dir),
         "data": str(data_dir),
+        # where the action sentences were embedded: the encoder, and any adapter or text normaliser in front of it
+        "text_encoder": predictor.text_encoder.source,
         "anomaly_rule": "8 consecutive mismatching frames per phase (all frames of a shorter phase); core ignored",
     }
     from conditionnet.fileio import write_json_atomic, write_text_atomic
@@ -276,7 +278,9 @@ def evaluate_run(
         summary = texts_summary(text_rows)
         metrics["texts"] = {"file": str(texts_file), "summary": summary, "rows": text_rows}
         texts_md = texts_markdown(text_rows, summary)
-        write_text_atomic(out_dir / "texts.md", texts_md + "\n")
+        write_text_atomic(
+            out_dir / "texts.md", f"{texts_md}\n\nSentences embedded by {predictor.text_encoder.source}.\n"
+        )
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
         w = csv.writer(fh)

@@ -131,7 +131,7 @@ class ExperimentContext:
         if self._text_encoder is None:
             from conditionnet.features.loading import load_text_encoder_for
 
-            self._text_encoder = load_text_encoder_for(self.train_config([]))
+            self._text_encoder = load_text_encoder_for(self.train_config([]), training=True)
         return self._text_encoder
 
     def token_source(self):

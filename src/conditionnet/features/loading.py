@@ -17,24 +17,38 @@ class FeatureSettingsError(ValueError):
     """A run's feature settings do not fit its model or its dataset; the message says which setting to change."""
 
 
-def load_text_encoder_for(cfg):
+def load_text_encoder_for(cfg, training: bool = False):
     """The text encoder of `cfg.features` (``hash``: the weight-free test double), checked against the weights
-    key training recorded (`features.text_weights`, empty in runs from before it was recorded)."""
-    if cfg.features.text_encoder == "hash":
-        from conditionnet.testing import HashTextEncoder
-
-        encoder = HashTextEncoder(cfg.model.text_dim)
-    else:
-        from conditionnet.encoders import load_text_encoder
-
-        encoder = load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
+    key training recorded (`features.text_weights`, empty in runs from before it was recorded); outside
+    `training`, with the text normaliser of `features.text_normaliser` in front of it."""
+    encoder = _run_text_encoder(cfg)
     expected = getattr(cfg.features, "text_weights", "")
     if expected and encoder.cache_key != expected:
         raise FeatureSettingsError(
             f"features.text_weights: the run's text was embedded with {expected}, but {encoder.source} gives "
             f"{encoder.cache_key}; set features.text_path to the encoder folder the run was trained with"
         )
-    return encoder
+    normaliser = getattr(cfg.features, "text_normaliser", "")
+    if not normaliser or training:
+        return encoder
+    from conditionnet.encoders.text import TextEncoder, load_text_normaliser
+
+    if not isinstance(encoder, TextEncoder):
+        raise FeatureSettingsError(
+            f"features.text_normaliser: a text normaliser adapts a sentence encoder (minilm or mpnet), not "
+            f"features.text_encoder={cfg.features.text_encoder}; set features.text_normaliser to ''"
+        )
+    return load_text_normaliser(normaliser, encoder)
+
+
+def _run_text_encoder(cfg):
+    if cfg.features.text_encoder == "hash":
+        from conditionnet.testing import HashTextEncoder
+
+        return HashTextEncoder(cfg.model.text_dim)
+    from conditionnet.encoders import load_text_encoder
+
+    return load_text_encoder(cfg.features.text_encoder, cfg.features.text_path or None)
 
 
 def load_image_encoder_for(cfg, dtype: str | None = None):

@@ -99,6 +99,10 @@ class FeatureConfig:
     # the text encoder's weights key (`TextEncoder.cache_key`), recorded by training: the run's text is read with
     # those weights or not at all (a features.text_path folder replaced since gives an error, not other text)
     text_weights: str = ""
+    # a text normaliser (`conditionnet data adapt-text --objective canonical`) put in front of the text encoder
+    # wherever the run is read (evaluation, monitoring, prediction), never in training: it maps the suite's
+    # wordings onto the canonical sentences' embeddings, which the model reads as trained. Read like text_path
+    text_normaliser: str = ""
 
 
 @dataclass

@@ -55,10 +55,11 @@ def load_run(run_dir: str | os.PathLike, weights: str = "model.safetensors") -> 
     if not cfg_path.exists():
         raise RunError(f"{cfg_path}: not found; {run_dir} is not a training run (train one with `conditionnet train`)")
     cfg = config_from_dict(yaml.safe_load(cfg_path.read_text(encoding="utf-8")), str(cfg_path))
-    text_path = cfg.features.text_path
-    if text_path and not os.path.isabs(text_path) and (run_dir / text_path).is_dir():
-        # a folder the run carries (a shipped model's text adapter), read wherever the run is
-        cfg.features.text_path = str(run_dir / text_path)
+    for key in ("text_path", "text_normaliser"):
+        value = getattr(cfg.features, key)
+        if value and not os.path.isabs(value) and (run_dir / value).is_dir():
+            # a folder the run carries (a shipped model's text adapter or normaliser), read wherever the run is
+            setattr(cfg.features, key, str(run_dir / value))
     path = run_dir / weights
     if not path.exists():
         latest = latest_checkpoint(run_dir)

@@ -324,7 +324,7 @@ def _holdout_phrasings(args: argparse.Namespace) -> int:
 
 
 def _add_adapt_text_parser(sub) -> None:
-    from conditionnet.training.configuration_text_adapt import TextAdaptConfig
+    from conditionnet.training.configuration_text_adapt import OBJECTIVES, TextAdaptConfig
 
     d = TextAdaptConfig()
     p = sub.add_parser(
@@ -343,6 +343,17 @@ def _add_adapt_text_parser(sub) -> None:
     p.add_argument("--bank", default=None, metavar="NAME|FILE", help="paraphrase bank (default: the suite's)")
     p.add_argument("--out", required=True, metavar="DIR", help="folder to write the adapted encoder into")
     p.add_argument("--encoder", choices=("minilm", "mpnet"), default=d.encoder, help="default %(default)s")
+    p.add_argument(
+        "--objective",
+        choices=OBJECTIVES,
+        default=d.objective,
+        help=(
+            "contrast: pull each action's wordings together (train a model on it: features.text_path=OUT); "
+            "canonical: move each wording onto the unadapted encoder's embedding of its action's canonical "
+            "sentence, a text normaliser a model trained on that encoder uses as it is "
+            "(features.text_normaliser=OUT). Default %(default)s"
+        ),
+    )
     p.add_argument(
         "--source", default=None, metavar="DIR", help="the encoder's folder (default: found as training finds it)"
     )
@@ -374,6 +385,7 @@ def _adapt_text(args: argparse.Namespace) -> int:
 
     cfg = TextAdaptConfig(
         encoder=args.encoder,
+        objective=args.objective,
         lora_rank=args.lora_rank,
         steps=args.steps,
         batch_size=args.batch_size,
@@ -439,4 +451,10 @@ def _print_adaptation(meta: dict, args: argparse.Namespace) -> None:
         for r in check["rows"]:
             if not r["right_after"]:
                 print(f"  still read as {r['after']!r}: {r['sentence']!r} ({r['action']})")
-    print(f"\nwrote {args.out}; train with features.text_encoder={args.encoder} features.text_path={args.out}")
+    if meta.get("objective") == "canonical":
+        print(
+            f"\nwrote {args.out}; read a run trained on {args.encoder} with features.text_normaliser={args.out} "
+            "(in its config.yaml, or as an override when training it)"
+        )
+    else:
+        print(f"\nwrote {args.out}; train with features.text_encoder={args.encoder} features.text_path={args.out}")

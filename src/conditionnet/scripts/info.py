@@ -66,6 +66,7 @@ def run_info(run_dir: Path) -> dict:
         "text_encoder": cfg.features.text_encoder,
         "text_path": cfg.features.text_path,  # the encoder's folder or text adapter, "" for the installed one
         "text_weights": cfg.features.text_weights,
+        "text_normaliser": cfg.features.text_normaliser,  # read in front of the encoder outside training, or ""
         "eval": {},
     }
     for name in ("eval", "eval-paraphrased"):
@@ -135,6 +136,8 @@ def run(args) -> int:
             + (f"; {s.get('triplets_per_second', 0):.1f} triplets/s" if s else "")
         )
         print(f"text encoder: {info['text_encoder']}" + (f" from {info['text_path']}" if info["text_path"] else ""))
+        if info["text_normaliser"]:
+            print(f"text normaliser: {info['text_normaliser']}")
         for name, tasks in info["eval"].items():
             for task, v in tasks.items():
                 print(f"{name} {task}: " + ", ".join(f"{k} {x:.3f}" for k, x in v.items()))

@@ -12,9 +12,17 @@ class TextAdaptError(ValueError):
     """A setting or input of the adaptation is unusable; the message names it and the fix."""
 
 
+#: what the adaptation optimises: "contrast" pulls each action's wordings together (a new embedding space, so a
+#: model is trained on it: features.text_path); "canonical" moves each wording onto the unadapted encoder's
+#: embedding of its action's canonical sentence (the space a model trained on that encoder already reads, so it
+#: serves such a model as it is: features.text_normaliser)
+OBJECTIVES = ("contrast", "canonical")
+
+
 @dataclass(frozen=True)
 class TextAdaptConfig:
     encoder: str = "minilm"  # the sentence-transformers encoder adapted: minilm or mpnet
+    objective: str = "contrast"  # one of OBJECTIVES
     lora_rank: int = 8  # rank of the LoRA adapter trained (a ~1 MB file); 0 fine-tunes every weight (~90 MB)
     steps: int = 200
     batch_size: int = 64  # sentences per step
@@ -27,6 +35,7 @@ class TextAdaptConfig:
 
     def validate(self) -> None:
         checks = [
+            ("--objective", self.objective in OBJECTIVES, f"choose one of {', '.join(OBJECTIVES)}"),
             ("--lora-rank", self.lora_rank >= 0, "give a positive rank, or 0 to fine-tune every weight"),
             ("--steps", self.steps >= 1, "give at least 1"),
             ("--batch-size", self.batch_size >= 2, "give at least 2 (the loss compares sentences of a batch)"),

@@ -281,7 +281,7 @@ def _load_units(run: _Session) -> Dataset:
 def _build_text(run: _Session, ds: Dataset, text_encoder) -> None:
     """Embed every sentence the sampler can draw (actions, relations, paraphrases) once; build the sampler."""
     cfg = run.cfg
-    txt = text_encoder if text_encoder is not None else load_text_encoder_for(cfg)
+    txt = text_encoder if text_encoder is not None else load_text_encoder_for(cfg, training=True)
     if text_encoder is None and not cfg.features.text_weights:
         cfg.features = replace(cfg.features, text_weights=txt.cache_key)  # checked wherever the run is read
     if hasattr(cfg.model, "text_dim") and txt.dim != cfg.model.text_dim:

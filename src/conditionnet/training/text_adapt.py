@@ -8,6 +8,11 @@ training run draws: the same `TextTable` (each action's canonical text and up to
 the bank, after the bank's meaning check), and the same draw as `data.text_contrast` (an action uniformly,
 then one of its sentences). Paraphrases of one action are pulled together and apart from the other actions'.
 
+`objective="canonical"` trains a *text normaliser* instead: each sentence is pulled (cosine) onto the unadapted
+encoder's embedding of its action's canonical sentence, its anchor. The adapted encoder then maps a wording of
+an action to where the model already reads that action, so a model trained on the unadapted encoder uses it
+without retraining (`features.text_normaliser`); the anchors are saved beside the adapter (`ANCHORS_FILE`).
+
 By default only a LoRA adapter is trained (Hu et al. 2021, through peft: rank-8 updates of every linear layer,
 about 340 k weights for MiniLM), so the result is a folder of about 1 MB that a shipped model can carry; the
 base encoder stays where it is installed and is checked by its weights digest when the adapter is loaded.
@@ -32,6 +37,7 @@ import torch
 
 from conditionnet.encoders.text import (
     ADAPTATION_FILE,
+    ANCHORS_FILE,
     TextEncoder,
     peft_quiet,
     weights_digest,
@@ -82,9 +88,21 @@ def add_lora(model, cfg: TextAdaptConfig):
         return get_peft_model(model[0].auto_model, lora)  # injects the adapter's layers into the module itself
 
 
-def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[float], None] | None = None):
-    """`cfg.steps` AdamW steps of the supervised contrastive loss on `model` (a SentenceTransformer), in place;
-    the per-step losses. Deterministic for a seed on one machine (dropout and the draws are seeded)."""
+def anchor_loss(z: torch.Tensor, anchors: torch.Tensor) -> torch.Tensor:
+    """Mean cosine distance of the embeddings `z` (N, D) from their anchors (N, D, unit norm)."""
+    return (1 - (torch.nn.functional.normalize(z, dim=-1) * anchors).sum(-1)).mean()
+
+
+def fine_tune(
+    model,
+    table: TextTable,
+    cfg: TextAdaptConfig,
+    on_step: Callable[[float], None] | None = None,
+    anchors: torch.Tensor | None = None,
+):
+    """`cfg.steps` AdamW steps on `model` (a SentenceTransformer), in place; the per-step losses. The supervised
+    contrastive loss, or with `anchors` (one row per `table.actions`) each sentence's distance from its action's
+    anchor. Deterministic for a seed on one machine (dropout and the draws are seeded)."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xAD7])
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
@@ -95,8 +113,11 @@ def fine_tune(model, table: TextTable, cfg: TextAdaptConfig, on_step: Callable[[
         for _ in range(cfg.steps):
             rows, labels = table.contrast_batch(cfg.batch_size, rng)
             features = tokenize([table.strings[r] for r in rows.tolist()])
-            z = model(features)["sentence_embedding"]  # supervised_contrastive normalises
-            loss = supervised_contrastive(z, torch.from_numpy(labels), cfg.temperature)
+            z = model(features)["sentence_embedding"]  # both losses normalise
+            if anchors is None:
+                loss = supervised_contrastive(z, torch.from_numpy(labels), cfg.temperature)
+            else:
+                loss = anchor_loss(z, anchors[torch.from_numpy(labels)])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -122,11 +143,20 @@ def check_rows(check: dict[str, list[str]], before: list[str], after: list[str])
 
 
 def save_adapted(
-    model, out: str | os.PathLike, meta: dict, losses: list[float], force: bool = False, adapter=None
+    model,
+    out: str | os.PathLike,
+    meta: dict,
+    losses: list[float],
+    force: bool = False,
+    adapter=None,
+    anchors: torch.Tensor | None = None,
 ) -> Path:
     """Write the adapted encoder to `out` whole or not at all: saved in a temporary folder beside it, then
     renamed into place (a replaced `out` is removed only after the new one is in place). With `adapter` (the
-    peft model of `add_lora`) only the adapter is written, else the whole SentenceTransformer `model`."""
+    peft model of `add_lora`) only the adapter is written, else the whole SentenceTransformer `model`; with
+    `anchors`, those too (`ANCHORS_FILE`)."""
+    from safetensors.torch import save_file
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
@@ -137,6 +167,8 @@ def save_adapted(
             (tmp / "README.md").unlink(missing_ok=True)  # peft's blank model-card template; adaptation.json says it
         else:
             model.save(str(tmp), safe_serialization=True)
+        if anchors is not None:
+            save_file({"anchors": anchors.contiguous()}, str(tmp / ANCHORS_FILE))
         write_text_atomic(tmp / LOSS_FILE, "step,loss\n" + "".join(f"{i + 1},{v:.6f}\n" for i, v in enumerate(losses)))
         write_json_atomic(tmp / ADAPTATION_FILE, meta)
         share_tree(tmp)
@@ -183,16 +215,19 @@ def adapt_text_encoder(
     table = adaptation_table(bank, actions, source, cfg)
     sentences = [s for ss in (check or {}).values() for s in ss]
     before = identify_actions(source, table, sentences) if sentences else []
+    # the anchors are the unadapted encoder's canonical embeddings, taken before the weights change
+    anchors = source.encode(table.actions).clone() if cfg.objective == "canonical" else None
     adapter = add_lora(model, cfg) if cfg.lora_rank else None
     start = time.perf_counter()
-    losses = fine_tune(model, table, cfg, on_step)
+    losses = fine_tune(model, table, cfg, on_step, anchors)
     seconds = time.perf_counter() - start
     adapted = wrap_sentence_transformer(model, cfg.encoder, "adapted", "adapted")
     after = identify_actions(adapted, table, sentences) if sentences else []
     meta = {
         "settings": asdict(cfg),
         "source": {"encoder": cfg.encoder, "dir": str(source_dir), "weights_digest": digest},
-        "actions": sorted(table.actions),
+        "actions": sorted(table.actions),  # with the canonical objective: the anchors' sentences, row by row
+        "objective": cfg.objective,
         "sentences": len(table.strings),
         "loss": {"first": losses[0], "last_10_mean": float(np.mean(losses[-10:]))},
         "seconds": round(seconds, 1),
@@ -208,6 +243,6 @@ def adapt_text_encoder(
             "right_after": sum(r["right_after"] for r in rows),
             "rows": rows,
         }
-    save_adapted(model, out, meta, losses, force=force, adapter=adapter)
+    save_adapted(model, out, meta, losses, force=force, adapter=adapter, anchors=anchors)
     log.info("adapted %s: %s", cfg.encoder, out)
     return meta

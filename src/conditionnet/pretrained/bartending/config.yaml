@@ -54,6 +54,7 @@ features:
   build_if_missing: true
   text_encoder: minilm
   text_path: ''
+  text_normaliser: text_normaliser
 seed: 1
 amp: auto
 num_threads: 2
