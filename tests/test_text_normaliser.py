@@ -154,3 +154,25 @@ def test_the_shipped_model_reads_other_wordings_through_its_normaliser(minilm):
     action, sentence = "place bottle on table", "put bottle on table and open gripper"
     normalised = float(predictor.embed_actions([sentence])[0] @ minilm.encode([action])[0])
     assert normalised > 0.95 > _cosine_to_anchor(minilm, minilm, action, sentence)
+
+
+def test_readings_name_the_action_a_sentence_is_taken_for_and_misreads_are_reported(normaliser, minilm, capsys):
+    from conditionnet.evaluation.texts import misread_phrasings, texts_footer
+    from conditionnet.scripts.monitor import _warn_misread
+
+    norm = load_text_normaliser(normaliser, minilm)
+    assert [(a, round(c, 4)) for a, c in norm.readings(ACTIONS)] == [(a, 1.0) for a in ACTIONS]
+    phrasings = {"wipe table": ["wipe table", "pick up bottle"], "pick up cloth": ["pick up cloth"]}
+    misread = misread_phrasings(norm, phrasings)
+    assert misread == [
+        {"action": "wipe table", "sentence": "pick up bottle", "read_as": "pick up bottle", "cosine": 1.0}
+    ]
+    footer = texts_footer(norm.source, misread)
+    assert "normaliser:" in footer and "reads 1 of them as another action" in footer and "'pick up bottle'" in footer
+    assert misread_phrasings(minilm, phrasings) is None  # no normaliser, nothing to say
+    assert "another action" not in texts_footer(minilm.source, None)
+    _warn_misread(norm, {"wipe table": "pick up bottle", "pick up cloth": "pick up cloth"})
+    out = capsys.readouterr().out
+    assert "reads 'pick up bottle' (for 'wipe table') as 'pick up bottle'" in out and "'pick up cloth'" not in out
+    _warn_misread(minilm, {"wipe table": "pick up bottle"})
+    assert capsys.readouterr().out == ""

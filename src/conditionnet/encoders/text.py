@@ -403,6 +403,15 @@ class NormalisedTextEncoder(TextEncoder):
         super().__init__(base.name, adapted._embed, base.dim, f"{base.source}+normaliser:{folder}", base._digest)
         self._cache.update(anchors)  # served from the cache, so never embedded by the adapted encoder
         self.folder = folder
+        self._anchor_sentences = list(anchors)
+        self._anchors = torch.stack(list(anchors.values()))
+
+    def readings(self, sentences: list[str]) -> list[tuple[str, float]]:
+        """Per sentence, the canonical sentence whose anchor its normalised embedding is nearest, and the cosine:
+        which action the model will read it as. Sentences for actions outside the suite get high cosines too
+        (docs/results.md), so this names the action a sentence is taken for, not whether it is one of them."""
+        sims = self.encode(sentences) @ self._anchors.T
+        return [(self._anchor_sentences[int(row.argmax())], float(row.max())) for row in sims]
 
 
 def load_text_normaliser(path: str | os.PathLike, base: TextEncoder) -> NormalisedTextEncoder:

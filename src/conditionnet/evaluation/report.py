@@ -269,7 +269,7 @@ def evaluate_run(
 
     texts_md = ""
     if phrasings:
-        from .texts import score_texts, texts_markdown, texts_summary
+        from .texts import misread_phrasings, score_texts, texts_footer, texts_markdown, texts_summary
 
         total = sum(len(v) + 1 for v in phrasings.values())
         bar = tqdm(total=total, desc="evaluate (--texts)", unit="sentence", disable=not progress)
@@ -278,9 +278,10 @@ def evaluate_run(
         summary = texts_summary(text_rows)
         metrics["texts"] = {"file": str(texts_file), "summary": summary, "rows": text_rows}
         texts_md = texts_markdown(text_rows, summary)
-        write_text_atomic(
-            out_dir / "texts.md", f"{texts_md}\n\nSentences embedded by {predictor.text_encoder.source}.\n"
-        )
+        misread = misread_phrasings(predictor.text_encoder, phrasings)
+        if misread is not None:
+            metrics["texts"]["misread"] = misread
+        write_text_atomic(out_dir / "texts.md", texts_md + texts_footer(predictor.text_encoder.source, misread))
     write_json_atomic(out_dir / "metrics.json", metrics)
     with open(out_dir / "predictions.csv", "w", newline="") as fh:
         w = csv.writer(fh)

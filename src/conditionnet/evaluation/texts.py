@@ -181,3 +181,30 @@ def _finite(v) -> bool:
 
 def _num(v) -> str:
     return f"{v:.3f}" if _finite(v) else "n/a"
+
+
+def misread_phrasings(encoder, phrasings: dict[str, list[str]]) -> list[dict] | None:
+    """With a text normaliser (`encoder` a `NormalisedTextEncoder`), the phrasings it reads as another action
+    than their own, each with the action it reads and the cosine; None without one."""
+    from conditionnet.encoders.text import NormalisedTextEncoder
+
+    if not isinstance(encoder, NormalisedTextEncoder):
+        return None
+    pairs = [(action, sentence) for action, sentences in phrasings.items() for sentence in sentences]
+    readings = encoder.readings([sentence for _, sentence in pairs])
+    return [
+        {"action": action, "sentence": sentence, "read_as": read, "cosine": round(cosine, 4)}
+        for (action, sentence), (read, cosine) in zip(pairs, readings)
+        if read != " ".join(action.split())
+    ]
+
+
+def texts_footer(source: str, misread: list[dict] | None) -> str:
+    """The lines under the per-sentence table: what embedded the sentences, and what a normaliser misread."""
+    lines = ["", "", f"Sentences embedded by {source}."]
+    if misread is not None:
+        lines.append(f"The text normaliser reads {len(misread)} of them as another action than their own.")
+        lines += [
+            f"- {m['sentence']!r} ({m['action']}): read as {m['read_as']!r}, cosine {m['cosine']:.2f}" for m in misread
+        ]
+    return "\n".join(lines) + "\n"

@@ -190,7 +190,24 @@ def _worded_source(args):
     except TextsFileError as exc:
         raise CLIError(str(exc)) from None
     print(f"action texts from {args.texts}: " + "; ".join(f"{a} -> {t!r}" for a, t in texts.items()))
-    return ModelSource.from_run(args.run, actions, args.precision, texts=texts)
+    source = ModelSource.from_run(args.run, actions, args.precision, texts=texts)
+    _warn_misread(source.predictor.text_encoder, texts)
+    return source
+
+
+def _warn_misread(encoder, texts: dict[str, str]) -> None:
+    """With a text normaliser, say which sentences it reads as another action than the one they are for: the
+    monitor would check that other action's conditions."""
+    from conditionnet.encoders.text import NormalisedTextEncoder
+
+    if not isinstance(encoder, NormalisedTextEncoder):
+        return
+    for (action, sentence), (read, cosine) in zip(texts.items(), encoder.readings(list(texts.values()))):
+        if read != " ".join(action.split()):
+            print(
+                f"warning: the text normaliser reads {sentence!r} (for {action!r}) as {read!r} (cosine {cosine:.2f}); "
+                "reword it"
+            )
 
 
 def _seed_list(value: str) -> list[int]:
