@@ -110,6 +110,26 @@ def test_run_seeds_resumes_from_the_scenario_runs_a_cut_short_job_finished(tmp_p
     assert again[0].false_alarms == 0
 
 
+def test_resuming_runs_that_all_finished_loads_no_model(tmp_path, monkeypatch):
+    from conditionnet.monitor import condition_sources
+    from conditionnet.monitor.runner import run_scenarios, run_seeds
+
+    run_seeds(None, ["nominal"], tmp_path, [0, 3], oracle=True, video=False)
+    for seed in (0, 3):  # as if a model had made them
+        kept = tmp_path / f"seed-{seed}" / "nominal" / "summary.json"
+        kept.write_text(json.dumps(json.loads(kept.read_text()) | {"source": "model"}))
+
+    def no_model(*args, **kwargs):
+        raise AssertionError("a model was loaded for runs that were all read back")
+
+    monkeypatch.setattr(condition_sources.ModelSource, "from_run", no_model)
+    results = run_seeds("no-such-run", ["nominal"], tmp_path, [0, 3], video=False, resume=True)
+    assert [(r.seed, r.source) for r in results] == [(0, "model"), (3, "model")]
+    assert run_scenarios("no-such-run", ["nominal"], tmp_path / "seed-3", seed=3, video=False, resume=True)[0].seed == 3
+    with pytest.raises(AssertionError, match="was loaded"):  # a run left to do still needs the model
+        run_seeds("no-such-run", ["nominal"], tmp_path, [0, 5], video=False, resume=True)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [1, 2])
 def test_sim_all_scenarios_other_seeds(tmp_path, seed):

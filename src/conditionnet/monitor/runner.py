@@ -297,7 +297,8 @@ def run_scenarios(
     settings are the ones that wrote it."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _load_model_once(run_dir, oracle, kwargs)
+    if not (resume and _all_finished([(out / name, name, seed) for name in names], oracle)):
+        _load_model_once(run_dir, oracle, kwargs)
     rerun = kwargs.pop("rerun", None)
     results = []
     for name in names:
@@ -312,6 +313,11 @@ def run_scenarios(
         _write_json(out / "summary.json", [r.row() for r in results])  # rewritten after each: resumable view
         write_text_atomic(out / "summary.md", summary_markdown(results))
     return results
+
+
+def _all_finished(runs: Sequence[tuple[Path, str, int]], oracle: bool) -> bool:
+    """Whether every (folder, scenario, seed) holds a finished run, so resuming needs no model loaded."""
+    return all(_finished_result(folder, name, seed, oracle) is not None for folder, name, seed in runs)
 
 
 def _finished_result(folder: Path, name: str, seed: int, oracle: bool) -> ScenarioResult | None:
@@ -335,7 +341,9 @@ def run_seeds(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    _load_model_once(run_dir, oracle, kwargs)
+    runs = [(out / f"seed-{seed}" / name, name, seed) for seed in seeds for name in names]
+    if not (kwargs.get("resume") and _all_finished(runs, oracle)):
+        _load_model_once(run_dir, oracle, kwargs)  # once for all seeds
     rerun = kwargs.pop("rerun", None)
     results: list[ScenarioResult] = []
     for seed in seeds:
