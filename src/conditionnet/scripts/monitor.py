@@ -198,16 +198,13 @@ def _worded_source(args):
 def _warn_misread(encoder, texts: dict[str, str]) -> None:
     """With a text normaliser, say which sentences it reads as another action than the one they are for: the
     monitor would check that other action's conditions."""
-    from conditionnet.encoders.text import NormalisedTextEncoder
+    from conditionnet.evaluation.texts import misread_phrasings
 
-    if not isinstance(encoder, NormalisedTextEncoder):
-        return
-    for (action, sentence), (read, cosine) in zip(texts.items(), encoder.readings(list(texts.values()))):
-        if read != " ".join(action.split()):
-            print(
-                f"warning: the text normaliser reads {sentence!r} (for {action!r}) as {read!r} (cosine {cosine:.2f}); "
-                "reword it"
-            )
+    for m in misread_phrasings(encoder, {action: [sentence] for action, sentence in texts.items()}) or []:
+        print(
+            f"warning: the text normaliser reads {m['sentence']!r} (for {m['action']!r}) as {m['read_as']!r} "
+            f"(cosine {m['cosine']:.2f}); reword it"
+        )
 
 
 def _seed_list(value: str) -> list[int]:
