@@ -244,7 +244,7 @@ def test_ship_refuses_a_text_normaliser_made_for_another_encoder(tiny, tmp_path,
     from conditionnet.cli import main
 
     (tmp_path / "norm").mkdir()
-    (tmp_path / "norm" / "adaptation.json").write_text('{"objective": "contrast", "actions": []}')
+    (tmp_path / "norm" / "adaptation.json").write_text('{"settings": {"objective": "contrast"}, "actions": []}')
     argv = [
         "ship",
         "--run",

@@ -82,7 +82,7 @@ def test_the_canonical_objective_pulls_wordings_onto_their_actions_anchor(bank, 
 
 def test_a_normaliser_keeps_canonical_sentences_exact_and_moves_wordings_to_their_anchor(normaliser, minilm):
     record = json.loads((normaliser / "adaptation.json").read_text())
-    assert record["objective"] == "canonical" and record["actions"] == sorted(ACTIONS)
+    assert record["settings"]["objective"] == "canonical" and record["actions"] == sorted(ACTIONS)
     assert (normaliser / ANCHORS_FILE).is_file()
     norm = load_text_normaliser(normaliser, minilm)
     assert isinstance(norm, NormalisedTextEncoder) and norm.cache_key == minilm.cache_key and norm.dim == 384

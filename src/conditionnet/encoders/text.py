@@ -429,9 +429,10 @@ def load_text_normaliser(path: str | os.PathLike, base: TextEncoder) -> Normalis
         raise TextNormaliserError(
             f"features.text_normaliser={folder}: not a text normaliser ({exc}); {remake}"
         ) from None
-    if record.get("objective") != "canonical":
+    objective = (record.get("settings") or {}).get("objective", "contrast")  # adapters before it: contrast
+    if objective != "canonical":
         raise TextNormaliserError(
-            f"{record_path}: objective {record.get('objective', 'contrast')!r}, an adapter to train a model on "
+            f"{record_path}: objective {objective!r}, an adapter to train a model on "
             f"(features.text_path), not a text normaliser; {remake}"
         )
     try:

@@ -451,7 +451,7 @@ def _print_adaptation(meta: dict, args: argparse.Namespace) -> None:
         for r in check["rows"]:
             if not r["right_after"]:
                 print(f"  still read as {r['after']!r}: {r['sentence']!r} ({r['action']})")
-    if meta.get("objective") == "canonical":
+    if meta["settings"]["objective"] == "canonical":
         print(
             f"\nwrote {args.out}; read a run trained on {args.encoder} with features.text_normaliser={args.out} "
             "(in its config.yaml, or as an override when training it)"

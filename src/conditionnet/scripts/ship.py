@@ -269,7 +269,7 @@ def _adapter_provenance(text_path: str) -> dict | None:
     from conditionnet.encoders.text import ADAPTATION_FILE
 
     record = json.loads((Path(text_path) / ADAPTATION_FILE).read_text(encoding="utf-8"))
-    return {k: record[k] for k in ("settings", "objective", "source", "bank", "sentences") if k in record}
+    return {k: record[k] for k in ("settings", "source", "bank", "sentences") if k in record}
 
 
 def _copy_config(run_dir: Path, loaded, tmp: Path, normaliser: str = "") -> None:

@@ -226,8 +226,7 @@ def adapt_text_encoder(
     meta = {
         "settings": asdict(cfg),
         "source": {"encoder": cfg.encoder, "dir": str(source_dir), "weights_digest": digest},
-        "actions": sorted(table.actions),  # with the canonical objective: the anchors' sentences, row by row
-        "objective": cfg.objective,
+        "actions": sorted(table.actions),  # with settings.objective canonical: the anchors' sentences, row by row
         "sentences": len(table.strings),
         "loss": {"first": losses[0], "last_10_mean": float(np.mean(losses[-10:]))},
         "seconds": round(seconds, 1),
