@@ -107,6 +107,26 @@ def test_a_normaliser_is_refused_for_other_weights_or_another_objective(tmp_path
         load_text_normaliser(tmp_path / "nowhere", minilm)
 
 
+def test_a_run_naming_an_unusable_normaliser_fails_with_a_clear_error(tmp_path, capsys):
+    from PIL import Image
+
+    from conditionnet.pretrained import resolve_run
+
+    run = tmp_path / "run"
+    shutil.copytree(resolve_run("pretrained:bartending"), run)
+    shutil.rmtree(run / "text_normaliser")
+    (tmp_path / "norm").mkdir()
+    (tmp_path / "norm" / "adaptation.json").write_text('{"settings": {"objective": "canonical"}, "actions": ["a"]}')
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["features"]["text_normaliser"] = str(tmp_path / "norm")
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    image = tmp_path / "frame.png"
+    Image.new("RGB", (64, 64)).save(image)
+    assert main(["predict", "--run", str(run), "--image", str(image), "--action", "wipe table"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {tmp_path / 'norm' / ANCHORS_FILE}: unreadable" in err and "--objective canonical" in err
+
+
 def test_a_run_reads_its_normaliser_outside_training_only(tmp_path, normaliser, minilm):
     from conditionnet.features.loading import load_text_encoder_for
     from conditionnet.prediction import Predictor

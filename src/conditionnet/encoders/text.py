@@ -58,8 +58,11 @@ ANCHORS_FILE = "anchors.safetensors"
 ANCHOR_MATCH = 0.999
 
 
-class TextNormaliserError(ValueError):
-    """A text normaliser folder does not fit the run it is used with; the message names the file and the fix."""
+class TextNormaliserError(FileNotFoundError):
+    """A text normaliser folder does not fit the run it is used with; the message names the file and the fix.
+    A FileNotFoundError, as an adapter on other weights is (`TextEncoderNotFoundError`): the run names files
+    that cannot serve it, which every command reports as `error: ...` (the normaliser loads with the text
+    encoder, after a command's own checks)."""
 
 
 class TextEncoderNotFoundError(FileNotFoundError):
