@@ -110,3 +110,24 @@ def test_image_encoder_is_built_at_the_runs_input_size(run_dir, monkeypatch):
     assert pred.image_encoder == "encoder"
     # the backbone runs in the Predictor's precision (the hardware's choice), not the training machine's
     assert calls == [{"weights": None, "dtype": pred.amp, "image_size": 168}]
+
+
+def test_a_run_read_with_other_text_weights_ends_with_the_setting_and_its_file(run_dir, tmp_path, capsys, monkeypatch):
+    import shutil
+
+    import yaml
+    from PIL import Image
+
+    from conditionnet.cli import main
+
+    run = tmp_path / "run"
+    shutil.copytree(run_dir, run)
+    cfg = yaml.safe_load((run / "config.yaml").read_text())
+    cfg["features"]["text_weights"] = "minilm-w0123456789abcdef-d384"  # what another encoder would have recorded
+    (run / "config.yaml").write_text(yaml.safe_dump(cfg))
+    img = tmp_path / "frame.png"
+    Image.fromarray(np.full((64, 64, 3), 128, np.uint8)).save(img)
+    monkeypatch.setattr(Predictor, "image_encoder", property(lambda self: PatchColorEncoder(32, grid=4)))
+    assert main(["predict", "--run", str(run), "--image", str(img), "--action", "pick up bottle"]) == 2
+    err = capsys.readouterr().err
+    assert f"error: {run / 'config.yaml'}: features.text_weights:" in err and "features.text_path" in err

@@ -47,6 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from conditionnet.features.loading import FeatureSettingsError
     from conditionnet.hardware import configure_openmp
 
     configure_openmp()  # before anything loads torch: idle OpenMP threads sleep instead of spinning
@@ -64,7 +65,8 @@ def main(argv: list[str] | None = None) -> int:
     except CLIError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except FileNotFoundError as exc:
+    except (FileNotFoundError, FeatureSettingsError) as exc:
+        # a missing file, or a run's settings that do not fit its encoders: the message names the file and fix
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

@@ -54,6 +54,7 @@ class Predictor:
         # taken here: later changes to `model` are not seen, so make a new Predictor after training more
         self._infer = autocast_copy(self.model, self.amp)
         self._text: dict[str, torch.Tensor] = {}
+        self.config_path: os.PathLike | None = None  # the run's config.yaml, named in setting errors
 
     @classmethod
     def from_run(
@@ -65,15 +66,22 @@ class Predictor:
         backbone_runtime: str = "auto",
     ) -> Predictor:
         run = load_run(run_dir)
-        return cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime)
+        predictor = cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime)
+        predictor.config_path = run.run_dir / "config.yaml"
+        return predictor
 
     # -- encoders (loaded on first use) ----------------------------------------------------------
     @property
     def text_encoder(self):
         if self._text_encoder is None:
-            from conditionnet.features.loading import load_text_encoder_for
+            from conditionnet.features.loading import FeatureSettingsError, load_text_encoder_for
 
-            self._text_encoder = load_text_encoder_for(self.config)
+            try:
+                self._text_encoder = load_text_encoder_for(self.config)
+            except FeatureSettingsError as exc:
+                if self.config_path is None:
+                    raise
+                raise FeatureSettingsError(f"{self.config_path}: {exc}") from None
         return self._text_encoder
 
     @property

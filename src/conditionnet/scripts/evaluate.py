@@ -60,7 +60,6 @@ def run(args) -> int:
     from conditionnet.evaluation import evaluate_run
     from conditionnet.evaluation.report import _md_table
     from conditionnet.evaluation.texts import TextsFileError
-    from conditionnet.features.loading import FeatureSettingsError
     from conditionnet.runs import RunError
 
     apply_threads(args)
@@ -76,7 +75,7 @@ def run(args) -> int:
             precision=args.precision,
             texts_file=args.texts,
         )
-    except (RunError, FeatureSettingsError, TextsFileError) as exc:
+    except (RunError, TextsFileError) as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))
     if "texts" in metrics:
