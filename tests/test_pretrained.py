@@ -369,3 +369,20 @@ def test_ship_recipe_makes_a_normaliser_adds_views_and_the_text_adapter_only_whe
     run_recipe(tmp_path, views=True, text_adapter=True)
     assert steps() == ["sim", "features", "features", "train", "evaluate"]
     assert calls[3][-1] == "--resume"
+
+
+def test_ship_recipe_draws_a_share_of_random_palette_episodes_only_when_asked(tmp_path):
+    from conditionnet.scripts.ship import recipe
+
+    plain, mixed = recipe(tmp_path), recipe(tmp_path, palette_share=0.25)
+    assert not any("--palette" in a for c in plain for a in c)
+    assert mixed[0] == [
+        *plain[0][:-2],
+        "--palette",
+        "random",
+        "--palette-share",
+        "0.25",
+        "--out",
+        str(tmp_path / "data"),
+    ]
+    assert mixed[1:] == plain[1:]  # the same features, normaliser, training and evaluation

@@ -1,9 +1,9 @@
 """`conditionnet ship [--run RUN] --name NAME`: make a shipped model (from a finished run, or from scratch).
 
 Without --run it first runs the recipe that makes the shipped bartending model (`recipe`: paper-preset
-data, 168 px features, the CPU monitoring config, a text normaliser for the suite's wording; `--views` and
-`--text-adapter` add augmented views and a LoRA adapter of the text encoder), in --work, each step resuming
-when re-run.
+data, 168 px features, the CPU monitoring config, a text normaliser for the suite's wording; `--views`,
+`--text-adapter` and `--palette-share` add augmented views, a LoRA adapter of the text encoder and episodes in
+random colours), in --work, each step resuming when re-run.
 
 Writes `src/conditionnet/pretrained/NAME/` (see `conditionnet.pretrained`): the weights in bf16
 safetensors, the run's config.yaml, metrics.json (validation metrics, scenario pass rate over five scenes,
@@ -58,6 +58,14 @@ def register(subparsers) -> None:
         help="without --run: train with one augmented view of 60%% of the training frames (better on unseen looks)",
     )
     p.add_argument(
+        "--palette-share",
+        type=float,
+        default=0.0,
+        metavar="P",
+        help="without --run: draw this share of the training episodes in a random palette (sim generate "
+        "--palette random --palette-share P; better on unseen colours, docs/results.md; default 0: none)",
+    )
+    p.add_argument(
         "--text-adapter",
         action="store_true",
         help="without --run: adapt MiniLM to the suite's bank with a LoRA adapter first (better on unseen wording; "
@@ -81,9 +89,12 @@ def run(args) -> int:
     from conditionnet.runs import load_run
 
     apply_threads(args)
-    commands = [" ".join(["conditionnet", *c]) for c in recipe(Path(args.work), args.views, args.text_adapter)]
+    if not 0.0 <= args.palette_share <= 1.0:
+        raise CLIError(f"--palette-share must be between 0 and 1, got {args.palette_share}")
+    steps = recipe(Path(args.work), args.views, args.text_adapter, args.palette_share)
+    commands = [" ".join(["conditionnet", *c]) for c in steps]
     if args.run is None:
-        run_recipe(Path(args.work), args.views, args.text_adapter)
+        run_recipe(Path(args.work), args.views, args.text_adapter, args.palette_share)
     run_dir = Path(args.run or Path(args.work) / "run")
     if not (run_dir / "model.safetensors").exists():
         raise CLIError(f"{run_dir / 'model.safetensors'}: not found; ship a finished run (train it to the end)")
@@ -110,7 +121,7 @@ def run(args) -> int:
     return 0
 
 
-def recipe(work: Path, views: bool = False, text_adapter: bool = False) -> list[list[str]]:
+def recipe(work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = 0.0) -> list[list[str]]:
     """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features and the
     CPU monitoring config with training seed 1, shortened to 20 epochs (1,160 steps) so a remake trains in
     about an hour on a 2-core AVX2 CPU.
@@ -119,12 +130,14 @@ def recipe(work: Path, views: bool = False, text_adapter: bool = False) -> list[
     training as it is). `views` adds one augmented view of 60 % of the training frames, `text_adapter` a
     LoRA adapter of MiniLM trained on the suite's paraphrase bank. Together those two raised the held-out
     phrasings and looks a model gets right, but cost held-out monitoring scenes (docs/results.md, "A remake
-    with views and the adapted text encoder"), so the shipped model is made without them."""
+    with views and the adapted text encoder"), so the shipped model is made without them. `palette_share`
+    draws that share of the episodes in a random palette (each episode by a draw of its own; the others keep
+    the training palette)."""
     data, adapter, run = work / "data", work / TEXT_ADAPTER, work / "run"
-    steps = [
-        ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2", "--out", str(data)],
-        ["features", str(data), "--image-size", "168"],
-    ]
+    generate = ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2"]
+    if palette_share > 0:  # the share measured under docs/results.md "Looks"
+        generate += ["--palette", "random", "--palette-share", f"{palette_share:g}"]
+    steps = [[*generate, "--out", str(data)], ["features", str(data), "--image-size", "168"]]
     train = ["train", "--data", str(data), "--out", str(run), "--config", "configs/train_monitor_cpu.yaml"]
     train += ["seed=1", "optim.epochs=20"]
     if views:  # the view setting measured under docs/results.md "Looks"
@@ -147,10 +160,10 @@ def _done(argv: list[str], work: Path) -> bool:
     return argv[0] in done and done[argv[0]].exists()
 
 
-def run_recipe(work: Path, views: bool = False, text_adapter: bool = False) -> None:
+def run_recipe(work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = 0.0) -> None:
     from conditionnet.cli import CLIError, main
 
-    for argv in recipe(work, views, text_adapter):
+    for argv in recipe(work, views, text_adapter, palette_share):
         if _done(argv, work):
             continue
         if argv[0] == "train" and (work / "run" / "checkpoints").exists():
