@@ -240,6 +240,15 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
     assert "reads any sentence as one of them" in card
 
 
+def test_the_card_names_the_palette_of_its_training_data():
+    from conditionnet.scripts.ship import _palette_note
+
+    assert _palette_note({}) == "the training palette"  # metrics from before the palette was recorded
+    mixed = _palette_note({"palette": "random", "palette_share": 0.25})
+    assert mixed.startswith("25% of the episodes in the `random` palette") and mixed.endswith("the training palette")
+    assert _palette_note({"palette": "random", "palette_share": 1.0}) == "every episode in the `random` palette"
+
+
 def test_ship_refuses_a_text_normaliser_made_for_another_encoder(tiny, tmp_path, capsys):
     from conditionnet.cli import main
 
