@@ -395,3 +395,11 @@ def test_ship_recipe_draws_a_share_of_random_palette_episodes_only_when_asked(tm
         str(tmp_path / "data"),
     ]
     assert mixed[1:] == plain[1:]  # the same features, normaliser, training and evaluation
+
+
+def test_ship_refuses_a_palette_share_outside_0_1_before_any_work(tmp_path, capsys):
+    from conditionnet.cli import main
+
+    assert main(["ship", "--palette-share", "1.5", "--work", str(tmp_path / "work")]) == 2
+    assert "--palette-share must be between 0 and 1, got 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "work").exists()
