@@ -39,6 +39,7 @@ class Predictor:
         image_encoder=None,
         amp: str = "auto",
         backbone_runtime: str = "auto",
+        config_path: str | os.PathLike | None = None,
     ):
         if backbone_runtime not in ("auto", "torch"):
             raise ValueError(f"backbone_runtime must be 'auto' or 'torch', got {backbone_runtime!r}")
@@ -54,7 +55,7 @@ class Predictor:
         # taken here: later changes to `model` are not seen, so make a new Predictor after training more
         self._infer = autocast_copy(self.model, self.amp)
         self._text: dict[str, torch.Tensor] = {}
-        self.config_path: os.PathLike | None = None  # the run's config.yaml, named in setting errors
+        self.config_path = config_path  # the run's config.yaml, named in setting errors
 
     @classmethod
     def from_run(
@@ -66,9 +67,8 @@ class Predictor:
         backbone_runtime: str = "auto",
     ) -> Predictor:
         run = load_run(run_dir)
-        predictor = cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime)
-        predictor.config_path = run.run_dir / "config.yaml"
-        return predictor
+        config_path = run.run_dir / "config.yaml"
+        return cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime, config_path)
 
     # -- encoders (loaded on first use) ----------------------------------------------------------
     @property

@@ -75,7 +75,7 @@ def unit_predictions(
     ds = Dataset(data_dir)
     episode_ids, scored = episodes_to_score(run.split, ds, split, run.run_dir)
     cameras = list(run.config.data.cameras) or list(ds.info.cameras)
-    predictor = Predictor(run.model, run.config, amp=precision)
+    predictor = Predictor(run.model, run.config, amp=precision, config_path=run.run_dir / "config.yaml")
     source = open_token_source(run.config, data_dir, ds, strict_settings=True)
     units = []
     for eid in tqdm(episode_ids, desc="predict", unit="episode", disable=not progress):

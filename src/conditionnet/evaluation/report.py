@@ -194,7 +194,7 @@ def evaluate_run(
     ds = Dataset(data_dir)
     episode_ids, split = episodes_to_score(run.split, ds, split, run_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
-    predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision)
+    predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision, config_path=run_dir / "config.yaml")
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}
     phrasings = None
