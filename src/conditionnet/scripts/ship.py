@@ -229,6 +229,8 @@ def _provenance(cfg, summary: dict, data_dir: Path) -> dict:
     header = json.loads((data_dir / "dataset.json").read_text(encoding="utf-8"))
     suite = header.get("suite")
     extra = header.get("extra", {})
+    scene = extra.get("scene", {})
+    looks = scene.get("looks", {})
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True)
         commit_id = commit.stdout.strip()
@@ -244,10 +246,10 @@ def _provenance(cfg, summary: dict, data_dir: Path) -> dict:
         "simulator_installed_at_ship": simulator_version(suite) if suite in SIMULATOR_NAMES else None,
         "dataset_seed": extra.get("seed"),
         "episodes": episodes,
-        "renderer": extra.get("scene", {}).get("renderer", "tiny"),
+        "renderer": scene.get("renderer", "tiny"),
         # datasets written before looks were recorded are all in the training palette
-        "palette": extra.get("scene", {}).get("looks", {}).get("palette", "train"),
-        "palette_share": extra.get("scene", {}).get("looks", {}).get("palette_share", 1.0),
+        "palette": looks.get("palette", "train"),
+        "palette_share": looks.get("palette_share", 1.0),
         "image_size": cfg.features.image_size,
         "text_encoder": cfg.features.text_encoder,
         "text_adapter": _adapter_provenance(cfg.features.text_path),
