@@ -380,10 +380,10 @@ def test_ship_recipe_makes_a_normaliser_adds_views_and_the_text_adapter_only_whe
     assert calls[3][-1] == "--resume"
 
 
-def test_ship_recipe_draws_a_share_of_random_palette_episodes_only_when_asked(tmp_path):
+def test_ship_recipe_draws_a_quarter_of_its_episodes_in_random_colours_unless_told_otherwise(tmp_path):
     from conditionnet.scripts.ship import recipe
 
-    plain, mixed = recipe(tmp_path), recipe(tmp_path, palette_share=0.25)
+    plain, mixed = recipe(tmp_path, palette_share=0), recipe(tmp_path)
     assert not any("--palette" in a for c in plain for a in c)
     assert mixed[0] == [
         *plain[0][:-2],

@@ -31,6 +31,10 @@ REFERENCE = Path("tests/data/pretrained_bartending_reference.npz")
 # (docs/performance.md), fixed so the card's pass rate does not depend on what else the machine is doing.
 SHIP_LATENCY_MS = 90.0
 SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, never tuned on
+# A quarter of the training episodes in random colours: at full scale it lifted the novel-colour look from
+# 0.81 to 0.92 condition F1 and held the other looks and the monitoring within a retraining's spread
+# (docs/results.md, "A share of randomised episodes at full scale").
+SHIP_PALETTE_SHARE = 0.25
 TEXT_ADAPTER = "text_adapter"  # where a shipped model keeps the LoRA adapter of its text encoder
 TEXT_NORMALISER = "text_normaliser"  # where it keeps its text normaliser (features.text_normaliser)
 
@@ -60,10 +64,11 @@ def register(subparsers) -> None:
     p.add_argument(
         "--palette-share",
         type=float,
-        default=0.0,
+        default=SHIP_PALETTE_SHARE,
         metavar="P",
         help="without --run: draw this share of the training episodes in a random palette (sim generate "
-        "--palette random --palette-share P; better on unseen colours, docs/results.md; default 0: none)",
+        f"--palette random --palette-share P; better on unseen colours, docs/results.md; default {SHIP_PALETTE_SHARE:g}, "
+        "the shipped model's; 0: the training palette only)",
     )
     p.add_argument(
         "--text-adapter",
@@ -121,18 +126,19 @@ def run(args) -> int:
     return 0
 
 
-def recipe(work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = 0.0) -> list[list[str]]:
-    """The commands that make the bartending model: paper-preset sim data (seed 0), 168 px features and the
-    CPU monitoring config with training seed 1, shortened to 20 epochs (1,160 steps) so a remake trains in
-    about an hour on a 2-core AVX2 CPU.
+def recipe(
+    work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = SHIP_PALETTE_SHARE
+) -> list[list[str]]:
+    """The commands that make the bartending model: paper-preset sim data (seed 0) with `palette_share` of
+    its episodes drawn in a random palette (each episode by a draw of its own; the others keep the training
+    palette), 168 px features and the CPU monitoring config with training seed 1, shortened to 20 epochs
+    (1,160 steps) so a remake trains in about an hour on a 2-core AVX2 CPU.
 
     A text normaliser for the suite's wording is made beside the run and carried by the package (it leaves
     training as it is). `views` adds one augmented view of 60 % of the training frames, `text_adapter` a
     LoRA adapter of MiniLM trained on the suite's paraphrase bank. Together those two raised the held-out
     phrasings and looks a model gets right, but cost held-out monitoring scenes (docs/results.md, "A remake
-    with views and the adapted text encoder"), so the shipped model is made without them. `palette_share`
-    draws that share of the episodes in a random palette (each episode by a draw of its own; the others keep
-    the training palette)."""
+    with views and the adapted text encoder"), so the shipped model is made without them."""
     data, adapter, run = work / "data", work / TEXT_ADAPTER, work / "run"
     generate = ["sim", "generate", "--preset", "paper", "--seed", "0", "--workers", "2"]
     if palette_share > 0:  # the share measured under docs/results.md "Looks"
@@ -160,7 +166,9 @@ def _done(argv: list[str], work: Path) -> bool:
     return argv[0] in done and done[argv[0]].exists()
 
 
-def run_recipe(work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = 0.0) -> None:
+def run_recipe(
+    work: Path, views: bool = False, text_adapter: bool = False, palette_share: float = SHIP_PALETTE_SHARE
+) -> None:
     from conditionnet.cli import CLIError, main
 
     for argv in recipe(work, views, text_adapter, palette_share):
