@@ -197,7 +197,7 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
             "training_steps": 1624,
             "training_seconds": 3600,
             "training_precision": {"precision": "fp32"},
-            "training_cpu": {"model": "Test CPU"},
+            "training_cpu": {"model": "Test CPU", "torch_capability": "AVX2"},
             "threads": 2,
             "trainable_parameters": 1234,
             "commit": "abc1234",
@@ -220,6 +220,7 @@ def test_ship_writes_bf16_weights_config_metrics_and_a_card_from_the_figures(tin
         "version **1**",
         "168 px",
         "1 false alarm in all",
+        "on 2 threads of Test CPU, torch capability AVX2 (fp32)",
     ):
         assert figure in card
     assert "conditionnet train --data D --out R" in card

@@ -440,7 +440,10 @@ def model_card(name: str, m: dict) -> str:
     minutes = (t["training_seconds"] or 0) / 60
     failed = ", ".join(f"{f['scenario']} (scene {f['seed']}: {f['task_result']})" for f in s["failed"]) or "none"
     commands = "\n".join(m.get("commands") or ["make pretrained"])
-    cpu = (t.get("training_cpu") or {}).get("model", "unknown CPU")
+    cpu_info = t.get("training_cpu") or {}
+    cpu = cpu_info.get("model", "unknown CPU")
+    if cpu_info.get("torch_capability"):  # CPUs of one model name differ in what they compute natively
+        cpu += f", torch capability {cpu_info['torch_capability']}"
     return f"""# pretrained:{name}
 
 ConditionNET for the simulated bartending robot: given one camera frame and an action sentence it says

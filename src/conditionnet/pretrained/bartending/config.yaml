@@ -23,6 +23,9 @@ data:
   batch_size: 32
   swap_prob: 0.5
   other_action_prob: 0.25
+  hard_negative_prob: 0.0
+  text_noise: 0.0
+  text_contrast: 0
   failure_repeat: 3
   relations: ''
   paraphrase: true
@@ -52,14 +55,17 @@ features:
   image_dtype: auto
   image_size: 168
   build_if_missing: true
+  augment_views: 0
+  augment_prob: 0.5
   text_encoder: minilm
   text_path: ''
+  text_weights: minilm-wc9332c31b66c62f2-d384
   text_normaliser: text_normaliser
 seed: 1
 amp: auto
-num_threads: 2
+num_threads: 0
 checkpoint_every_steps: 100
 keep_checkpoints: 2
 log_every_steps: 10
 stop_after_steps: 0
-progress: false
+progress: true
