@@ -22,6 +22,11 @@ from typing import Any
 #: `pool`: processes of this machine (or this process); `ray`: Ray tasks
 EXECUTORS = ("pool", "ray")
 INSTALL_HINT = "pip install 'conditionnet[ray]'"
+# How long an interrupted map waits for the tasks of its killed actors to end before it cleans up after them;
+# generous, since on a loaded machine a killed worker can take tens of seconds to be reaped
+ABANDON_WAIT_S = 120
+
+log = logging.getLogger(__name__)
 
 
 class RayUnavailableError(RuntimeError):
@@ -79,7 +84,8 @@ def map_on_actors(
     An actor that died is dropped (its item yields the error); when none is left the remaining items yield a
     RayUnavailableError. The actors are killed when the generator ends; leaving early (an interrupt, or the
     caller stopping) kills them mid-task, since `ray.cancel` does not stop a running actor task, and then
-    calls `on_abandon(item)` for each item that was running, so the caller can remove its partial output.
+    calls `on_abandon(item)` for each item that was running, once its task has ended, so the caller can remove
+    its partial output (an item whose task is still running after ABANDON_WAIT_S is left as it is and logged).
     """
     from ray.exceptions import RayActorError
 
@@ -112,12 +118,19 @@ def map_on_actors(
                 ray.kill(actor)
             except Exception:  # already dead
                 pass
+        ended: list = []
         if running:
             # ray.kill only asks: wait until the killed tasks have failed, so no actor is still writing files
             # when on_abandon cleans up after them (or when the caller resumes the same work)
-            ray.wait(list(running), num_returns=len(running), timeout=30)
-        if on_abandon is not None:
-            for _, item in running.values():
+            ended, _ = ray.wait(list(running), num_returns=len(running), timeout=ABANDON_WAIT_S)
+        for ref, (_, item) in running.items():
+            if ref not in ended:  # cleaning up beside a live writer could leave a half-deleted item behind
+                log.warning(
+                    "a Ray task for %s had not stopped %d s after its actor was killed; left as it is",
+                    item,
+                    ABANDON_WAIT_S,
+                )
+            elif on_abandon is not None:
                 on_abandon(item)
 
 

@@ -344,35 +344,58 @@ def _write_folder(dest: Path, run_dir: Path, loaded, metrics: dict, name: str, n
         tmp.rename(dest)
 
 
+# A stored frame's top class must lead the next by this much, so that the regression test's argmax check
+# holds whatever the CPU's rounding (the probabilities themselves are compared to within 0.01).
+REFERENCE_MARGIN = 0.2
+
+
+def _reference_candidates(ds, val_ids):
+    """(eid, camera, frame, label, action) for the middle frame of each labelled phase, in split order."""
+    for eid in val_ids:
+        for seg in ds.meta(eid).segments:
+            labels = seg.frame_labels()
+            for lab in sorted(set(labels.values())):
+                frames = sorted(f for f, v in labels.items() if v == lab)
+                for cam in ds.info.cameras:
+                    yield eid, cam, frames[len(frames) // 2], lab, seg.action
+
+
 def _write_reference(path: Path, loaded, data_dir: Path, dest: Path) -> None:
-    """A few validation frames (one per class and camera) with the shipped weights' probabilities."""
+    """One validation frame per class and camera that the shipped weights classify right by a clear margin,
+    with their probabilities."""
+    from conditionnet.cli import CLIError
     from conditionnet.datasets import Dataset
     from conditionnet.fileio import atomic_path
     from conditionnet.prediction import Predictor
 
     ds = Dataset(data_dir)
+    predictor = Predictor.from_run(dest, amp="fp32", backbone_runtime="torch")  # the shipped (bf16) weights
     picks: dict[tuple[str, int], tuple] = {}
-    for eid in loaded.split["val"]:
-        meta = ds.meta(eid)
-        for seg in meta.segments:
-            for cam in ds.info.cameras:
-                for f, lab in sorted(seg.frame_labels().items()):
-                    picks.setdefault((cam, lab), (eid, cam, f, lab, seg.action))
+    for eid, cam, f, lab, action in _reference_candidates(ds, loaded.split["val"]):
+        if (cam, lab) in picks:
+            continue
+        frame = ds.read_frames(eid, cam, [f])[0]
+        probs = predictor.predict(frame, [action])[0, 0]
+        top, second = np.sort(probs)[::-1][:2]
+        if probs.argmax() == lab and top - second >= REFERENCE_MARGIN:
+            picks[(cam, lab)] = (eid, cam, f, lab, action, frame, probs)
         if len(picks) == 3 * len(ds.info.cameras):
             break
+    else:
+        raise CLIError(
+            f"{data_dir}: the shipped weights classify no validation frame of some class and camera right by "
+            f"{REFERENCE_MARGIN} (found {sorted(picks)}); check the run before shipping it"
+        )
     rows = list(picks.values())
-    frames = np.stack([ds.read_frames(eid, cam, [f])[0] for eid, cam, f, _, _ in rows])
-    predictor = Predictor.from_run(dest, amp="fp32", backbone_runtime="torch")  # the shipped (bf16) weights
-    probs = np.stack([predictor.predict(frames[i], [r[4]])[0, 0] for i, r in enumerate(rows)])
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             np.savez_compressed(
                 fh,
-                frames=frames,
+                frames=np.stack([r[5] for r in rows]),
                 actions=np.array([r[4] for r in rows]),
                 labels=np.array([r[3] for r in rows]),
-                probabilities=probs.astype(np.float32),
+                probabilities=np.stack([r[6] for r in rows]).astype(np.float32),
                 source=np.array([f"{r[0]}/{r[1]}/{r[2]}" for r in rows]),
             )
 
