@@ -59,6 +59,10 @@ def test_actions_with_too_few_samples_use_the_pooled_window_and_too_few_overall_
     assert windows_for(cal, "never seen") == cal["pooled"]
     with pytest.raises(CalibrationError, match=r"need at least 199"):
         calibrate_windows(few, 0.01)
+    misread = [PhaseScore("a", p, INFINITE if i < 3 else 1.0) for p in ("pre", "post") for i in range(400)]
+    with pytest.raises(CalibrationError, match=r"mismatches every frame of 3 of them and at most 1 may"):
+        calibrate_windows(misread, 0.01)
+    assert calibrate_windows(misread, 0.05)["pooled"] == {"pre": 2, "post": 2}
 
 
 def test_phase_scores_and_per_phase_windows_follow_the_rule():

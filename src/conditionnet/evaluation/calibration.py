@@ -72,6 +72,22 @@ def needed_samples(alpha: float) -> int:
     return math.ceil(1 / alpha - 1)
 
 
+def _too_few(alpha: float, phase: str, values: list[float]) -> str:
+    """Why no window meets alpha: too few nominal phases, or too many that mismatch on every frame (no streak
+    length tells those from an anomaly)."""
+    per_phase, n = alpha / len(PHASES), len(values)
+    head = f"alpha={alpha}: {n} nominal '{phase}' phases cannot calibrate alpha/2={per_phase:g}"
+    fix = "calibrate on more nominal episodes or ask for a larger alpha"
+    if n < needed_samples(per_phase):
+        return f"{head} (need at least {needed_samples(per_phase)}); {fix}"
+    whole = sum(v == INFINITE for v in values)
+    allowed = n - math.ceil((n + 1) * (1 - per_phase))
+    return (
+        f"{head}: the model mismatches every frame of {whole} of them and at most {allowed} may, since no streak "
+        f"length tells those from an anomaly; {fix}, or improve the model on these phases"
+    )
+
+
 def calibrate_windows(scores: Iterable[PhaseScore], alpha: float) -> dict:
     """Windows per action and phase for segment-level false-alarm rate <= alpha (see the module docstring)."""
     if not 0 < alpha < 1:
@@ -83,11 +99,7 @@ def calibrate_windows(scores: Iterable[PhaseScore], alpha: float) -> dict:
         values = [s.score for s in scores if s.phase == phase]
         k = conformal_window(values, per_phase)
         if k is None:
-            raise CalibrationError(
-                f"alpha={alpha}: {len(values)} nominal '{phase}' phases cannot calibrate alpha/2={per_phase:g} "
-                f"(need at least {needed_samples(per_phase)} whose frames do not all mismatch); "
-                "calibrate on more nominal episodes or ask for a larger alpha"
-            )
+            raise CalibrationError(_too_few(alpha, phase, values))
         pooled[phase] = k
     windows: dict[str, dict[str, int]] = {}
     sources: dict[str, dict[str, str]] = {}
