@@ -61,27 +61,32 @@ def phase_scores(action: str, predicted: Mapping[int, int], segment) -> list[Pha
 def conformal_window(scores: list[float], alpha: float) -> int | None:
     """The smallest window k with P(score >= k) <= alpha for an exchangeable new score; None if n is too small."""
     n = len(scores)
-    rank = math.ceil((n + 1) * (1 - alpha))
+    rank = conformal_rank(n, alpha)
     if rank > n:
         return None
     q = sorted(scores)[rank - 1]
     return None if q == INFINITE else int(q) + 1
 
 
+def conformal_rank(n: int, alpha: float) -> int:
+    """The rank (1-based) of the calibration score that bounds a new score's exceedance at alpha."""
+    return math.ceil((n + 1) * (1 - alpha))
+
+
 def needed_samples(alpha: float) -> int:
     return math.ceil(1 / alpha - 1)
 
 
-def _too_few(alpha: float, phase: str, values: list[float]) -> str:
+def _why_uncalibrated(alpha: float, per_phase: float, phase: str, values: list[float]) -> str:
     """Why no window meets alpha: too few nominal phases, or too many that mismatch on every frame (no streak
     length tells those from an anomaly)."""
-    per_phase, n = alpha / len(PHASES), len(values)
+    n, needed = len(values), needed_samples(per_phase)
     head = f"alpha={alpha}: {n} nominal '{phase}' phases cannot calibrate alpha/2={per_phase:g}"
     fix = "calibrate on more nominal episodes or ask for a larger alpha"
-    if n < needed_samples(per_phase):
-        return f"{head} (need at least {needed_samples(per_phase)}); {fix}"
+    if n < needed:
+        return f"{head} (need at least {needed}); {fix}"
     whole = sum(v == INFINITE for v in values)
-    allowed = n - math.ceil((n + 1) * (1 - per_phase))
+    allowed = n - conformal_rank(n, per_phase)
     return (
         f"{head}: the model mismatches every frame of {whole} of them and at most {allowed} may, since no streak "
         f"length tells those from an anomaly; {fix}, or improve the model on these phases"
@@ -99,7 +104,7 @@ def calibrate_windows(scores: Iterable[PhaseScore], alpha: float) -> dict:
         values = [s.score for s in scores if s.phase == phase]
         k = conformal_window(values, per_phase)
         if k is None:
-            raise CalibrationError(_too_few(alpha, phase, values))
+            raise CalibrationError(_why_uncalibrated(alpha, per_phase, phase, values))
         pooled[phase] = k
     windows: dict[str, dict[str, int]] = {}
     sources: dict[str, dict[str, str]] = {}
