@@ -196,3 +196,25 @@ def test_readings_name_the_action_a_sentence_is_taken_for_and_misreads_are_repor
     assert "reads 'pick up bottle' (for 'wipe table') as 'pick up bottle'" in out and "'pick up cloth'" not in out
     _warn_misread(minilm, {"wipe table": "pick up bottle"})
     assert capsys.readouterr().out == ""
+
+
+def test_snapping_gives_a_wording_the_anchor_it_is_read_as_and_keeps_the_reading(normaliser, minilm):
+    plain = load_text_normaliser(normaliser, minilm)
+    snapped = load_text_normaliser(normaliser, minilm, snap=True)
+    sentence = PARAPHRASE[1]
+    (read_as, cosine), = snapped.readings([sentence])
+    assert torch.allclose(snapped.encode([sentence]), minilm.encode([read_as]), atol=1e-6)  # the anchor itself
+    assert not torch.allclose(plain.encode([sentence]), minilm.encode([read_as]), atol=1e-3)
+    assert torch.allclose(snapped.encode(ACTIONS), minilm.encode(ACTIONS), atol=1e-6)
+    # the reading reports the adapted embedding's cosine, so a snapped wording does not look exact
+    assert (read_as, cosine) == plain.readings([sentence])[0] and cosine < 0.9999
+
+
+def test_snapping_without_a_normaliser_is_refused_naming_both_settings():
+    from types import SimpleNamespace
+
+    from conditionnet.features.loading import FeatureSettingsError, load_text_encoder_for
+
+    features = SimpleNamespace(text_encoder="minilm", text_path="", text_weights="", text_normaliser="", text_snap=True)
+    with pytest.raises(FeatureSettingsError, match="features.text_snap.*features.text_normaliser"):
+        load_text_encoder_for(SimpleNamespace(features=features))

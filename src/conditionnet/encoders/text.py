@@ -400,26 +400,54 @@ class NormalisedTextEncoder(TextEncoder):
     """A run's text encoder with a text normaliser in front: a canonical sentence of the normaliser's suite keeps
     the run's own embedding (its anchor), any other sentence is embedded by the adapted encoder, which was
     trained to put it on its action's anchor. Same space, dimension and `cache_key` as the run's encoder (the
-    key checks the weights the model was trained with), so a run reads either the same way."""
+    key checks the weights the model was trained with), so a run reads either the same way.
 
-    def __init__(self, base: TextEncoder, adapted: TextEncoder, anchors: dict[str, torch.Tensor], folder: Path):
-        super().__init__(base.name, adapted._embed, base.dim, f"{base.source}+normaliser:{folder}", base._digest)
+    With `snap` a sentence gets the nearest anchor itself, not the adapted embedding near it: the model then
+    answers a wording exactly as it answers the canonical sentence of the action the wording is read as, so a
+    wording read right costs nothing, where an embedding a little off its anchor can still move the model's
+    answer on some frames (docs/results.md, "Snapping wordings to their action"). A wording read as the wrong
+    action is answered as that action either way."""
+
+    def __init__(
+        self,
+        base: TextEncoder,
+        adapted: TextEncoder,
+        anchors: dict[str, torch.Tensor],
+        folder: Path,
+        snap: bool = False,
+    ):
+        super().__init__(base.name, self._normalise, base.dim, f"{base.source}+normaliser:{folder}", base._digest)
         self._cache.update(anchors)  # served from the cache, so never embedded by the adapted encoder
+        self._adapted = adapted._embed
         self.folder = folder
+        self.snap = snap
         self._anchor_sentences = list(anchors)
         self._anchors = torch.stack(list(anchors.values()))
 
+    def _adapted_unit(self, sentences: list[str]) -> torch.Tensor:
+        with torch.inference_mode():
+            return torch.nn.functional.normalize(self._adapted(sentences).float(), dim=-1)
+
+    def _normalise(self, sentences: list[str]) -> torch.Tensor:
+        z = self._adapted_unit(sentences)
+        return self._anchors[(z @ self._anchors.T).argmax(1)] if self.snap else z
+
     def readings(self, sentences: list[str]) -> list[tuple[str, float]]:
-        """Per sentence, the canonical sentence whose anchor its normalised embedding is nearest, and the cosine:
-        which action the model will read it as. Sentences for actions outside the suite get high cosines too
-        (docs/results.md), so this names the action a sentence is taken for, not whether it is one of them."""
-        sims = self.encode(sentences) @ self._anchors.T
+        """Per sentence, the canonical sentence whose anchor its normalised embedding is nearest, and the cosine
+        (of the adapted embedding, snapped or not): which action the model will read it as. Sentences for
+        actions outside the suite get high cosines too (docs/results.md), so this names the action a sentence
+        is taken for, not whether it is one of them. A canonical sentence reads as itself at cosine 1."""
+        own = [s for s in sentences if s not in self._anchor_sentences]
+        emb = dict(zip(own, self._adapted_unit(own))) if own else {}
+        rows = torch.stack([self._cache[s] if s in self._anchor_sentences else emb[s] for s in sentences])
+        sims = rows @ self._anchors.T
         return [(self._anchor_sentences[int(row.argmax())], float(row.max())) for row in sims]
 
 
-def load_text_normaliser(path: str | os.PathLike, base: TextEncoder) -> NormalisedTextEncoder:
+def load_text_normaliser(path: str | os.PathLike, base: TextEncoder, snap: bool = False) -> NormalisedTextEncoder:
     """The normaliser in `path` (made by `conditionnet data adapt-text --objective canonical`) in front of `base`,
-    the run's text encoder; an error naming the file unless it was made for `base`'s embedding space."""
+    the run's text encoder (`snap`: see `NormalisedTextEncoder`); an error naming the file unless it was made for
+    `base`'s embedding space."""
     from safetensors.torch import load_file
 
     folder = Path(path).expanduser()
@@ -457,4 +485,4 @@ def load_text_normaliser(path: str | os.PathLike, base: TextEncoder) -> Normalis
             "encoder the run was trained with"
         )
     adapted = load_text_encoder(base.name, folder)
-    return NormalisedTextEncoder(base, adapted, dict(zip(sentences, own)), folder)
+    return NormalisedTextEncoder(base, adapted, dict(zip(sentences, own)), folder, snap)

@@ -29,6 +29,12 @@ def load_text_encoder_for(cfg, training: bool = False):
             f"{encoder.cache_key}; set features.text_path to the encoder folder the run was trained with"
         )
     normaliser = getattr(cfg.features, "text_normaliser", "")
+    snap = bool(getattr(cfg.features, "text_snap", False))
+    if snap and not normaliser:
+        raise FeatureSettingsError(
+            "features.text_snap: snaps a text normaliser's embeddings to its anchors, and features.text_normaliser "
+            "is empty; set features.text_normaliser to a normaliser folder or features.text_snap to false"
+        )
     if not normaliser or training:
         return encoder
     from conditionnet.encoders.text import TextEncoder, load_text_normaliser
@@ -38,7 +44,7 @@ def load_text_encoder_for(cfg, training: bool = False):
             f"features.text_normaliser: a text normaliser adapts a sentence encoder (minilm or mpnet), not "
             f"features.text_encoder={cfg.features.text_encoder}; set features.text_normaliser to ''"
         )
-    return load_text_normaliser(normaliser, encoder)
+    return load_text_normaliser(normaliser, encoder, snap)
 
 
 def _run_text_encoder(cfg):

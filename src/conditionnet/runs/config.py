@@ -103,6 +103,9 @@ class FeatureConfig:
     # wherever the run is read (evaluation, monitoring, prediction), never in training: it maps the suite's
     # wordings onto the canonical sentences' embeddings, which the model reads as trained. Read like text_path
     text_normaliser: str = ""
+    # with a text normaliser: give each wording the embedding of the canonical sentence it is read as (nearest
+    # anchor) instead of the adapted embedding beside it (encoders.text.NormalisedTextEncoder)
+    text_snap: bool = False
 
 
 @dataclass

@@ -67,6 +67,7 @@ def run_info(run_dir: Path) -> dict:
         "text_path": cfg.features.text_path,  # the encoder's folder or text adapter, "" for the installed one
         "text_weights": cfg.features.text_weights,
         "text_normaliser": cfg.features.text_normaliser,  # read in front of the encoder outside training, or ""
+        "text_snap": cfg.features.text_snap,  # wordings given the embedding of the sentence they are read as
         "eval": {},
     }
     for name in ("eval", "eval-paraphrased"):
@@ -137,7 +138,8 @@ def run(args) -> int:
         )
         print(f"text encoder: {info['text_encoder']}" + (f" from {info['text_path']}" if info["text_path"] else ""))
         if info["text_normaliser"]:
-            print(f"text normaliser: {info['text_normaliser']}")
+            snapped = " (each wording snapped to the canonical sentence it is read as)" if info["text_snap"] else ""
+            print(f"text normaliser: {info['text_normaliser']}{snapped}")
         for name, tasks in info["eval"].items():
             for task, v in tasks.items():
                 print(f"{name} {task}: " + ", ".join(f"{k} {x:.3f}" for k, x in v.items()))
