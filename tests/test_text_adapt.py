@@ -32,6 +32,8 @@ from conditionnet.training.text_adapt import (
     add_lora,
     fine_tune,
     identify_actions,
+    mixed_texts,
+    other_objects,
     save_adapted,
 )
 
@@ -68,6 +70,7 @@ def _table_loss(model, table: TextTable) -> float:
         ("batch_size", 1, "--batch-size"),
         ("lr", 0.0, "--lr"),
         ("per_action", 0, "--per-action"),
+        ("mix_share", 1.5, "--mix-share"),
     ],
 )
 def test_config_errors_name_the_option(field, value, option):
@@ -88,6 +91,27 @@ def test_adaptation_table_is_what_training_embeds(bank):
     for action in ACTIONS:  # canonical first, then paraphrases, at most per_action distinct
         rows = table.paraphrases[action].tolist()
         assert table.strings[rows[0]] == action and 1 < len(rows) <= 8 and len(set(rows)) == len(rows)
+
+
+def test_mixed_sentences_keep_their_own_wording_and_name_another_actions_object(bank):
+    import numpy as np
+
+    table = adaptation_table(bank, ACTIONS, HashTextEncoder(), TextAdaptConfig(per_action=8))
+    objects = other_objects(bank, table.actions)
+    assert "cup" in objects["pick up bottle"] and "rag" in objects["pick up bottle"]
+    assert "bottle" not in objects["pick up bottle"] and "cup" not in objects["pour juice into cup"]
+    rows, labels = table.contrast_batch(200, np.random.default_rng(0))
+    plain = [table.strings[r] for r in rows.tolist()]
+    assert mixed_texts(table, rows, labels, 0.0, objects, np.random.default_rng(1)) == plain
+    mixed = mixed_texts(table, rows, labels, 1.0, objects, np.random.default_rng(1))
+    assert mixed == mixed_texts(table, rows, labels, 1.0, objects, np.random.default_rng(1))  # seeded
+    assert all(m != p and p in m for m, p in zip(mixed, plain))  # every one mixed, its own wording kept
+    for m, p, label in zip(mixed, plain, labels.tolist()):
+        added = m.replace(p, "", 1)
+        own = table.actions[label]
+        names_object = any(f"the {o}" in added for o in objects[own])
+        names_action = any(table.strings[r] in added for a in table.actions if a != own for r in table.paraphrases[a])
+        assert names_object or names_action, m
 
 
 @needs_minilm

@@ -365,6 +365,12 @@ def _add_adapt_text_parser(sub) -> None:
     p.add_argument("--lr", type=float, default=d.lr, help="AdamW learning rate (default %(default)s)")
     p.add_argument("--temperature", type=float, default=d.temperature, help="default %(default)s")
     p.add_argument("--per-action", type=int, default=d.per_action, help="sentences per action (default %(default)s)")
+    p.add_argument(
+        "--mix-share",
+        type=float,
+        default=d.mix_share,
+        help="share of sentences given a clause naming another action, keeping their label (default %(default)s)",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument(
         "--check", action="append", default=[], metavar="TEXTS.yaml", help="phrasings to read out (repeatable)"
@@ -392,6 +398,7 @@ def _adapt_text(args: argparse.Namespace) -> int:
         lr=args.lr,
         temperature=args.temperature,
         per_action=args.per_action,
+        mix_share=args.mix_share,
         seed=args.seed,
     )
     try:

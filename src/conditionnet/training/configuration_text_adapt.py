@@ -29,6 +29,9 @@ class TextAdaptConfig:
     lr: float = 5e-4  # AdamW; a usual LoRA rate (a whole-encoder fine-tune, --lora-rank 0, wants about 2e-5)
     temperature: float = 0.1  # SupCon's (Khosla et al. report 0.1 as their best)
     per_action: int = 256  # distinct sentences per action, as training's data.max_paraphrases_per_action
+    # share of each batch's sentences given a clause naming another action or its objects ("... next to the
+    # cup", "... so you can wipe the table"), still labelled the action they started as (text_adapt.MIXES)
+    mix_share: float = 0.0
     seed: int = 0
     min_cosine_verb: float = 0.6  # the bank's meaning check, as training's data.min_cosine_*
     min_cosine_object: float = 0.6
@@ -42,6 +45,7 @@ class TextAdaptConfig:
             ("--lr", self.lr > 0, "give a positive learning rate"),
             ("--temperature", self.temperature > 0, "give a positive temperature"),
             ("--per-action", self.per_action >= 1, "give at least 1"),
+            ("--mix-share", 0.0 <= self.mix_share <= 1.0, "give a share in [0, 1]"),
         ]
         for option, ok, fix in checks:
             if not ok:

@@ -8,6 +8,12 @@ training run draws: the same `TextTable` (each action's canonical text and up to
 the bank, after the bank's meaning check), and the same draw as `data.text_contrast` (an action uniformly,
 then one of its sentences). Paraphrases of one action are pulled together and apart from the other actions'.
 
+With `mix_share`, that share of each batch's sentences is joined to a word of another action by a connective that
+leaves the first action the one meant (`MIXES`: "put the bottle down next to the cup", "grab the rag so you can
+wipe the table"), and keeps its label: the bank's wordings name one action each, so without these a sentence
+that names another action's object or verb in passing is read as that action, the weak spot the held-out
+phrasings show.
+
 `objective="canonical"` trains a *text normaliser* instead: each sentence is pulled (cosine) onto the unadapted
 encoder's embedding of its action's canonical sentence, its anchor. The adapted encoder then maps a wording of
 an action to where the model already reads that action, so a model trained on the unadapted encoder uses it
@@ -52,6 +58,21 @@ from conditionnet.training.data import TextTable
 log = logging.getLogger(__name__)
 
 LOSS_FILE = "adaptation_loss.csv"
+#: connectives that add another action to a sentence and leave the sentence's own action the one meant:
+#: {a} a wording of the action meant, {b} a wording of another action, {o} an object another action names
+MIXES = (
+    "{a} next to the {o}",
+    "{a} near the {o}",
+    "{a} beside the {o}",
+    "{a} away from the {o}",
+    "{a} without touching the {o}",
+    "{a} and leave the {o} alone",
+    "{a} so you can {b}",
+    "{a} before you {b}",
+    "after you {b}, {a}",
+    "now that you {b}, {a}",
+    "don't {b} yet, {a}",
+)
 #: sentences per action whose mean similarity names a checked sentence's action (`identify_actions`)
 READOUT_NEIGHBOURS = 5
 
@@ -62,6 +83,33 @@ def adaptation_table(bank, actions: Sequence[str], encoder: TextEncoder, cfg: Te
         bank = bank.checked(encoder, sorted(actions), cfg.min_cosine_verb, cfg.min_cosine_object)
         bank.warn_uncovered(sorted(actions))
     return TextTable(actions, bank, cfg.per_action, seed=cfg.seed)
+
+
+def other_objects(bank, actions: Sequence[str]) -> dict[str, list[str]]:
+    """Per action, the names (with the bank's variants) of the objects the other actions name and it does not."""
+    named = {a: set(bank.parse(a)[1]) if bank is not None and bank.parse(a) else set() for a in actions}
+    out = {}
+    for action in actions:
+        others = sorted(set().union(*(named[b] for b in actions if b != action)) - named[action])
+        out[action] = [v for o in others for v in bank.objects.get(o, (o,))]
+    return out
+
+
+def mixed_texts(
+    table: TextTable, rows: np.ndarray, labels: np.ndarray, share: float, objects: dict, rng: np.random.Generator
+) -> list[str]:
+    """The batch's sentences, a `share` of them joined to another action by one of `MIXES` (label unchanged)."""
+    texts = [table.strings[r] for r in rows.tolist()]
+    for i in np.flatnonzero(rng.random(len(texts)) < share).tolist():
+        action = table.actions[int(labels[i])]
+        template = MIXES[int(rng.integers(len(MIXES)))]
+        if "{o}" in template and not objects.get(action):
+            continue
+        other = table.actions[int(rng.choice([j for j in range(len(table.actions)) if table.actions[j] != action]))]
+        b = table.strings[table.sample(other, rng, paraphrase=True)]
+        o = objects[action][int(rng.integers(len(objects[action])))] if "{o}" in template else ""
+        texts[i] = template.format(a=texts[i], b=b, o=o)
+    return texts
 
 
 def identify_actions(encoder: TextEncoder, table: TextTable, sentences: Sequence[str]) -> list[str]:
@@ -99,10 +147,12 @@ def fine_tune(
     cfg: TextAdaptConfig,
     on_step: Callable[[float], None] | None = None,
     anchors: torch.Tensor | None = None,
+    objects: dict[str, list[str]] | None = None,
 ):
     """`cfg.steps` AdamW steps on `model` (a SentenceTransformer), in place; the per-step losses. The supervised
     contrastive loss, or with `anchors` (one row per `table.actions`) each sentence's distance from its action's
-    anchor. Deterministic for a seed on one machine (dropout and the draws are seeded)."""
+    anchor; `cfg.mix_share` of the sentences mixed with another action (`mixed_texts`, `objects` from
+    `other_objects`). Deterministic for a seed on one machine (dropout and the draws are seeded)."""
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng([cfg.seed, 0xAD7])
     optimizer = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=cfg.lr)
@@ -112,7 +162,7 @@ def fine_tune(
     try:
         for _ in range(cfg.steps):
             rows, labels = table.contrast_batch(cfg.batch_size, rng)
-            features = tokenize([table.strings[r] for r in rows.tolist()])
+            features = tokenize(mixed_texts(table, rows, labels, cfg.mix_share, objects or {}, rng))
             z = model(features)["sentence_embedding"]  # both losses normalise
             if anchors is None:
                 loss = supervised_contrastive(z, torch.from_numpy(labels), cfg.temperature)
@@ -219,7 +269,7 @@ def adapt_text_encoder(
     anchors = source.encode(table.actions).clone() if cfg.objective == "canonical" else None
     adapter = add_lora(model, cfg) if cfg.lora_rank else None
     start = time.perf_counter()
-    losses = fine_tune(model, table, cfg, on_step, anchors)
+    losses = fine_tune(model, table, cfg, on_step, anchors, other_objects(bank, table.actions))
     seconds = time.perf_counter() - start
     adapted = wrap_sentence_transformer(model, cfg.encoder, "adapted", "adapted")
     after = identify_actions(adapted, table, sentences) if sentences else []
