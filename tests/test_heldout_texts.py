@@ -38,9 +38,12 @@ BANK_HOLDOUT = ROOT / "configs" / "texts" / "bank_holdout_bartending.yaml"
 
 
 FRESH = ROOT / "configs" / "texts" / "fresh_bartending.yaml"
+DEV = ROOT / "configs" / "texts" / "dev_bartending.yaml"
 
 
-@pytest.mark.parametrize("path, least", [(BANK_HOLDOUT, 4), (FRESH, 7)], ids=["bank_holdout", "fresh"])
+@pytest.mark.parametrize(
+    "path, least", [(BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7)], ids=["bank_holdout", "fresh", "dev"]
+)
 def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least):
     # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
     # training could sample: check every sentence the bank makes for its action (ParaphraseBank.enumerate
@@ -84,3 +87,15 @@ def test_holdout_phrasings_command_writes_wordings_the_training_half_cannot_make
     for t, h in zip(train["verbs"], heldout["verbs"]):
         assert not set(t["variants"]) & set(h["variants"])
     assert main(["data", "holdout-phrasings", "--suite", "bartending", "--holdout", "1.5", "--out", str(out)]) == 2
+
+
+def test_development_phrasings_share_no_sentence_with_the_reported_files():
+    # settings are chosen on the development file; a sentence in both would be tuned on and then reported
+    from conditionnet.text.paraphrases import tidy
+
+    def sentences(path):
+        return {tidy(s).lower().rstrip(".?!") for v in yaml.safe_load(path.read_text()).values() for s in v}
+
+    dev = sentences(DEV)
+    assert len(dev) >= 42
+    assert dev.isdisjoint(sentences(HELDOUT) | sentences(BANK_HOLDOUT) | sentences(FRESH))
