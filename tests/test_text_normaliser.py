@@ -178,7 +178,8 @@ def test_the_shipped_model_reads_other_wordings_through_its_normaliser(minilm):
 
 def test_readings_name_the_action_a_sentence_is_taken_for_and_misreads_are_reported(normaliser, minilm, capsys):
     from conditionnet.evaluation.texts import misread_phrasings, texts_footer
-    from conditionnet.scripts.monitor import _warn_misread
+    from conditionnet.cli import CLIError
+    from conditionnet.scripts.monitor import _check_misread
 
     norm = load_text_normaliser(normaliser, minilm)
     assert [(a, round(c, 4)) for a, c in norm.readings(ACTIONS)] == [(a, 1.0) for a in ACTIONS]
@@ -191,11 +192,16 @@ def test_readings_name_the_action_a_sentence_is_taken_for_and_misreads_are_repor
     assert "normaliser:" in footer and "reads 1 of them as another action" in footer and "'pick up bottle'" in footer
     assert misread_phrasings(minilm, phrasings) is None  # no normaliser, nothing to say
     assert "another action" not in texts_footer(minilm.source, None)
-    _warn_misread(norm, {"wipe table": "pick up bottle", "pick up cloth": "pick up cloth"})
+    _check_misread(norm, {"wipe table": "pick up bottle", "pick up cloth": "pick up cloth"}, "--texts T.yaml")
     out = capsys.readouterr().out
     assert "reads 'pick up bottle' (for 'wipe table') as 'pick up bottle'" in out and "'pick up cloth'" not in out
-    _warn_misread(minilm, {"wipe table": "pick up bottle"})
+    _check_misread(minilm, {"wipe table": "pick up bottle"}, "--texts T.yaml")
     assert capsys.readouterr().out == ""
+    # snapped, a misread sentence is asked as the other action itself: the monitor refuses to run with it
+    snapped = load_text_normaliser(normaliser, minilm, snap=True)
+    with pytest.raises(CLIError, match=r"--texts T.yaml: .* as 'pick up bottle'.*canonical sentence 'wipe table'"):
+        _check_misread(snapped, {"wipe table": "pick up bottle"}, "--texts T.yaml")
+    _check_misread(snapped, {"pick up cloth": "pick up cloth"}, "--texts T.yaml")  # read right: runs
 
 
 def test_snapping_gives_a_wording_the_anchor_it_is_read_as_and_keeps_the_reading(normaliser, minilm):

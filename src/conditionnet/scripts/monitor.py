@@ -191,20 +191,28 @@ def _worded_source(args):
         raise CLIError(str(exc)) from None
     print(f"action texts from {args.texts}: " + "; ".join(f"{a} -> {t!r}" for a, t in texts.items()))
     source = ModelSource.from_run(args.run, actions, args.precision, texts=texts)
-    _warn_misread(source.predictor.text_encoder, texts)
+    _check_misread(source.predictor.text_encoder, texts, f"--texts {args.texts}")
     return source
 
 
-def _warn_misread(encoder, texts: dict[str, str]) -> None:
-    """With a text normaliser, say which sentences it reads as another action than the one they are for: the
-    monitor would check that other action's conditions."""
+def _check_misread(encoder, texts: dict[str, str], where: str) -> None:
+    """With a text normaliser, name the sentences it reads as another action than the one they are for: the
+    monitor would check that other action's conditions. Snapped (`features.text_snap`), the model is asked
+    exactly that other action's sentence, so the run is refused; otherwise it is a warning."""
+    from conditionnet.cli import CLIError
     from conditionnet.evaluation.texts import misread_phrasings
 
     for m in misread_phrasings(encoder, {action: [sentence] for action, sentence in texts.items()}) or []:
-        print(
-            f"warning: the text normaliser reads {m['sentence']!r} (for {m['action']!r}) as {m['read_as']!r} "
-            f"(cosine {m['cosine']:.2f}); reword it"
+        said = (
+            f"the text normaliser reads {m['sentence']!r} (for {m['action']!r}) as {m['read_as']!r} "
+            f"(cosine {m['cosine']:.2f})"
         )
+        if getattr(encoder, "snap", False):
+            raise CLIError(
+                f"{where}: {said}, and snaps it there, so the monitor would check {m['read_as']!r} in its place; "
+                f"reword it or give the canonical sentence {m['action']!r}"
+            )
+        print(f"warning: {said}; reword it")
 
 
 def _seed_list(value: str) -> list[int]:
