@@ -313,6 +313,12 @@ def test_ship_carries_a_text_adapter_and_normaliser_and_the_shipped_config_reads
     assert sorted(p.name for p in (dest / TEXT_NORMALISER).iterdir()) == sorted(p.name for p in normaliser.iterdir())
     features = yaml.safe_load((dest / "config.yaml").read_text())["features"]
     assert (features["text_path"], features["text_normaliser"]) == (TEXT_ADAPTER, TEXT_NORMALISER)
+    assert features["text_snap"] is True  # a package with a normaliser snaps wordings unless told not to
+    for normaliser_arg, snap in [(str(normaliser), False), ("", True)]:
+        other = tmp_path / f"pkg-{bool(normaliser_arg)}-{snap}"
+        other.mkdir()
+        _copy_config(run, load_run(run), other, normaliser_arg, snap)
+        assert yaml.safe_load((other / "config.yaml").read_text())["features"]["text_snap"] is False
     shutil.rmtree(adapter)  # the shipped copy does not depend on the original folders
     shutil.rmtree(normaliser)
     moved = tmp_path / "conditionnet" / "pretrained" / "tiny"
@@ -332,7 +338,7 @@ def test_ship_recipe_makes_a_normaliser_adds_views_and_the_text_adapter_only_whe
     tmp_path, monkeypatch
 ):
     import conditionnet.cli as cli
-    from conditionnet.scripts.ship import TEXT_ADAPTER, TEXT_NORMALISER, run_recipe
+    from conditionnet.scripts.ship import SHIP_NORMALISER, TEXT_ADAPTER, TEXT_NORMALISER, run_recipe
 
     calls: list[list[str]] = []
     made = {
@@ -358,7 +364,8 @@ def test_ship_recipe_makes_a_normaliser_adds_views_and_the_text_adapter_only_whe
     monkeypatch.setattr(cli, "main", fake_main)
     run_recipe(tmp_path)  # the shipped model's recipe
     assert steps() == ["sim", "features", "adapt-text", "train", "evaluate"]
-    assert calls[2][-3:] == ["canonical", "--out", str(tmp_path / TEXT_NORMALISER)]
+    normalise = calls[2][calls[2].index("canonical") + 1 :]
+    assert normalise == [*SHIP_NORMALISER, "--out", str(tmp_path / TEXT_NORMALISER)]
     assert not any("augment" in a or "text_path" in a for c in calls for a in c)
 
     for f in [*made.values(), tmp_path / TEXT_NORMALISER / "adaptation.json"]:

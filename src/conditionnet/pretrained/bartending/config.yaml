@@ -61,6 +61,7 @@ features:
   text_path: ''
   text_weights: minilm-wc9332c31b66c62f2-d384
   text_normaliser: text_normaliser
+  text_snap: true
 seed: 1
 amp: auto
 num_threads: 0
