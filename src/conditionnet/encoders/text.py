@@ -405,7 +405,7 @@ class NormalisedTextEncoder(TextEncoder):
     With `snap` a sentence gets the nearest anchor itself, not the adapted embedding near it: the model then
     answers a wording exactly as it answers the canonical sentence of the action the wording is read as, so a
     wording read right costs nothing, where an embedding a little off its anchor can still move the model's
-    answer on some frames (docs/results.md, "Snapping wordings to their action"). A wording read as the wrong
+    answer on some frames (docs/results.md, "Mixed sentences and snapping"). A wording read as the wrong
     action is answered as that action either way."""
 
     def __init__(
