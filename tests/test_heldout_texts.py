@@ -41,9 +41,7 @@ FRESH = ROOT / "configs" / "texts" / "fresh_bartending.yaml"
 DEV = ROOT / "configs" / "texts" / "dev_bartending.yaml"
 
 
-@pytest.mark.parametrize(
-    "path, least", [(BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7)], ids=["bank_holdout", "fresh", "dev"]
-)
+@pytest.mark.parametrize("path, least", [(BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7)], ids=["bank_holdout", "fresh", "dev"])
 def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least):
     # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
     # training could sample: check every sentence the bank makes for its action (ParaphraseBank.enumerate

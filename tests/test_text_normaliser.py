@@ -177,8 +177,8 @@ def test_the_shipped_model_reads_other_wordings_through_its_normaliser(minilm):
 
 
 def test_readings_name_the_action_a_sentence_is_taken_for_and_misreads_are_reported(normaliser, minilm, capsys):
-    from conditionnet.evaluation.texts import misread_phrasings, texts_footer
     from conditionnet.cli import CLIError
+    from conditionnet.evaluation.texts import misread_phrasings, texts_footer
     from conditionnet.scripts.monitor import _check_misread
 
     norm = load_text_normaliser(normaliser, minilm)
@@ -208,7 +208,7 @@ def test_snapping_gives_a_wording_the_anchor_it_is_read_as_and_keeps_the_reading
     plain = load_text_normaliser(normaliser, minilm)
     snapped = load_text_normaliser(normaliser, minilm, snap=True)
     sentence = PARAPHRASE[1]
-    (read_as, cosine), = snapped.readings([sentence])
+    ((read_as, cosine),) = snapped.readings([sentence])
     assert torch.allclose(snapped.encode([sentence]), minilm.encode([read_as]), atol=1e-6)  # the anchor itself
     assert not torch.allclose(plain.encode([sentence]), minilm.encode([read_as]), atol=1e-3)
     assert torch.allclose(snapped.encode(ACTIONS), minilm.encode(ACTIONS), atol=1e-6)

@@ -415,9 +415,7 @@ def _write_reference(path: Path, loaded, data_dir: Path, dest: Path) -> None:
             )
 
 
-def _text_encoder_note(
-    encoder: str, adapter: dict | None, normaliser: dict | None = None, snap: bool = False
-) -> str:
+def _text_encoder_note(encoder: str, adapter: dict | None, normaliser: dict | None = None, snap: bool = False) -> str:
     if not adapter:
         note = f"`{encoder}` (frozen)"
     else:
@@ -430,13 +428,19 @@ def _text_encoder_note(
     if not normaliser:
         return note
     settings, bank = normaliser.get("settings", {}), normaliser.get("bank") or {}
-    mixed = f", {settings['mix_share']:.0%} of its sentences mixed with another action" if settings.get("mix_share") else ""
+    mixed = (
+        f", {settings['mix_share']:.0%} of its sentences mixed with another action" if settings.get("mix_share") else ""
+    )
     return (
         f"{note}; read through the text normaliser in `{TEXT_NORMALISER}/` (a LoRA adapter of rank "
         f"{settings.get('lora_rank')}, {settings.get('steps')} steps of `conditionnet data adapt-text --objective "
         f"canonical` on the bank `{bank.get('name')}`{mixed}), which maps other wordings of the six actions onto "
         "their canonical sentences' embeddings and leaves those six sentences to MiniLM itself"
-        + ("; each wording is then given the embedding of the sentence it is read as (`features.text_snap`)" if snap else "")
+        + (
+            "; each wording is then given the embedding of the sentence it is read as (`features.text_snap`)"
+            if snap
+            else ""
+        )
     )
 
 
