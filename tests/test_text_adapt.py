@@ -102,7 +102,9 @@ def test_mixed_sentences_keep_their_own_wording_and_name_another_actions_object(
     assert "bottle" not in objects["pick up bottle"] and "cup" not in objects["pour juice into cup"]
     rows, labels = table.contrast_batch(200, np.random.default_rng(0))
     plain = [table.strings[r] for r in rows.tolist()]
-    assert mixed_texts(table, rows, labels, 0.0, objects, np.random.default_rng(1)) == plain
+    rng = np.random.default_rng(1)
+    assert mixed_texts(table, rows, labels, 0.0, objects, rng) == plain
+    assert rng.random() == np.random.default_rng(1).random()  # unmixed draws nothing: adaptations as before
     mixed = mixed_texts(table, rows, labels, 1.0, objects, np.random.default_rng(1))
     assert mixed == mixed_texts(table, rows, labels, 1.0, objects, np.random.default_rng(1))  # seeded
     assert all(m != p and p in m for m, p in zip(mixed, plain))  # every one mixed, its own wording kept

@@ -100,6 +100,8 @@ def mixed_texts(
 ) -> list[str]:
     """The batch's sentences, a `share` of them joined to another action by one of `MIXES` (label unchanged)."""
     texts = [table.strings[r] for r in rows.tolist()]
+    if share <= 0:  # draws nothing, so an unmixed adaptation draws what it drew before mixing existed
+        return texts
     for i in np.flatnonzero(rng.random(len(texts)) < share).tolist():
         action = table.actions[int(labels[i])]
         template = MIXES[int(rng.integers(len(MIXES)))]
