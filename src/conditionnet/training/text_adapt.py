@@ -87,7 +87,8 @@ def adaptation_table(bank, actions: Sequence[str], encoder: TextEncoder, cfg: Te
 
 def other_objects(bank, actions: Sequence[str]) -> dict[str, list[str]]:
     """Per action, the names (with the bank's variants) of the objects the other actions name and it does not."""
-    named = {a: set(bank.parse(a)[1]) if bank is not None and bank.parse(a) else set() for a in actions}
+    parsed = {a: bank.parse(a) if bank is not None else None for a in actions}
+    named = {a: set(p[1]) if p else set() for a, p in parsed.items()}
     out = {}
     for action in actions:
         others = sorted(set().union(*(named[b] for b in actions if b != action)) - named[action])
