@@ -41,12 +41,26 @@ FRESH = ROOT / "configs" / "texts" / "fresh_bartending.yaml"
 DEV = ROOT / "configs" / "texts" / "dev_bartending.yaml"
 
 
-@pytest.mark.parametrize("path, least", [(BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7)], ids=["bank_holdout", "fresh", "dev"])
-def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least):
+BLIND2 = ROOT / "configs" / "texts" / "blind2_bartending.yaml"
+NORMALISER_BANK = BANK.parent / "bartending_normaliser.yaml"
+FILES = [(HELDOUT, 4), (BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7), (BLIND2, 7)]
+
+
+def as_dict(bank) -> dict:
+    """The YAML shape `bank_can_generate` reads, of a loaded (possibly extended) bank."""
+    return {
+        "objects": {k: list(vs[1:]) for k, vs in bank.objects.items()},
+        "verbs": [{"template": f.template, "variants": list(f.variants[1:])} for f in bank.frames],
+    }
+
+
+@pytest.mark.parametrize("bank_path", [BANK, NORMALISER_BANK], ids=["suite bank", "normaliser bank"])
+@pytest.mark.parametrize("path, least", FILES, ids=["written", "bank_holdout", "fresh", "dev", "blind2"])
+def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least, bank_path):
     # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
-    # training could sample: check every sentence the bank makes for its action (ParaphraseBank.enumerate
-    # with no cap gives all of them; case and final punctuation ignored), and the template match above
-    # across all object names.
+    # training (of the model, or of the text normaliser on its extended bank) could sample: check every
+    # sentence the bank makes for its action (ParaphraseBank.enumerate with no cap gives all of them; case and
+    # final punctuation ignored), and the template match above across all object names.
     import numpy as np
 
     from conditionnet.text.paraphrases import ParaphraseBank, tidy
@@ -54,13 +68,13 @@ def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, le
     def plain(sentence: str) -> str:
         return tidy(sentence).lower().rstrip(".?!")
 
-    bank = yaml.safe_load(BANK.read_text())
     texts = load_texts(
         path,
         [a["text"] for a in yaml.safe_load((BANK.parent.parent / "bartending.yaml").read_text())["actions"]],
     )
     assert len(texts) == 6 and all(len(v) >= least for v in texts.values())
-    loaded = ParaphraseBank.load(BANK)
+    loaded = ParaphraseBank.load(bank_path)
+    bank = as_dict(loaded)
     made = []
     for action, sentences in texts.items():
         generated = {plain(s) for s in loaded.enumerate(action, 10**7, np.random.default_rng(0))}
@@ -96,4 +110,4 @@ def test_development_phrasings_share_no_sentence_with_the_reported_files():
 
     dev = sentences(DEV)
     assert len(dev) >= 42
-    assert dev.isdisjoint(sentences(HELDOUT) | sentences(BANK_HOLDOUT) | sentences(FRESH))
+    assert dev.isdisjoint(sentences(HELDOUT) | sentences(BANK_HOLDOUT) | sentences(FRESH) | sentences(BLIND2))

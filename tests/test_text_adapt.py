@@ -71,6 +71,8 @@ def _table_loss(model, table: TextTable) -> float:
         ("lr", 0.0, "--lr"),
         ("per_action", 0, "--per-action"),
         ("mix_share", 1.5, "--mix-share"),
+        ("min_cosine_verb", 1.2, "--min-cosine"),
+        ("min_cosine_object", -0.1, "--min-cosine"),
     ],
 )
 def test_config_errors_name_the_option(field, value, option):
@@ -91,6 +93,17 @@ def test_adaptation_table_is_what_training_embeds(bank):
     for action in ACTIONS:  # canonical first, then paraphrases, at most per_action distinct
         rows = table.paraphrases[action].tolist()
         assert table.strings[rows[0]] == action and 1 < len(rows) <= 8 and len(set(rows)) == len(rows)
+
+
+def test_the_meaning_check_drops_far_variants_unless_its_threshold_is_zero(bank):
+    class Far(HashTextEncoder):  # every sentence but the canonical ones lies far from them
+        def encode(self, texts):
+            return torch.stack([torch.eye(2)[0] if t in ACTIONS else torch.eye(2)[1] for t in texts])
+
+    checked = adaptation_table(bank, ACTIONS, Far(), TextAdaptConfig(per_action=8))
+    kept = adaptation_table(bank, ACTIONS, Far(), TextAdaptConfig(per_action=8, min_cosine_verb=0, min_cosine_object=0))
+    assert all(len(checked.paraphrases[a]) == 1 for a in ACTIONS)  # only the canonical sentence survives
+    assert all(len(kept.paraphrases[a]) == 8 for a in ACTIONS)
 
 
 def test_mixed_sentences_keep_their_own_wording_and_name_another_actions_object(bank):
@@ -261,6 +274,8 @@ def test_cli_errors_name_the_option(tmp_path, capsys):
     base = ["data", "adapt-text", "--suite", "bartending", "--out", str(tmp_path / "enc")]
     assert main([*base, "--steps", "0"]) == 2
     assert "--steps" in capsys.readouterr().err
+    assert main([*base, "--min-cosine", "1.5"]) == 2
+    assert "--min-cosine: 1.5 is not usable" in capsys.readouterr().err
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"juggle balls": ["x"]}))
     assert main([*base, "--check", str(bad)]) == 2

@@ -217,6 +217,57 @@ def test_bank_falls_back_for_unknown_actions():
     assert load_paraphrase_bank("no-such-suite-xyz") is None
 
 
+def test_a_bank_file_can_extend_another_and_list_only_its_additions(tmp_path):
+    base = load_paraphrase_bank("bartending")
+    extra = tmp_path / "extra.yaml"
+    extra.write_text(
+        "extends: bartending\n"
+        "verbs:\n"
+        '  - {template: "pick up {0}", variants: ["yank up the {0}", "grab the {0}"]}\n'
+        '  - {template: "shake {0}", variants: ["jiggle the {0}"]}\n'
+        "objects: {bottle: [decanter flask]}\n"
+    )
+    bank = load_paraphrase_bank(str(extra))
+    pick = next(f for f in bank.frames if f.template == "pick up {0}")
+    old = next(f for f in base.frames if f.template == "pick up {0}")
+    assert pick.variants == (*old.variants, "yank up the {0}")  # appended, no duplicate of "grab the {0}"
+    assert pick.verb == old.verb and bank.name == "extra"
+    assert bank.parse("shake bottle")[0].template == "shake {0}"
+    assert (
+        bank.objects["bottle"] == (*base.objects["bottle"], "decanter flask")
+        and bank.objects["cup"] == base.objects["cup"]
+    )
+    assert "yank up the decanter flask" in bank.enumerate("pick up bottle", 10**6, np.random.default_rng(0))
+    # the more specific template still wins once frames are merged
+    assert bank.parse("wipe table with cloth")[0].template == "wipe {0} with {1}"
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("extends: no-such-bank-xyz\n", "no packaged bank of that name"),
+        ("extends: missing.yaml\n", "no such bank file"),
+        ("extends: loop.yaml\n", "in a loop"),
+    ],
+    ids=["unknown name", "missing file", "loop"],
+)
+def test_a_bad_extends_names_the_file_and_the_fix(tmp_path, text, match):
+    path = tmp_path / "loop.yaml"
+    path.write_text(text)
+    with pytest.raises(ValueError, match=match) as err:
+        load_paraphrase_bank(str(path))
+    assert str(path) in str(err.value)
+
+
+def test_the_packaged_normaliser_bank_extends_the_suite_bank():
+    suite, extended = load_paraphrase_bank("bartending"), load_paraphrase_bank("bartending_normaliser")
+    assert {f.template for f in suite.frames} <= {f.template for f in extended.frames}
+    for frame in suite.frames:
+        more = next(f for f in extended.frames if f.template == frame.template)
+        assert more.variants[: len(frame.variants)] == frame.variants
+    assert sum(len(f.variants) for f in extended.frames) > sum(len(f.variants) for f in suite.frames)
+
+
 def test_meaning_check_drops_far_variants_and_keeps_originals():
     class Toy:  # cosine 1 for anything with "bottle"-family words, 0 otherwise
         def encode(self, texts):

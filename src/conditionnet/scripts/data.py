@@ -371,6 +371,14 @@ def _add_adapt_text_parser(sub) -> None:
         default=d.mix_share,
         help="share of sentences given a clause naming another action, keeping their label (default %(default)s)",
     )
+    p.add_argument(
+        "--min-cosine",
+        type=float,
+        default=d.min_cosine_verb,
+        metavar="C",
+        help="the bank's meaning check: drop verb and object variants whose sentence is further than cosine C "
+        "from the canonical one under the unadapted encoder; 0 keeps every variant (default %(default)s)",
+    )
     p.add_argument("--seed", type=int, default=d.seed)
     p.add_argument(
         "--check", action="append", default=[], metavar="TEXTS.yaml", help="phrasings to read out (repeatable)"
@@ -400,6 +408,8 @@ def _adapt_text(args: argparse.Namespace) -> int:
         per_action=args.per_action,
         mix_share=args.mix_share,
         seed=args.seed,
+        min_cosine_verb=args.min_cosine,
+        min_cosine_object=args.min_cosine,
     )
     try:
         cfg.validate()

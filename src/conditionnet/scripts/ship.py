@@ -35,9 +35,10 @@ SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, nev
 # 0.81 to 0.92 condition F1 and held the other looks and the monitoring within a retraining's spread
 # (docs/results.md, "A share of randomised episodes at full scale").
 SHIP_PALETTE_SHARE = 0.25
-#: the recipe's text normaliser: half of its sentences mixed with another action, 400 steps (chosen on the
-#: development phrasings, docs/results.md "Mixed sentences and snapping")
-SHIP_NORMALISER = ("--mix-share", "0.5", "--steps", "400")
+#: the recipe's text normaliser: the suite's bank with the packaged extension of wordings the model never
+#: trained on, every variant kept (no meaning check), half of its sentences mixed with another action, 400 steps
+#: (chosen on the development phrasings, docs/results.md "Mixed sentences and snapping", "A bank of its own")
+SHIP_NORMALISER = ("--bank", "bartending_normaliser", "--min-cosine", "0", "--mix-share", "0.5", "--steps", "400")
 TEXT_ADAPTER = "text_adapter"  # where a shipped model keeps the LoRA adapter of its text encoder
 TEXT_NORMALISER = "text_normaliser"  # where it keeps its text normaliser (features.text_normaliser)
 
@@ -431,6 +432,8 @@ def _text_encoder_note(encoder: str, adapter: dict | None, normaliser: dict | No
     mixed = (
         f", {settings['mix_share']:.0%} of its sentences mixed with another action" if settings.get("mix_share") else ""
     )
+    if settings.get("min_cosine_verb") == 0 and settings.get("min_cosine_object") == 0:
+        mixed += ", every variant of the bank kept"
     return (
         f"{note}; read through the text normaliser in `{TEXT_NORMALISER}/` (a LoRA adapter of rank "
         f"{settings.get('lora_rank')}, {settings.get('steps')} steps of `conditionnet data adapt-text --objective "

@@ -8,6 +8,12 @@ vocabulary with `conditionnet data paraphrases` (`conditionnet.text.starter`). T
 `ParaphraseBank.checked(text_encoder, ...)`, applies to every bank training loads: it drops every variant
 whose cosine to the canonical sentence is below a threshold.
 
+A bank file may start from another bank (`extends: NAME|FILE`, a packaged bank's name or a path relative to
+the file) and list only what it adds: its variants are appended to the frame of the same template, its new
+templates become new frames and its object names are added to the base's. The packaged
+`bartending_normaliser.yaml` is such a file: wordings the shipped text normaliser learns that the shipped
+model never trained on.
+
 Verb variants are *templates* ("fill the {1} with {0}" for "pour {0} into {1}") so that reorderings stay
 grammatical. An action that matches no template (a dataset from another suite) keeps its verb and only
 has known object names replaced; if nothing matches it is used as is.
@@ -70,11 +76,12 @@ class ParaphraseBank:
 
     # ---- loading ------------------------------------------------------------------------------
     @classmethod
-    def from_dict(cls, data: dict, where: str = "paraphrase bank") -> ParaphraseBank:
-        if not isinstance(data, dict) or "verbs" not in data or "objects" not in data:
+    def from_dict(cls, data: dict, where: str = "paraphrase bank", partial: bool = False) -> ParaphraseBank:
+        """A bank from its YAML mapping; `partial` (an `extends` file) lets 'verbs' or 'objects' be left out."""
+        if not isinstance(data, dict) or not partial and ("verbs" not in data or "objects" not in data):
             raise ValueError(f"{where}: expected keys 'verbs' (list) and 'objects' (mapping)")
         frames = []
-        for i, entry in enumerate(data["verbs"]):
+        for i, entry in enumerate(data.get("verbs") or []):
             try:
                 template = " ".join(str(entry["template"]).split())
                 variants = [template] + [" ".join(str(v).split()) for v in entry.get("variants", [])]
@@ -83,7 +90,7 @@ class ParaphraseBank:
                 raise ValueError(f"{where}: verbs[{i}] needs 'template' and 'variants' ({exc})") from None
         objects = {
             str(k): tuple(dict.fromkeys([str(k)] + [" ".join(str(v).split()) for v in (vs or [])]))
-            for k, vs in dict(data["objects"]).items()
+            for k, vs in dict(data.get("objects") or {}).items()
         }
         # Most specific templates first, so "wipe {0} with {1}" wins over "wipe {0}".
         frames.sort(key=lambda f: -len(_SLOT.sub("", f.template)))
@@ -93,7 +100,20 @@ class ParaphraseBank:
     def load(cls, path: str | Path) -> ParaphraseBank:
         path = Path(path)
         with open(path, encoding="utf-8") as fh:
-            return cls.from_dict(yaml.safe_load(fh), str(path))
+            return _bank_file(path, yaml.safe_load(fh))
+
+    def extended(self, extra: ParaphraseBank, name: str | None = None) -> ParaphraseBank:
+        """This bank with `extra`'s wordings added after its own (frames matched by template, objects by name)."""
+        frames = {f.template: f for f in self.frames}
+        for f in extra.frames:
+            base = frames.get(f.template)
+            variants = (*base.variants, *f.variants) if base else f.variants
+            frames[f.template] = VerbFrame(base.verb if base else f.verb, f.template, tuple(dict.fromkeys(variants)))
+        objects = dict(self.objects)
+        for k, vs in extra.objects.items():
+            objects[k] = tuple(dict.fromkeys((*objects.get(k, (k,)), *vs)))
+        ordered = sorted(frames.values(), key=lambda f: -len(_SLOT.sub("", f.template)))
+        return ParaphraseBank(name or extra.name, tuple(ordered), objects)
 
     # ---- parsing and sampling -----------------------------------------------------------------
     def parse(self, action: str) -> tuple[VerbFrame, list[str]] | None:
@@ -238,6 +258,32 @@ def _suite_bank(path: Path, data: dict) -> ParaphraseBank | None:
     return load_paraphrase_bank(str(data.get("name", path.stem)))
 
 
+def _bank_file(path: Path, data, chain: tuple[Path, ...] = ()) -> ParaphraseBank:
+    """The bank of a bank file's mapping `data`, on top of the bank it `extends` if it names one."""
+    base_name = data.get("extends") if isinstance(data, dict) else None
+    if not base_name:
+        return ParaphraseBank.from_dict(data, str(path))
+    extra = ParaphraseBank.from_dict(data, str(path), partial=True)
+    where = f"{path}: extends {base_name!r}"
+    base_path = Path(str(base_name))
+    if base_path.suffix in (".yaml", ".yml"):
+        base_path = base_path if base_path.is_absolute() else path.parent / base_path
+        if not base_path.is_file():
+            raise ValueError(
+                f"{where}: no such bank file; give a packaged bank's name or a path relative to {path.parent}"
+            )
+    else:
+        found = bundled_bank_path(str(base_name))
+        if found is None:
+            raise ValueError(f"{where}: no packaged bank of that name; give a packaged bank's name or a bank file")
+        base_path = found
+    if base_path.resolve() in chain or base_path.resolve() == path.resolve():
+        raise ValueError(f"{where}: the banks extend each other in a loop; make one of them a full bank")
+    base_data = yaml.safe_load(base_path.read_text(encoding="utf-8"))
+    base = _bank_file(base_path, base_data, (*chain, path.resolve()))
+    return base.extended(extra, str(data.get("name", path.stem)))
+
+
 def load_paraphrase_bank(name_or_path: str | None) -> ParaphraseBank | None:
     """The bank for a suite name (shipped with the package), a bank YAML file, or a suite YAML file (the
     bank it names, else the packaged one of its name); None (with a warning) if there is none."""
@@ -248,7 +294,7 @@ def load_paraphrase_bank(name_or_path: str | None) -> ParaphraseBank | None:
         data = yaml.safe_load(p.read_text(encoding="utf-8"))
         if isinstance(data, dict) and "actions" in data:  # a suite file (a bank has no actions)
             return _suite_bank(p, data)
-        return ParaphraseBank.from_dict(data, str(p))
+        return _bank_file(p, data)
     path = bundled_bank_path(str(name_or_path))
     if path is None:
         log.warning(

@@ -33,20 +33,34 @@ class TextAdaptConfig:
     # cup", "... so you can wipe the table"), still labelled the action they started as (text_adapt.MIXES)
     mix_share: float = 0.0
     seed: int = 0
-    min_cosine_verb: float = 0.6  # the bank's meaning check, as training's data.min_cosine_*
+    # the bank's meaning check, as training's data.min_cosine_* (0 for both: every variant is kept)
+    min_cosine_verb: float = 0.6
     min_cosine_object: float = 0.6
 
     def validate(self) -> None:
+        cosine = "give a cosine in [0, 1] (0 keeps every variant)"
         checks = [
-            ("--objective", self.objective in OBJECTIVES, f"choose one of {', '.join(OBJECTIVES)}"),
-            ("--lora-rank", self.lora_rank >= 0, "give a positive rank, or 0 to fine-tune every weight"),
-            ("--steps", self.steps >= 1, "give at least 1"),
-            ("--batch-size", self.batch_size >= 2, "give at least 2 (the loss compares sentences of a batch)"),
-            ("--lr", self.lr > 0, "give a positive learning rate"),
-            ("--temperature", self.temperature > 0, "give a positive temperature"),
-            ("--per-action", self.per_action >= 1, "give at least 1"),
-            ("--mix-share", 0.0 <= self.mix_share <= 1.0, "give a share in [0, 1]"),
+            ("--objective", self.objective, self.objective in OBJECTIVES, f"choose one of {', '.join(OBJECTIVES)}"),
+            (
+                "--lora-rank",
+                self.lora_rank,
+                self.lora_rank >= 0,
+                "give a positive rank, or 0 to fine-tune every weight",
+            ),
+            ("--steps", self.steps, self.steps >= 1, "give at least 1"),
+            (
+                "--batch-size",
+                self.batch_size,
+                self.batch_size >= 2,
+                "give at least 2 (the loss compares sentences of a batch)",
+            ),
+            ("--lr", self.lr, self.lr > 0, "give a positive learning rate"),
+            ("--temperature", self.temperature, self.temperature > 0, "give a positive temperature"),
+            ("--per-action", self.per_action, self.per_action >= 1, "give at least 1"),
+            ("--mix-share", self.mix_share, 0.0 <= self.mix_share <= 1.0, "give a share in [0, 1]"),
+            ("--min-cosine", self.min_cosine_verb, 0.0 <= self.min_cosine_verb <= 1.0, cosine),
+            ("--min-cosine", self.min_cosine_object, 0.0 <= self.min_cosine_object <= 1.0, cosine),
         ]
-        for option, ok, fix in checks:
+        for option, value, ok, fix in checks:
             if not ok:
-                raise TextAdaptError(f"{option}: {getattr(self, option[2:].replace('-', '_'))} is not usable; {fix}")
+                raise TextAdaptError(f"{option}: {value} is not usable; {fix}")

@@ -1,0 +1,272 @@
+# Wordings the bartending text normaliser learns beyond the suite's bank (`conditionnet data adapt-text
+# --objective canonical --bank bartending_normaliser`, the shipped package's normaliser). It extends
+# bartending.yaml: each verb frame's variants below are added after the suite bank's own, the object names
+# after its names. The shipped model was trained on the suite bank alone; these wordings reach only the
+# normaliser, so adding one here needs no retraining of the model. Written without sight of any phrasing file
+# in configs/texts/ (casual and regional verbs, requests and questions, purpose and manner clauses, end-state
+# descriptions, passive and object-first forms); no variant may make a sentence of one of those files
+# (tests/test_heldout_texts.py).
+name: bartending_normaliser
+extends: bartending
+verbs:
+- template: pick up {0}
+  variants:
+  - grab {0} off the table
+  - snag the {0}
+  - nab the {0}
+  - clutch the {0}
+  - grab ahold of the {0}
+  - take the {0} into your hand
+  - get the {0} in your grip
+  - raise the {0} off the table
+  - lift the {0} up off the surface
+  - hold the {0} up off the table
+  - pick that {0} up
+  - could you pick up the {0}?
+  - would you grab the {0} for me?
+  - can you lift the {0} off the table?
+  - please lift the {0}
+  - pick the {0} up, please
+  - I need you to pick up the {0}
+  - I'd like you to grab the {0}
+  - go ahead and pick up the {0}
+  - let's pick up the {0}
+  - time to grab the {0}
+  - next, lift the {0}
+  - first, pick up the {0}
+  - pick up the {0} carefully
+  - carefully lift the {0} off the table
+  - gently pick the {0} up
+  - grab the {0} firmly and lift it
+  - close your gripper around the {0} and lift
+  - grip the {0} and raise it off the table
+  - take hold of the {0} and lift it up
+  - grab the {0} and hold it
+  - pick up the {0} and hold onto it
+  - lift the {0} so it is no longer on the table
+  - pick up the {0} so it is held in the gripper
+  - the {0} has to be lifted off the table
+  - the {0} is to be picked up
+- template: pour {0} into {1}
+  variants:
+  - fill the {1} up with some {0}
+  - fill up the {1} with some {0}
+  - fill the {1} to the top with {0}
+  - top the {1} up with {0}
+  - top up the {1} with some {0}
+  - pour out the {0} into the {1}
+  - pour a bit of {0} into the {1}
+  - pour a little of the {0} into the {1}
+  - splash some {0} into the {1}
+  - put a splash of {0} in the {1}
+  - serve up some {0} in the {1}
+  - serve a drink by pouring {0} into the {1}
+  - pour me a {1} of {0}
+  - pour me some {0} in the {1}
+  - empty the {0} out into the {1}
+  - empty the bottle of {0} into the {1}
+  - could you pour some {0} into the {1}?
+  - would you fill the {1} with {0}?
+  - can you top up the {1} with {0}?
+  - please fill the {1} with {0}
+  - I'd like some {0} poured into the {1}
+  - I want some {0} in the {1}
+  - make sure the {1} ends up full of {0}
+  - pour the {0} until the {1} is nearly full
+  - pour {0} into the {1} so that it is full
+  - pour the {0} into the {1} for the customer
+  - carefully pour the {0} into the {1} without spilling
+  - slowly pour the {0} into the {1}
+  - hold the bottle over the {1} and tip the {0} in
+  - tip the bottle so the {0} pours into the {1}
+  - the {1} needs some {0} in it
+  - the {1} should be topped up with {0}
+  - the {1} wants filling with {0}
+  - the {0} should be poured into the {1}
+- template: place {0} on {1}
+  variants:
+  - put the {0} back down on the {1}
+  - put the {0} back onto the {1}
+  - place the {0} back on the {1}
+  - set the {0} back onto the {1}
+  - lay the {0} down on the {1}
+  - pop the {0} down on the {1}
+  - pop the {0} back on the {1}
+  - stick the {0} back on the {1}
+  - plonk the {0} down on the {1}
+  - plop the {0} on the {1}
+  - drop the {0} off on the {1}
+  - deposit the {0} back on the {1}
+  - replace the {0} on the {1}
+  - ease the {0} down onto the {1}
+  - gently lower the {0} onto the {1}
+  - set the {0} down carefully on the {1}
+  - bring the {0} down to rest on the {1}
+  - leave the {0} resting on the {1}
+  - put the {0} down so it sits on the {1}
+  - put the {0} back in its spot on the {1}
+  - put the {0} back down where it belongs on the {1}
+  - get the {0} back on the {1}
+  - let the {0} go on the {1}
+  - release the {0} once it touches the {1}
+  - lower the {0} onto the {1} and open the gripper
+  - lower the {0} to the {1} and release your grip
+  - set the {0} down on the {1} and let go of it
+  - return the {0} to the {1} and let go
+  - could you put the {0} back on the {1}?
+  - would you set the {0} down on the {1}?
+  - please place the {0} back on the {1}
+  - I'd like you to set the {0} down on the {1}
+  - go ahead and put the {0} down on the {1}
+  - done with the {0}, put it down on the {1}
+  - the {0} should be back on the {1}
+  - the {0} should end up sitting on the {1}
+  - the {0} can go back down on the {1}
+  - the {0} is to be set down on the {1}
+- template: wipe {0} with {1}
+  variants:
+  - wipe the {0} down using the {1}
+  - wipe up the {0} with the {1}
+  - wipe the {0} over with the {1}
+  - wipe clean the {0} with the {1}
+  - swipe the {0} with the {1}
+  - tidy up the {0} with the {1}
+  - give the {0} a wipe down with the {1}
+  - give the {0} a quick wipe with the {1}
+  - give the {0} a once-over with the {1}
+  - dry the {0} off with the {1}
+  - clean the spill up off the {0} with the {1}
+  - mop up the mess on the {0} with the {1}
+  - soak up the spilled juice on the {0} with the {1}
+  - wipe away the spill on the {0} with the {1}
+  - dab the spill on the {0} with the {1}
+  - clean the dirt off the {0} with the {1}
+  - wipe the crumbs off the {0} with the {1}
+  - get the mess off the {0} with the {1}
+  - wipe the {0} with the {1} to get rid of the spill
+  - use the {1} to wipe the {0} dry
+  - use the {1} to dry the {0}
+  - use the {1} to clean up the spill on the {0}
+  - use the {1} to get the {0} clean
+  - rub the {1} back and forth across the {0}
+  - pass the {1} over the {0}
+  - slide the {1} across the {0} to clean it
+  - wipe the {0} with the {1} using back-and-forth strokes
+  - wipe the {0} with the {1} so it's clean
+  - wipe the {0} with the {1} until it's clean and dry
+  - could you wipe the {0} with the {1}?
+  - would you clean the {0} with the {1}?
+  - can you give the {0} a wipe with the {1}?
+  - please clean the {0} using the {1}
+  - I need the {0} wiped with the {1}
+  - with the {1}, wipe down the {0}
+  - using the {1}, clean up the {0}
+  - the {0} needs cleaning with the {1}
+  - the {0} should be wiped down using the {1}
+  - the {0} is to be cleaned with the {1}
+- template: wipe {0}
+  variants:
+  - wipe up the {0}
+  - wipe clean the {0}
+  - wipe the {0} over
+  - clean the {0} down
+  - tidy up the {0}
+  - give the {0} a quick wipe
+  - give the {0} a quick clean
+  - give the {0} a once-over
+  - do a wipe of the {0}
+  - wipe the {0} thoroughly
+  - scrub the {0} until it's clean
+  - dry the {0} off
+  - wipe the {0} until it's dry
+  - soak up the spill on the {0}
+  - wipe away the spill on the {0}
+  - wipe the mess off the {0}
+  - get rid of the spill on the {0}
+  - clean the dirt off the {0}
+  - wipe the crumbs off the {0}
+  - dry up the wet patch on the {0}
+  - wipe the {0} so there is no juice left on it
+  - wipe the {0} with back-and-forth strokes
+  - sweep across the {0} with wiping strokes
+  - make sure the {0} is clean and dry
+  - leave the {0} clean
+  - the {0} is dirty, wipe it
+  - the {0} is sticky, clean it up
+  - there's juice on the {0}, wipe it up
+  - there's a spill on the {0}, please clean it
+  - could you wipe down the {0}?
+  - would you give the {0} a wipe?
+  - can you clean up the {0}?
+  - please clean the {0}
+  - I need the {0} wiped down
+  - the {0} needs a clean
+  - the {0} needs to be wiped down
+  - the {0} should be wiped
+  - the {0} wants wiping
+objects:
+  bottle:
+  - juice carafe
+  - juice pitcher
+  - plastic juice bottle
+  - bottle of OJ
+  - OJ bottle
+  - apple juice bottle
+  - squash bottle
+  - bottle of squash
+  - one-litre bottle
+  - drinks flask
+  - glass jug
+  - screw-top bottle
+  juice:
+  - blackcurrant juice
+  - tropical juice
+  - multifruit juice
+  - orange squash
+  - some OJ
+  - a drop of juice
+  - a bit of juice
+  - a splash of the juice
+  - the juice drink
+  - fruity drink
+  - the orange juice
+  cup:
+  - plastic beaker
+  - water tumbler
+  - drinking mug
+  - juice beaker
+  - tumbler cup
+  - glass cup
+  - pint
+  - small tumbler
+  - empty beaker
+  - stemless glass
+  - serving cup
+  - the customer's glass
+  table:
+  - bartop
+  - bar-top
+  - counter space
+  - surface of the table
+  - top of the table
+  - kitchen worktop
+  - work area
+  - bar bench
+  - serving bar
+  - dining surface
+  - wooden tabletop
+  - laminate worktop
+  cloth:
+  - j-cloth
+  - dishrag
+  - dish rag
+  - wiping towel
+  - bar rag
+  - bar mop
+  - kitchen cloth
+  - glass cloth
+  - cleaning flannel
+  - microfiber towel
+  - microfibre towel
+  - damp cloth
+  - wet cloth
