@@ -78,7 +78,8 @@ READOUT_NEIGHBOURS = 5
 
 
 def adaptation_table(bank, actions: Sequence[str], encoder: TextEncoder, cfg: TextAdaptConfig) -> TextTable:
-    """The sentences to adapt on: what a training run with this bank would embed (meaning check applied)."""
+    """The sentences to adapt on: what a training run with this bank would embed (meaning check applied, unless
+    both its thresholds are 0)."""
     if bank is not None:
         if cfg.min_cosine_verb > 0 or cfg.min_cosine_object > 0:
             bank = bank.checked(encoder, sorted(actions), cfg.min_cosine_verb, cfg.min_cosine_object)
