@@ -67,6 +67,11 @@ class VerbFrame:
         return re.compile(rf"^{regex}$", re.IGNORECASE)
 
 
+def _most_specific_first(frames: Iterable[VerbFrame]) -> tuple[VerbFrame, ...]:
+    """Frames in parsing order: longest template text first, so "wipe {0} with {1}" wins over "wipe {0}"."""
+    return tuple(sorted(frames, key=lambda f: -len(_SLOT.sub("", f.template))))
+
+
 @dataclass(frozen=True)
 class ParaphraseBank:
     name: str
@@ -92,9 +97,7 @@ class ParaphraseBank:
             str(k): tuple(dict.fromkeys([str(k)] + [" ".join(str(v).split()) for v in (vs or [])]))
             for k, vs in dict(data.get("objects") or {}).items()
         }
-        # Most specific templates first, so "wipe {0} with {1}" wins over "wipe {0}".
-        frames.sort(key=lambda f: -len(_SLOT.sub("", f.template)))
-        return cls(str(data.get("name", where)), tuple(frames), objects)
+        return cls(str(data.get("name", where)), _most_specific_first(frames), objects)
 
     @classmethod
     def load(cls, path: str | Path) -> ParaphraseBank:
@@ -112,8 +115,7 @@ class ParaphraseBank:
         objects = dict(self.objects)
         for k, vs in extra.objects.items():
             objects[k] = tuple(dict.fromkeys((*objects.get(k, (k,)), *vs)))
-        ordered = sorted(frames.values(), key=lambda f: -len(_SLOT.sub("", f.template)))
-        return ParaphraseBank(name or extra.name, tuple(ordered), objects)
+        return ParaphraseBank(name or extra.name, _most_specific_first(frames.values()), objects)
 
     # ---- parsing and sampling -----------------------------------------------------------------
     def parse(self, action: str) -> tuple[VerbFrame, list[str]] | None:
