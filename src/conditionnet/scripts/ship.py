@@ -123,16 +123,17 @@ def run(args) -> int:
             "adapt-text` (its default --lora-rank), or with the installed encoder (no features.text_path)"
         )
     normaliser = _normaliser_for(args, loaded)
+    snap = bool(normaliser) and args.text_snap
     summary = json.loads((run_dir / "train_summary.json").read_text(encoding="utf-8"))
     data_dir = Path(summary["data_dir"])
     metrics = _measure(run_dir, data_dir, args.scenes, args.latency_ms)
     metrics["trained_on"] = _provenance(loaded.config, summary, data_dir) | {
         "text_normaliser": _adapter_provenance(normaliser),
-        "text_snap": bool(normaliser) and args.text_snap,
+        "text_snap": snap,
     }
     metrics["commands"] = commands
     dest = Path(args.dest) if args.dest else _package_dir() / args.name
-    _write_folder(dest, run_dir, loaded, metrics, args.name, normaliser, args.text_snap)
+    _write_folder(dest, run_dir, loaded, metrics, args.name, normaliser, snap)
     _write_reference(Path(args.reference), loaded, data_dir, dest)
     print(f"shipped {run_dir} as pretrained:{args.name} in {dest}; reference frames in {args.reference}")
     return 0
