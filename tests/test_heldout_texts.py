@@ -42,8 +42,11 @@ DEV = ROOT / "configs" / "texts" / "dev_bartending.yaml"
 
 
 BLIND2 = ROOT / "configs" / "texts" / "blind2_bartending.yaml"
+DEV_MOTION = ROOT / "configs" / "texts" / "dev_motion_bartending.yaml"
+BLIND3 = ROOT / "configs" / "texts" / "blind3_bartending.yaml"
 NORMALISER_BANK = BANK.parent / "bartending_normaliser.yaml"
-FILES = [(HELDOUT, 4), (BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7), (BLIND2, 7)]
+FILES = [(HELDOUT, 4), (BANK_HOLDOUT, 4), (FRESH, 7), (DEV, 7), (BLIND2, 7), (DEV_MOTION, 8), (BLIND3, 8)]
+FILE_IDS = ["written", "bank_holdout", "fresh", "dev", "blind2", "dev_motion", "blind3"]
 
 
 def as_dict(bank) -> dict:
@@ -55,7 +58,7 @@ def as_dict(bank) -> dict:
 
 
 @pytest.mark.parametrize("bank_path", [BANK, NORMALISER_BANK], ids=["suite bank", "normaliser bank"])
-@pytest.mark.parametrize("path, least", FILES, ids=["written", "bank_holdout", "fresh", "dev", "blind2"])
+@pytest.mark.parametrize("path, least", FILES, ids=FILE_IDS)
 def test_held_out_phrasings_are_sentences_the_training_bank_cannot_make(path, least, bank_path):
     # Measured robustness to wording is only robustness to unseen wording if no sentence of the file is one
     # training (of the model, or of the text normaliser on its extended bank) could sample: check every
@@ -108,6 +111,7 @@ def test_development_phrasings_share_no_sentence_with_the_reported_files():
     def sentences(path):
         return {tidy(s).lower().rstrip(".?!") for v in yaml.safe_load(path.read_text()).values() for s in v}
 
-    dev = sentences(DEV)
-    assert len(dev) >= 42
-    assert dev.isdisjoint(sentences(HELDOUT) | sentences(BANK_HOLDOUT) | sentences(FRESH) | sentences(BLIND2))
+    dev = sentences(DEV) | sentences(DEV_MOTION)
+    assert len(dev) >= 42 + 48
+    reported = sentences(HELDOUT) | sentences(BANK_HOLDOUT) | sentences(FRESH) | sentences(BLIND2) | sentences(BLIND3)
+    assert dev.isdisjoint(reported)

@@ -23,7 +23,6 @@ from conditionnet.encoders.text import (
 )
 from conditionnet.suites import load_suite
 from conditionnet.testing.doubles import HashTextEncoder
-from conditionnet.text import load_paraphrase_bank
 from conditionnet.training.configuration_text_adapt import TextAdaptConfig, TextAdaptError
 from conditionnet.training.text_adapt import adapt_text_encoder, adaptation_table, anchor_loss, fine_tune
 
@@ -32,11 +31,6 @@ pytestmark = pytest.mark.skipif(minilm_model_dir() is None, reason="gt-all-minil
 ACTIONS = [a.text for a in load_suite("bartending").actions]
 SMALL = dict(batch_size=16, per_action=8, lr=1e-3, lora_rank=4, objective="canonical")
 PARAPHRASE = ("pick up bottle", "lift the juice bottle off the counter")
-
-
-@pytest.fixture(scope="module")
-def bank():
-    return load_paraphrase_bank("bartending")
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from conditionnet.models.losses import IGNORE_INDEX
 from conditionnet.runs.config import ConfigError, load_config
 from conditionnet.testing import HashTextEncoder
 from conditionnet.text import load_paraphrase_bank
-from conditionnet.text.paraphrases import ParaphraseBank
+from conditionnet.text.paraphrases import ParaphraseBank, bundled_bank_path
 from conditionnet.training.data import (
     Relations,
     SegmentUnit,
@@ -240,6 +240,18 @@ def test_a_bank_file_can_extend_another_and_list_only_its_additions(tmp_path):
     assert "yank up the decanter flask" in bank.enumerate("pick up bottle", 10**6, np.random.default_rng(0))
     # the more specific template still wins once frames are merged
     assert bank.parse("wipe table with cloth")[0].template == "wipe {0} with {1}"
+
+
+def test_a_banks_digest_follows_its_wordings_not_how_it_was_given(tmp_path):
+    base = load_paraphrase_bank("bartending")
+    copy = tmp_path / "copy.yaml"
+    copy.write_text("extends: bartending\nname: copy\n")  # adds nothing, so the same wordings
+    packaged = bundled_bank_path("bartending")
+    assert load_paraphrase_bank(str(copy)).digest() == base.digest() == load_paraphrase_bank(str(packaged)).digest()
+    more = tmp_path / "more.yaml"
+    more.write_text('extends: bartending\nverbs:\n  - {template: "pick up {0}", variants: ["yank up the {0}"]}\n')
+    assert load_paraphrase_bank(str(more)).digest() != base.digest()
+    assert len(base.digest()) == 64
 
 
 @pytest.mark.parametrize(

@@ -428,7 +428,12 @@ def _adapt_text(args: argparse.Namespace) -> int:
     bank_file = args.bank if args.bank and os.path.isfile(args.bank) else None
     provenance = {
         "suite": suite.name,
-        "bank": {"name": bank.name, "file": bank_file, "sha256": sha256_file(bank_file) if bank_file else None},
+        "bank": {
+            "name": bank.name,
+            "file": bank_file,
+            "sha256": sha256_file(bank_file) if bank_file else None,  # the file's bytes
+            "content_sha256": bank.digest(),  # its wordings, base banks included (ParaphraseBank.digest)
+        },
         "check_files": args.check,
     }
     bar = progress(total=cfg.steps, desc="adapt-text", unit="step", disable=args.no_progress)

@@ -21,7 +21,9 @@ has known object names replaced; if nothing matches it is used as is.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 import logging
 import re
 from collections.abc import Iterable, Sequence
@@ -116,6 +118,16 @@ class ParaphraseBank:
         for k, vs in extra.objects.items():
             objects[k] = tuple(dict.fromkeys((*objects.get(k, (k,)), *vs)))
         return ParaphraseBank(name or extra.name, _most_specific_first(frames.values()), objects)
+
+    def digest(self) -> str:
+        """sha256 of the bank's wordings (frames in parsing order, objects by name): equal for equal contents
+        however the bank was given (packaged name, file, a file that `extends` another), so a record of what
+        an adaptation drew from can be checked against a bank later."""
+        content = {
+            "verbs": [[f.template, list(f.variants)] for f in self.frames],
+            "objects": {k: list(v) for k, v in sorted(self.objects.items())},
+        }
+        return hashlib.sha256(json.dumps(content, sort_keys=True).encode()).hexdigest()
 
     # ---- parsing and sampling -----------------------------------------------------------------
     def parse(self, action: str) -> tuple[VerbFrame, list[str]] | None:

@@ -77,12 +77,21 @@ MIXES = (
 READOUT_NEIGHBOURS = 5
 
 
-def adaptation_table(bank, actions: Sequence[str], encoder: TextEncoder, cfg: TextAdaptConfig) -> TextTable:
-    """The sentences to adapt on: what a training run with this bank would embed (meaning check applied, unless
-    both its thresholds are 0)."""
+def checked_bank(bank, actions: Sequence[str], encoder: TextEncoder, cfg: TextAdaptConfig):
+    """`bank` after its meaning check under `encoder` (as training applies it), unless both thresholds are 0."""
+    if bank is None or cfg.min_cosine_verb <= 0 and cfg.min_cosine_object <= 0:
+        return bank
+    return bank.checked(encoder, sorted(actions), cfg.min_cosine_verb, cfg.min_cosine_object)
+
+
+def adaptation_table(
+    bank, actions: Sequence[str], encoder: TextEncoder, cfg: TextAdaptConfig, check: bool = True
+) -> TextTable:
+    """The sentences to adapt on: what a training run with this bank would embed (`checked_bank`; `check`
+    False when `bank` is already its result)."""
+    if check:
+        bank = checked_bank(bank, actions, encoder, cfg)
     if bank is not None:
-        if cfg.min_cosine_verb > 0 or cfg.min_cosine_object > 0:
-            bank = bank.checked(encoder, sorted(actions), cfg.min_cosine_verb, cfg.min_cosine_object)
         bank.warn_uncovered(sorted(actions))
     return TextTable(actions, bank, cfg.per_action, seed=cfg.seed)
 
@@ -267,7 +276,9 @@ def adapt_text_encoder(
     digest = weights_digest(source_dir)
     model = SentenceTransformer(str(source_dir), device="cpu", local_files_only=True)
     source = wrap_sentence_transformer(model, cfg.encoder, f"sentence-transformers:{source_dir}", digest)
-    table = adaptation_table(bank, actions, source, cfg)
+    # the mixed clauses (`other_objects`) name objects with the wordings the meaning check kept, as the table does
+    bank = checked_bank(bank, actions, source, cfg)
+    table = adaptation_table(bank, actions, source, cfg, check=False)
     sentences = [s for ss in (check or {}).values() for s in ss]
     before = identify_actions(source, table, sentences) if sentences else []
     # the anchors are the unadapted encoder's canonical embeddings, taken before the weights change
