@@ -15,6 +15,7 @@ Weights are read from `model.safetensors` only (never a pickle); the architectur
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Sequence
 
@@ -24,6 +25,8 @@ import torch
 from conditionnet.datasets import CONDITION_CLASSES
 from conditionnet.precision import autocast, autocast_copy, resolve_precision
 from conditionnet.runs import load_run
+
+log = logging.getLogger(__name__)
 
 
 class Predictor:
@@ -65,10 +68,19 @@ class Predictor:
         image_encoder=None,
         amp: str = "auto",
         backbone_runtime: str = "auto",
+        text_normaliser: str | None = None,
     ) -> Predictor:
+        """The run's model and config; `text_normaliser` reads its action text through another normaliser folder,
+        or "" the bare encoder (None: the run's own; `features.loading.use_text_normaliser`), loaded here."""
+        from conditionnet.features.loading import use_text_normaliser
+
         run = load_run(run_dir)
+        use_text_normaliser(run.config, text_normaliser)
         config_path = run.run_dir / "config.yaml"
-        return cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime, config_path)
+        predictor = cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime, config_path)
+        if text_normaliser is not None:  # a normaliser in place of the run's is read now, before any frame
+            log.info("action text read by %s", predictor.text_encoder.source)
+        return predictor
 
     # -- encoders (loaded on first use) ----------------------------------------------------------
     @property

@@ -170,10 +170,13 @@ def evaluate_run(
     paraphrase_bank: str | None = None,
     precision: str = "auto",
     texts_file: str | os.PathLike | None = None,
+    text_normaliser: str | None = None,
 ) -> dict:
+    """Score a run on `data_dir` and write its metrics and reports to `out_dir`; `text_normaliser` reads the action
+    text through another normaliser folder, or "" the bare encoder (None: the run's own setting)."""
     from tqdm.auto import tqdm
 
-    from conditionnet.features.loading import open_token_source
+    from conditionnet.features.loading import open_token_source, use_text_normaliser
     from conditionnet.prediction import Predictor
     from conditionnet.runs import load_run
 
@@ -183,6 +186,7 @@ def evaluate_run(
 
     run = load_run(run_dir)
     cfg = run.config
+    use_text_normaliser(cfg, text_normaliser)
     shipped = shipped_name(run_dir)
     run_dir = run.run_dir
     if data_dir is None:
@@ -195,6 +199,8 @@ def evaluate_run(
     episode_ids, split = episodes_to_score(run.split, ds, split, run_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
     predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision, config_path=run_dir / "config.yaml")
+    if text_normaliser is not None:  # a normaliser in place of the run's is read now, before any frame
+        log.info("action text read by %s", predictor.text_encoder.source)
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}
     phrasings = None

@@ -47,6 +47,17 @@ def load_text_encoder_for(cfg, training: bool = False):
     return load_text_normaliser(normaliser, encoder, snap)
 
 
+def use_text_normaliser(cfg, normaliser: str | None) -> None:
+    """Read a loaded run's action text through ``normaliser`` in place of its `features.text_normaliser`: None
+    keeps the run's setting, "" the bare text encoder (and no snapping, which needs a normaliser), a folder that
+    normaliser, snapped as the run's `features.text_snap` says (`conditionnet ... --text-normaliser`)."""
+    if normaliser is None:
+        return
+    cfg.features.text_normaliser = normaliser
+    if not normaliser:
+        cfg.features.text_snap = False
+
+
 def _run_text_encoder(cfg):
     if cfg.features.text_encoder == "hash":
         from conditionnet.testing import HashTextEncoder

@@ -97,8 +97,9 @@ class ScriptedSource:
         return np.stack(rows)
 
 
-def load_predictor(run_dir: str | Path, precision: str = "auto"):
-    """The `conditionnet.prediction.Predictor` of a run dir (model.safetensors + config.yaml) or `pretrained:NAME`."""
+def load_predictor(run_dir: str | Path, precision: str = "auto", text_normaliser: str | None = None):
+    """The `conditionnet.prediction.Predictor` of a run dir (model.safetensors + config.yaml) or `pretrained:NAME`
+    (`text_normaliser`: see `Predictor.from_run`)."""
     from conditionnet.pretrained import resolve_run
 
     run_dir = resolve_run(run_dir)
@@ -106,7 +107,7 @@ def load_predictor(run_dir: str | Path, precision: str = "auto"):
         raise FileNotFoundError(f"run directory {run_dir} does not exist; pass --run a trained run dir or --oracle")
     from conditionnet.prediction import Predictor
 
-    return Predictor.from_run(run_dir, amp=precision)
+    return Predictor.from_run(run_dir, amp=precision, text_normaliser=text_normaliser)
 
 
 class ModelSource:
@@ -136,8 +137,9 @@ class ModelSource:
         actions: Sequence[str],
         precision: str = "auto",
         texts: Mapping[str, str] | None = None,
+        text_normaliser: str | None = None,
     ) -> ModelSource:
-        return cls(load_predictor(run_dir, precision), actions, warmup=True, texts=texts)
+        return cls(load_predictor(run_dir, precision, text_normaliser), actions, warmup=True, texts=texts)
 
     def predict(self, obs: Observation) -> np.ndarray:
         if obs.image is None:

@@ -6,7 +6,14 @@ import json
 from pathlib import Path
 
 from conditionnet.anomaly import DEFAULT_MIN_CONFIDENCE
-from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    text_normaliser_errors,
+)
 
 
 def register(subparsers) -> None:
@@ -33,6 +40,7 @@ def register(subparsers) -> None:
         help="leave out frames whose most probable class is below P, as the monitor does with its uncertain "
         f"answers; give the monitor's --min-confidence (default {DEFAULT_MIN_CONFIDENCE:g}; 0: keep every frame)",
     )
+    add_text_normaliser_argument(p)
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -57,7 +65,6 @@ def run(args) -> int:
         calibrate_units,
         plot_tradeoff,
         tradeoff_markdown,
-        unit_predictions,
     )
     from conditionnet.evaluation.calibration import CalibrationError
     from conditionnet.fileio import write_json_atomic, write_text_atomic
@@ -73,7 +80,7 @@ def run(args) -> int:
     out = Path(args.out) if args.out else Path(args.run) / "calibration.json"
     if args.heldout and Path(args.heldout).resolve() == Path(data).resolve():
         raise CLIError("--heldout must be another dataset than the calibration data, or the measurement is biased")
-    units, scored = unit_predictions(args.run, data, precision=args.precision, min_confidence=args.min_confidence)
+    units, scored = _unit_predictions(args, data)
     try:
         calibration = calibrate_units(units, alphas) | {"calibration_data": scored}
     except CalibrationError as exc:
@@ -83,9 +90,7 @@ def run(args) -> int:
         print(f"alpha {key}: windows pooled over actions {entry['pooled']}; per action " + json.dumps(entry["windows"]))
     print(f"calibration: {out}")
     if args.heldout:
-        held, held_scored = unit_predictions(
-            args.run, args.heldout, precision=args.precision, min_confidence=args.min_confidence
-        )
+        held, held_scored = _unit_predictions(args, args.heldout)
         rows = alarm_tradeoff(held, calibration)
         stem = out.with_suffix("")
         write_json_atomic(stem.with_name(stem.name + "_heldout.json"), {"heldout": held_scored, "rows": rows})
@@ -94,6 +99,20 @@ def run(args) -> int:
         plot_tradeoff(rows, stem.with_name(stem.name + "_heldout.png"), f"held-out: {args.heldout}")
         print(table)
     return 0
+
+
+def _unit_predictions(args, data):
+    """The frame predictions of `data` the options ask for (units, what was scored)."""
+    from conditionnet.evaluation.alarms import unit_predictions
+
+    with text_normaliser_errors(args):
+        return unit_predictions(
+            args.run,
+            data,
+            precision=args.precision,
+            min_confidence=args.min_confidence,
+            text_normaliser=args.text_normaliser,
+        )
 
 
 def _training_data(run_dir) -> str:

@@ -2,7 +2,14 @@
 
 from __future__ import annotations
 
-from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    text_normaliser_errors,
+)
 
 
 def register(subparsers) -> None:
@@ -50,6 +57,7 @@ def register(subparsers) -> None:
         help="output folder (default RUN_DIR/eval or RUN_DIR/eval-paraphrased; DATA/eval-pretrained-NAME for a shipped model)",
     )
     p.add_argument("--timelines", type=int, default=4, help="number of episode timeline PNGs")
+    add_text_normaliser_argument(p)
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -64,17 +72,19 @@ def run(args) -> int:
 
     apply_threads(args)
     try:
-        metrics = evaluate_run(
-            args.run,
-            args.data,
-            text=args.text,
-            out_dir=args.out,
-            split=args.split,
-            timelines=args.timelines,
-            paraphrase_bank=args.paraphrase_bank,
-            precision=args.precision,
-            texts_file=args.texts,
-        )
+        with text_normaliser_errors(args):
+            metrics = evaluate_run(
+                args.run,
+                args.data,
+                text=args.text,
+                out_dir=args.out,
+                split=args.split,
+                timelines=args.timelines,
+                paraphrase_bank=args.paraphrase_bank,
+                precision=args.precision,
+                texts_file=args.texts,
+                text_normaliser=args.text_normaliser,
+            )
     except (RunError, TextsFileError) as exc:
         raise CLIError(str(exc)) from None
     print(_md_table(metrics))

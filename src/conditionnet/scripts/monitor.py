@@ -17,7 +17,15 @@ import json
 import sys
 from pathlib import Path
 
-from conditionnet.scripts import RUN_HELP, add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    RUN_HELP,
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    text_normaliser_errors,
+)
 
 
 def register(subparsers) -> None:
@@ -82,6 +90,7 @@ def register(subparsers) -> None:
         help="YAML of action -> sentences (as for `evaluate --texts`): ask the model with the first sentence of "
         "each action listed instead of its canonical text",
     )
+    add_text_normaliser_argument(p)
     add_precision_argument(p)
     p.add_argument("--max-ticks", type=int, default=3000, help="stop after this many ticks (default 3000)")
     p.add_argument("--list", action="store_true", help="list the scenarios and their expected outcomes, then exit")
@@ -177,22 +186,32 @@ def _calibrated_windows(args) -> dict:
     return calibrated_windows(args, task_actions(_suite(args)))[0]
 
 
-def _worded_source(args):
-    """The model source asking with the first sentence per action of ``args.texts``."""
-    from conditionnet.cli import CLIError
-    from conditionnet.evaluation.texts import TextsFileError, load_texts
+def _model_source(args):
+    """The model source asking with the first sentence per action of ``args.texts`` (absent: the canonical
+    text), read as ``args.text_normaliser`` says."""
     from conditionnet.monitor.condition_sources import ModelSource
     from conditionnet.monitor.runner import task_actions
 
     actions = list(task_actions(_suite(args)))
+    texts = _first_texts(args.texts, actions) if args.texts else None
+    with text_normaliser_errors(args):
+        source = ModelSource.from_run(args.run, actions, args.precision, texts, args.text_normaliser)
+    if texts:
+        _check_misread(source.predictor.text_encoder, texts, f"--texts {args.texts}")
+    return source
+
+
+def _first_texts(path: str, actions: list[str]) -> dict[str, str]:
+    """action -> the first sentence `--texts` lists for it."""
+    from conditionnet.cli import CLIError
+    from conditionnet.evaluation.texts import TextsFileError, load_texts
+
     try:
-        texts = {a: s[0] for a, s in load_texts(args.texts, actions).items()}
+        texts = {a: s[0] for a, s in load_texts(path, actions).items()}
     except TextsFileError as exc:
         raise CLIError(str(exc)) from None
-    print(f"action texts from {args.texts}: " + "; ".join(f"{a} -> {t!r}" for a, t in texts.items()))
-    source = ModelSource.from_run(args.run, actions, args.precision, texts=texts)
-    _check_misread(source.predictor.text_encoder, texts, f"--texts {args.texts}")
-    return source
+    print(f"action texts from {path}: " + "; ".join(f"{a} -> {t!r}" for a, t in texts.items()))
+    return texts
 
 
 def _check_misread(encoder, texts: dict[str, str], where: str) -> None:
@@ -358,8 +377,8 @@ def _monitor(args: argparse.Namespace) -> int:
         rerun=args.rerun,
     )
     run_dir = None if args.oracle else args.run
-    if args.texts and not args.oracle:
-        kwargs["source"] = _worded_source(args)
+    if (args.texts or args.text_normaliser is not None) and not args.oracle:
+        kwargs["source"] = _model_source(args)
     if len(seeds) > 1:
         results = run_seeds(run_dir, names, Path(args.out), seeds, oracle=args.oracle, **kwargs)
     elif len(names) == 1:

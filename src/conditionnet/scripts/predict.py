@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import json
 
-from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    load_predictor,
+)
 
 
 def register(subparsers) -> None:
@@ -17,6 +24,7 @@ def register(subparsers) -> None:
     p.add_argument("--image", action="append", required=True, help="image file (repeatable)")
     p.add_argument("--action", action="append", required=True, help="action sentence (repeatable)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    add_text_normaliser_argument(p)
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -27,8 +35,6 @@ def run(args) -> int:
     from PIL import Image
 
     from conditionnet.cli import CLIError
-    from conditionnet.prediction import Predictor
-    from conditionnet.runs import RunError
 
     images = []
     for path in args.image:
@@ -37,10 +43,7 @@ def run(args) -> int:
         except (FileNotFoundError, OSError) as exc:
             raise CLIError(f"{path}: cannot read image ({exc})") from None
     apply_threads(args)
-    try:
-        predictor = Predictor.from_run(args.run, amp=args.precision)
-    except RunError as exc:
-        raise CLIError(str(exc)) from None
+    predictor = load_predictor(args)
     probs = np.concatenate([predictor.predict(im, args.action) for im in images])  # sizes may differ
     classes = predictor.classes
     if args.json:

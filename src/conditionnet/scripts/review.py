@@ -16,7 +16,14 @@ viewer (one episode: FILE; several: FILE-<episode>.rrd). The anomaly rule's opti
 
 from __future__ import annotations
 
-from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    load_predictor,
+)
 from conditionnet.scripts.monitor import add_alarm_arguments, calibrated_windows, check_alarm_arguments
 
 
@@ -46,6 +53,7 @@ def register(subparsers) -> None:
         "verdicts on the frame timeline (several episodes: FILE-<episode>.rrd; "
         "needs pip install 'conditionnet[rerun]')",
     )
+    add_text_normaliser_argument(p)
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -76,8 +84,6 @@ def run(args) -> int:
     from conditionnet.datasets import Dataset, DatasetFormatError
     from conditionnet.evaluation.metrics import classification_metrics
     from conditionnet.monitor.review import review_dataset, task_actions, write_review
-    from conditionnet.prediction import Predictor
-    from conditionnet.runs import RunError
 
     check_alarm_arguments(args)
     if args.batch_size < 1:
@@ -97,10 +103,7 @@ def run(args) -> int:
 
         check_rerun(args.rerun)
     apply_threads(args)
-    try:
-        predictor = Predictor.from_run(args.run, amp=args.precision)
-    except RunError as exc:
-        raise CLIError(str(exc)) from None
+    predictor = load_predictor(args)
     try:
         review = review_dataset(
             ds,

@@ -11,7 +11,14 @@ from __future__ import annotations
 
 import logging
 
-from conditionnet.scripts import add_precision_argument, add_run_argument, add_threads_argument, apply_threads
+from conditionnet.scripts import (
+    add_precision_argument,
+    add_run_argument,
+    add_text_normaliser_argument,
+    add_threads_argument,
+    apply_threads,
+    load_predictor,
+)
 
 log = logging.getLogger(__name__)
 
@@ -31,6 +38,7 @@ def register(subparsers) -> None:
     p.add_argument("--max-pixels", type=int, default=4096 * 4096, help="largest image, width x height (default 16.7 M)")
     p.add_argument("--max-images", type=int, default=16, help="most images per /v1/conditions request (default 16)")
     p.add_argument("--max-streams", type=int, default=16, help="most open monitoring streams (default 16)")
+    add_text_normaliser_argument(p)
     add_threads_argument(p)
     add_precision_argument(p)
     p.set_defaults(func=run)
@@ -59,17 +67,11 @@ def build_server(args):
     import numpy as np
     import uvicorn
 
-    from conditionnet.cli import CLIError
-    from conditionnet.prediction import Predictor
-    from conditionnet.runs import RunError
     from conditionnet.serve import create_app
 
     limits = limits_from_args(args)
     apply_threads(args)
-    try:
-        predictor = Predictor.from_run(args.run, amp=args.precision)
-    except RunError as exc:
-        raise CLIError(str(exc)) from None
+    predictor = load_predictor(args)
     predictor.predict(np.zeros((1, 224, 224, 3), np.uint8), ["warm up"])  # loads both encoders now
     app = create_app(predictor, limits, name=str(args.run))
     if args.host not in ("127.0.0.1", "localhost", "::1"):
