@@ -36,9 +36,21 @@ SHIP_SCENES = "100-104"  # held-out scene seeds (docs/results.md): reported, nev
 # (docs/results.md, "A share of randomised episodes at full scale").
 SHIP_PALETTE_SHARE = 0.25
 #: the recipe's text normaliser: the suite's bank with the packaged extension of wordings the model never
-#: trained on, every variant kept (no meaning check), half of its sentences mixed with another action, 400 steps
-#: (chosen on the development phrasings, docs/results.md "Mixed sentences and snapping", "A bank of its own")
-SHIP_NORMALISER = ("--bank", "bartending_normaliser", "--min-cosine", "0", "--mix-share", "0.5", "--steps", "400")
+#: trained on, every variant kept (no meaning check), half of its sentences mixed with another action, 400 steps,
+#: seed 1 (chosen on the development phrasings, docs/results.md "Mixed sentences and snapping", "A bank of its
+#: own", "Motion wordings")
+SHIP_NORMALISER = (
+    "--bank",
+    "bartending_normaliser",
+    "--min-cosine",
+    "0",
+    "--mix-share",
+    "0.5",
+    "--steps",
+    "400",
+    "--seed",
+    "1",
+)
 TEXT_ADAPTER = "text_adapter"  # where a shipped model keeps the LoRA adapter of its text encoder
 TEXT_NORMALISER = "text_normaliser"  # where it keeps its text normaliser (features.text_normaliser)
 
@@ -438,8 +450,9 @@ def _text_encoder_note(encoder: str, adapter: dict | None, normaliser: dict | No
     return (
         f"{note}; read through the text normaliser in `{TEXT_NORMALISER}/` (a LoRA adapter of rank "
         f"{settings.get('lora_rank')}, {settings.get('steps')} steps of `conditionnet data adapt-text --objective "
-        f"canonical` on the bank `{bank.get('name')}`{mixed}), which maps other wordings of the six actions onto "
-        "their canonical sentences' embeddings and leaves those six sentences to MiniLM itself"
+        f"canonical --seed {settings.get('seed')}` on the bank `{bank.get('name')}`{mixed}), which maps other "
+        "wordings of the six actions onto their canonical sentences' embeddings and leaves those six sentences to "
+        "MiniLM itself"
         + (
             "; each wording is then given the embedding of the sentence it is read as (`features.text_snap`)"
             if snap

@@ -4,8 +4,9 @@
 # after its names. The shipped model was trained on the suite bank alone; these wordings reach only the
 # normaliser, so adding one here needs no retraining of the model. Written without sight of any phrasing file
 # in configs/texts/ (casual and regional verbs, requests and questions, purpose and manner clauses, end-state
-# descriptions, passive and object-first forms); no variant may make a sentence of one of those files
-# (tests/test_heldout_texts.py).
+# descriptions, passive and object-first forms; and, at the end of each frame, the motion and manner of the
+# skill: strokes and passes, tilting, lowering and letting go); no variant may make a sentence of one of those
+# files (tests/test_heldout_texts.py).
 name: bartending_normaliser
 extends: bartending
 verbs:
@@ -47,6 +48,20 @@ verbs:
   - pick up the {0} so it is held in the gripper
   - the {0} has to be lifted off the table
   - the {0} is to be picked up
+  # the motion and manner of the skill: strokes, passes, tilting, lowering, letting go
+  - close the fingers around the {0} and lift it
+  - close the gripper on the {0} and raise it slowly
+  - squeeze the {0} between the fingers and lift it clear of the table
+  - grasp the {0} firmly and raise it straight up
+  - could you close your fingers on the {0} and lift it off the table?
+  - lower the gripper to the {0}, grip it, and lift
+  - please lift the {0} slowly and steadily
+  - wrap the fingers around the {0} and raise it up
+  - pinch the {0} with the gripper and lift it off the table
+  - get a firm hold on the {0}, then lift it a few centimetres
+  - can you grab the {0} and raise it clear of the table?
+  - lift the {0} smoothly upward once the fingers are closed on it
+  - gently close the gripper around the {0} and lift it up
 - template: pour {0} into {1}
   variants:
   - fill the {1} up with some {0}
@@ -83,6 +98,23 @@ verbs:
   - the {1} should be topped up with {0}
   - the {1} wants filling with {0}
   - the {0} should be poured into the {1}
+  # the motion and manner of the skill: strokes, passes, tilting, lowering, letting go
+  - tilt the bottle slowly and let the {0} flow into the {1}
+  - angle the bottle over the {1} until the {0} streams out
+  - turn the bottle over above the {1} so the {0} pours in
+  - hold the bottle above the {1} and tip it forward to pour the {0}
+  - rotate the bottle over the {1} to pour out the {0}
+  - gently tip the {0} into the {1}, then tilt the bottle back upright
+  - could you tilt the bottle and let the {0} run into the {1}?
+  - please angle the bottle so a steady stream of {0} goes into the {1}
+  - bring the bottle over the {1} and tilt it until the {0} comes out
+  - tip the bottle gradually, pouring the {0} into the {1}
+  - twist the wrist to tilt the bottle and pour {0} into the {1}
+  - pour the {0} into the {1} in a slow steady stream
+  - over the {1}, turn the bottle on its side and let the {0} pour out
+  - can you tilt the bottle just enough to pour the {0} into the {1}?
+  - with the neck of the bottle above the {1}, tip it and pour the {0}
+  - pour the {0} into the {1} carefully, tilting the bottle a little at a time
 - template: place {0} on {1}
   variants:
   - put the {0} back down on the {1}
@@ -123,6 +155,23 @@ verbs:
   - the {0} should end up sitting on the {1}
   - the {0} can go back down on the {1}
   - the {0} is to be set down on the {1}
+  # the motion and manner of the skill: strokes, passes, tilting, lowering, letting go
+  - lower the {0} slowly until it rests on the {1}
+  - bring the {0} down gently and let it go on the {1}
+  - open the fingers to release the {0} onto the {1}
+  - move the {0} down to the {1} and open the gripper
+  - please ease the {0} down and set it on the {1}
+  - could you gently lower the {0} and rest it on the {1}?
+  - set the {0} down softly on the {1}
+  - lower the {0} straight down onto the {1}, then let go
+  - carefully bring the {0} down and leave it on the {1}
+  - on the {1}, slowly lower the {0} and release it
+  - put the {0} down on the {1} without dropping it
+  - descend with the {0} until it touches the {1}, then release it
+  - let go of the {0} once it is resting on the {1}
+  - can you lower the {0} to the {1} slowly and open your fingers?
+  - gently rest the {0} on the {1} and release your grip
+  - spread the fingers and let the {0} settle on the {1}
 - template: wipe {0} with {1}
   variants:
   - wipe the {0} down using the {1}
@@ -204,6 +253,32 @@ verbs:
   - the {0} needs to be wiped down
   - the {0} should be wiped
   - the {0} wants wiping
+  # the motion and manner of the skill: strokes, passes, tilting, lowering, letting go
+  - scrub the {0} in little circles
+  - wipe the {0} from side to side
+  - sweep the cloth from side to side across the {0}
+  - rub the cloth back and forth along the {0}
+  - wipe the {0} with long sweeping strokes
+  - make a few passes over the {0} with the cloth
+  - press the cloth down and drag it along the {0}
+  - could you rub the cloth in circles on the {0}?
+  - please slide the cloth back and forth across the {0}
+  - give the {0} a few firm strokes with the cloth
+  - wipe the {0} from one end to the other
+  - scrub back and forth over the {0}
+  - rub the {0} in overlapping circles until it's clean
+  - go over the {0} twice with the cloth
+  - push the cloth across the {0} and pull it back
+  - with the cloth pressed flat, sweep it over the {0}
+  - wipe along the {0} in straight lines
+  - keep the cloth on the {0} and move it side to side
+  - can you make a few wiping passes across the {0}?
+  - slowly rub the cloth over the whole {0}
+  - run the cloth along the {0} a few times
+  - wipe the {0} with a sweeping motion
+  - scrub the {0} with short quick strokes
+  - would you polish the {0} with circular strokes?
+  - across the {0}, sweep the cloth back and forth
 objects:
   bottle:
   - juice carafe
