@@ -470,7 +470,8 @@ def _wording_limit(normaliser: dict | None, snap: bool = False) -> str:
         )
         return (
             "- The six bartending actions. The text normaliser reads any sentence as one of them, so a sentence for\n"
-            "  another action is read as the nearest of the six; docs/results.md measures phrasings kept out of\n"
+            "  another action is read as the nearest of the six (`--text-normaliser none` on `evaluate`, `predict`,\n"
+            "  `monitor`, `review`, `serve` reads text without it); docs/results.md measures phrasings kept out of\n"
             "  training. A sentence that names a word tied to another action (the juice while wiping up a spill) is\n"
             "  the kind most often misread." + snapped
         )
