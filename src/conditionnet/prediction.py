@@ -70,11 +70,24 @@ class Predictor:
         backbone_runtime: str = "auto",
         text_normaliser: str | None = None,
     ) -> Predictor:
-        """The run's model and config; `text_normaliser` reads its action text through another normaliser folder,
-        or "" the bare encoder (None: the run's own; `features.loading.use_text_normaliser`), loaded here."""
+        """The Predictor of the run in `run_dir` (`of_run`)."""
+        return cls.of_run(load_run(run_dir), text_encoder, image_encoder, amp, backbone_runtime, text_normaliser)
+
+    @classmethod
+    def of_run(
+        cls,
+        run,
+        text_encoder=None,
+        image_encoder=None,
+        amp: str = "auto",
+        backbone_runtime: str = "auto",
+        text_normaliser: str | None = None,
+    ) -> Predictor:
+        """The Predictor of a loaded run (`conditionnet.runs.load_run`); `text_normaliser` reads its action text
+        through another normaliser folder, or "" the bare encoder (None: the run's own;
+        `features.loading.use_text_normaliser`, which changes `run.config`), loaded here."""
         from conditionnet.features.loading import use_text_normaliser
 
-        run = load_run(run_dir)
         use_text_normaliser(run.config, text_normaliser)
         config_path = run.run_dir / "config.yaml"
         predictor = cls(run.model, run.config, text_encoder, image_encoder, amp, backbone_runtime, config_path)

@@ -67,20 +67,17 @@ def unit_predictions(
     from tqdm.auto import tqdm
 
     from conditionnet.datasets import Dataset
-    from conditionnet.features.loading import open_token_source, use_text_normaliser
+    from conditionnet.features.loading import open_token_source
     from conditionnet.prediction import Predictor
     from conditionnet.runs import load_run
 
     from .report import episodes_to_score, segment_probabilities
 
     run = load_run(run_spec)
-    use_text_normaliser(run.config, text_normaliser)
     ds = Dataset(data_dir)
     episode_ids, scored = episodes_to_score(run.split, ds, split, run.run_dir)
     cameras = list(run.config.data.cameras) or list(ds.info.cameras)
-    predictor = Predictor(run.model, run.config, amp=precision, config_path=run.run_dir / "config.yaml")
-    if text_normaliser is not None:  # a normaliser in place of the run's is read now, before any frame
-        log.info("action text read by %s", predictor.text_encoder.source)
+    predictor = Predictor.of_run(run, amp=precision, text_normaliser=text_normaliser)
     source = open_token_source(run.config, data_dir, ds, strict_settings=True)
     units = []
     for eid in tqdm(episode_ids, desc="predict", unit="episode", disable=not progress):

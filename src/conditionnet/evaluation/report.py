@@ -176,7 +176,7 @@ def evaluate_run(
     text through another normaliser folder, or "" the bare encoder (None: the run's own setting)."""
     from tqdm.auto import tqdm
 
-    from conditionnet.features.loading import open_token_source, use_text_normaliser
+    from conditionnet.features.loading import open_token_source
     from conditionnet.prediction import Predictor
     from conditionnet.runs import load_run
 
@@ -186,7 +186,6 @@ def evaluate_run(
 
     run = load_run(run_dir)
     cfg = run.config
-    use_text_normaliser(cfg, text_normaliser)
     shipped = shipped_name(run_dir)
     run_dir = run.run_dir
     if data_dir is None:
@@ -198,9 +197,7 @@ def evaluate_run(
     ds = Dataset(data_dir)
     episode_ids, split = episodes_to_score(run.split, ds, split, run_dir)
     cameras = list(cfg.data.cameras) or list(ds.info.cameras)
-    predictor = Predictor(run.model, cfg, text_encoder=text_encoder, amp=precision, config_path=run_dir / "config.yaml")
-    if text_normaliser is not None:  # a normaliser in place of the run's is read now, before any frame
-        log.info("action text read by %s", predictor.text_encoder.source)
+    predictor = Predictor.of_run(run, text_encoder=text_encoder, amp=precision, text_normaliser=text_normaliser)
     units = [(eid, i, seg) for eid in episode_ids for i, seg in enumerate(ds.meta(eid).segments)]
     texts = {(eid, i, cam): seg.action for eid, i, seg in units for cam in cameras}
     phrasings = None
